@@ -1,0 +1,146 @@
+//! Throughput of the simulator, as `flapai bench` prints it and `benches/sim.rs` measures it.
+//!
+//! Every case plays a random policy that flaps with probability 0.1 (the policy of
+//! `../shared/reference/env_speed.py`), from a pre-generated action list, with resets inside the
+//! timed loop, for at least the requested time.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::Serialize;
+
+use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, VecEnv, render_frame};
+
+/// Length of the pre-generated action list (a power of two).
+const ACTIONS: usize = 1 << 16;
+
+/// The policy's actions: flap with probability 0.1.
+pub fn random_actions(seed: u64) -> Vec<Action> {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    (0..ACTIONS)
+        .map(|_| {
+            if rng.next_u32() < u32::MAX / 10 {
+                Action::Flap
+            } else {
+                Action::Idle
+            }
+        })
+        .collect()
+}
+
+/// Runs `f(batch)` repeatedly for at least `min` and returns units of work per second, where
+/// one call does `batch` units.
+fn rate(min: Duration, batch: u64, mut f: impl FnMut()) -> f64 {
+    f(); // warm-up: first touches of buffers and tables
+    let start = Instant::now();
+    let mut calls = 0u64;
+    while start.elapsed() < min {
+        f();
+        calls += 1;
+    }
+    (calls * batch) as f64 / start.elapsed().as_secs_f64()
+}
+
+/// Feature steps per second on the calling thread.
+pub fn feature_steps_per_s(config: &EnvConfig, min: Duration) -> f64 {
+    let actions = random_actions(1);
+    let mut env = Env::new(config.clone(), 0);
+    let mut k = 0usize;
+    const BATCH: u64 = 1 << 20;
+    rate(min, BATCH, || {
+        let mut acc = 0.0f32;
+        for _ in 0..BATCH {
+            let s = env.step(actions[k & (ACTIONS - 1)]);
+            k += 1;
+            acc += s.observation.x_diff;
+            if s.terminated || s.truncated {
+                env.reset(None);
+            }
+        }
+        black_box(acc);
+    })
+}
+
+/// 80 x 80 frames per second (step + render) on the calling thread.
+pub fn frame_steps_per_s(config: &EnvConfig, min: Duration) -> f64 {
+    let actions = random_actions(2);
+    let mut env = Env::new(config.clone(), 0);
+    let mut frame = vec![0u8; FRAME_LEN];
+    let mut k = 0usize;
+    const BATCH: u64 = 1 << 14;
+    rate(min, BATCH, || {
+        for _ in 0..BATCH {
+            let s = env.step(actions[k & (ACTIONS - 1)]);
+            k += 1;
+            if s.terminated || s.truncated {
+                env.reset(None);
+            }
+            render_frame(env.game(), &mut frame);
+            black_box(&frame);
+        }
+    })
+}
+
+/// Env steps per second of a [`VecEnv`] of `n` envs (all of rayon's threads), with or without
+/// frames.
+pub fn vec_steps_per_s(config: &EnvConfig, n: usize, render: bool, min: Duration) -> f64 {
+    let actions = random_actions(3);
+    let mut venv = VecEnv::new(config, n, 0, render);
+    let mut k = 0usize;
+    let mut batch = vec![Action::Idle; n];
+    rate(min, n as u64, || {
+        for a in batch.iter_mut() {
+            *a = actions[k & (ACTIONS - 1)];
+            k += 1;
+        }
+        venv.step(&batch);
+        black_box(venv.features());
+    })
+}
+
+/// What `flapai bench` prints.
+#[derive(Clone, Debug, Serialize)]
+pub struct SimBench {
+    pub physics: &'static str,
+    pub threads: usize,
+    pub seconds_per_case: f64,
+    /// Single-thread feature steps per second.
+    pub feature_steps_per_s: f64,
+    /// Single-thread 80 x 80 frames per second (step + render).
+    pub frame_steps_per_s: f64,
+    /// Feature steps per second of a VecEnv on all threads.
+    pub vec_feature_steps_per_s: f64,
+    pub vec_feature_envs: usize,
+    /// vec_feature_steps_per_s / feature_steps_per_s.
+    pub vec_feature_speedup: f64,
+    /// Frames per second of a rendering VecEnv on all threads.
+    pub vec_frame_steps_per_s: f64,
+    pub vec_frame_envs: usize,
+    /// vec_frame_steps_per_s / frame_steps_per_s.
+    pub vec_frame_speedup: f64,
+}
+
+/// Measures every case, each for at least `seconds`.
+pub fn run(config: &EnvConfig, seconds: f64) -> SimBench {
+    let min = Duration::from_secs_f64(seconds);
+    let feature = feature_steps_per_s(config, min);
+    let frame = frame_steps_per_s(config, min);
+    let (nf, nr) = (1 << 14, 1 << 10);
+    let vec_feature = vec_steps_per_s(config, nf, false, min);
+    let vec_frame = vec_steps_per_s(config, nr, true, min);
+    SimBench {
+        physics: config.physics.name(),
+        threads: rayon::current_num_threads(),
+        seconds_per_case: seconds,
+        feature_steps_per_s: feature,
+        frame_steps_per_s: frame,
+        vec_feature_steps_per_s: vec_feature,
+        vec_feature_envs: nf,
+        vec_feature_speedup: vec_feature / feature,
+        vec_frame_steps_per_s: vec_frame,
+        vec_frame_envs: nr,
+        vec_frame_speedup: vec_frame / frame,
+    }
+}

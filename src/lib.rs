@@ -1,0 +1,18 @@
+//! flapai: a fast reinforcement-learning trainer for Flappy Bird.
+//!
+//! It reimplements the system of "FlapAI Bird: Training an Agent to Play Flappy Bird Using
+//! Reinforcement Learning Techniques" (Vu & Tran) and goes past it. The pieces:
+//!
+//! - [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
+//!   (the paper's features, 80 x 80 frames), pictures and vectorized envs;
+//! - [`trace`]: step-by-step JSON traces for comparing the simulator with other implementations;
+//! - [`bench`]: throughput measurements of the simulator;
+//! - [`demo`]: a hand-written controller that shows the simulator at work.
+
+pub mod bench;
+pub mod demo;
+pub mod error;
+pub mod sim;
+pub mod trace;
+
+pub use error::{Error, Result};

@@ -1,0 +1,161 @@
+//! Courses: where the pipe gaps come from.
+//!
+//! A course is either a seeded generator owned by the env (one seed, no global RNG) or an
+//! explicit list of gap tops: a fixed evaluation course, or the replay of a recorded game. The
+//! first three gaps are the three initial pipes, in x order; then one gap per recycled pipe.
+
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+
+use super::physics::Physics;
+
+/// Where the gap tops come from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum CourseSpec {
+    /// Gaps drawn uniformly from the preset's own range by a PCG-64 (MCG) generator seeded with
+    /// the env's seed.
+    Random,
+    /// This list of gap tops, replayed from its start at every reset. When it runs out the
+    /// episode is truncated (see [`Course::exhausted`]).
+    List(Vec<u32>),
+}
+
+/// A course being played: the generator state or the position in the list.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Course {
+    physics: Physics,
+    source: Source,
+    exhausted: bool,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+enum Source {
+    Random(Pcg64Mcg),
+    List { gaps: Vec<u32>, next: usize },
+}
+
+impl Course {
+    /// A course of the given kind. A random course starts from `seed`.
+    pub fn new(physics: Physics, spec: &CourseSpec, seed: u64) -> Course {
+        let source = match spec {
+            CourseSpec::Random => Source::Random(Pcg64Mcg::seed_from_u64(seed)),
+            CourseSpec::List(gaps) => Source::List {
+                gaps: gaps.clone(),
+                next: 0,
+            },
+        };
+        Course {
+            physics,
+            source,
+            exhausted: false,
+        }
+    }
+
+    /// Starts again: a random course is reseeded when `seed` is given (and otherwise goes on with
+    /// its stream); a list course always restarts from its first gap.
+    pub fn restart(&mut self, seed: Option<u64>) {
+        match &mut self.source {
+            Source::Random(rng) => {
+                if let Some(seed) = seed {
+                    *rng = Pcg64Mcg::seed_from_u64(seed);
+                }
+            }
+            Source::List { next, .. } => *next = 0,
+        }
+        self.exhausted = false;
+    }
+
+    /// The next gap top. A list course that has run out repeats its last gap (or 0 if empty)
+    /// and marks itself exhausted.
+    #[inline]
+    pub fn next_gap(&mut self) -> u32 {
+        match &mut self.source {
+            Source::Random(rng) => {
+                let i = uniform_below(rng, self.physics.gap_choices());
+                self.physics.gap_from_index(i)
+            }
+            Source::List { gaps, next } => match gaps.get(*next) {
+                Some(&g) => {
+                    *next += 1;
+                    g
+                }
+                None => {
+                    self.exhausted = true;
+                    gaps.last().copied().unwrap_or(0)
+                }
+            },
+        }
+    }
+
+    /// A list course needed more gaps than it has since the last restart.
+    pub fn exhausted(&self) -> bool {
+        self.exhausted
+    }
+
+    /// How many gaps a list course holds (`None` for a random course).
+    pub fn len(&self) -> Option<usize> {
+        match &self.source {
+            Source::Random(_) => None,
+            Source::List { gaps, .. } => Some(gaps.len()),
+        }
+    }
+}
+
+/// A uniform integer in `0..n` from one or more 32-bit draws (Lemire's multiply with rejection).
+/// Written out rather than taken from `rand`'s distributions so that a seed gives the same
+/// course whatever version of `rand` a build resolves.
+fn uniform_below(rng: &mut impl Rng, n: u32) -> u32 {
+    debug_assert!(n > 0);
+    let threshold = n.wrapping_neg() % n;
+    loop {
+        let m = rng.next_u32() as u64 * n as u64;
+        if (m as u32) >= threshold {
+            return (m >> 32) as u32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_gaps_stay_in_the_presets_range_and_cover_it() {
+        for physics in [Physics::Ple, Physics::Classic] {
+            let (lo, hi) = physics.gap_range();
+            let mut course = Course::new(physics, &CourseSpec::Random, 7);
+            let mut seen = std::collections::BTreeSet::new();
+            for _ in 0..20_000 {
+                let g = course.next_gap();
+                assert!((lo..=hi).contains(&g), "{physics:?} gap {g}");
+                seen.insert(g);
+            }
+            assert_eq!(seen.len() as u32, physics.gap_choices());
+        }
+    }
+
+    #[test]
+    fn same_seed_same_gaps_and_reseeding_restarts_the_stream() {
+        let mut a = Course::new(Physics::Ple, &CourseSpec::Random, 3);
+        let first: Vec<u32> = (0..50).map(|_| a.next_gap()).collect();
+        a.restart(Some(3));
+        let again: Vec<u32> = (0..50).map(|_| a.next_gap()).collect();
+        assert_eq!(first, again);
+        let mut b = Course::new(Physics::Ple, &CourseSpec::Random, 4);
+        let other: Vec<u32> = (0..50).map(|_| b.next_gap()).collect();
+        assert_ne!(first, other);
+    }
+
+    #[test]
+    fn list_course_replays_then_reports_exhaustion() {
+        let mut c = Course::new(Physics::Ple, &CourseSpec::List(vec![30, 40]), 0);
+        assert_eq!((c.next_gap(), c.next_gap()), (30, 40));
+        assert!(!c.exhausted());
+        assert_eq!(c.next_gap(), 40);
+        assert!(c.exhausted());
+        c.restart(None);
+        assert!(!c.exhausted());
+        assert_eq!(c.next_gap(), 30);
+    }
+}

@@ -1,0 +1,208 @@
+//! The Gymnasium-style environment: `reset(seed)` and `step(action) -> Step`.
+
+use serde::{Deserialize, Serialize};
+
+use super::course::{Course, CourseSpec};
+use super::observe::Features;
+use super::physics::{Game, Physics};
+
+/// What the agent does in a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Action {
+    Flap,
+    Idle,
+}
+
+impl Action {
+    /// Both actions, indexed as the Q-networks' outputs: 0 = flap, 1 = idle (the paper's and
+    /// gym-ple's encoding).
+    pub const ALL: [Action; 2] = [Action::Flap, Action::Idle];
+
+    /// The paper's index: 0 = flap, 1 = idle.
+    pub fn index(self) -> usize {
+        match self {
+            Action::Flap => 0,
+            Action::Idle => 1,
+        }
+    }
+
+    /// The action of a paper index (0 = flap, anything else = idle).
+    pub fn from_index(i: usize) -> Action {
+        if i == 0 { Action::Flap } else { Action::Idle }
+    }
+}
+
+/// Reward shaping. The defaults are the paper's (section 5.2): +0.5 for each frame survived,
+/// +5 for each pipe passed, -1000 on death. A terminal frame earns only `death`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Rewards {
+    /// Reward for each frame the bird survives.
+    pub alive: f32,
+    /// Added for each pipe passed in a surviving frame.
+    pub pipe: f32,
+    /// Reward of the frame in which the bird dies.
+    pub death: f32,
+}
+
+impl Default for Rewards {
+    fn default() -> Self {
+        Rewards {
+            alive: 0.5,
+            pipe: 5.0,
+            death: -1000.0,
+        }
+    }
+}
+
+/// Everything that defines an environment except its seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvConfig {
+    pub physics: Physics,
+    pub rewards: Rewards,
+    pub course: CourseSpec,
+    /// Truncate an episode after this many steps (a time limit, not a death).
+    pub max_steps: Option<u64>,
+    /// Truncate an episode once the score reaches this.
+    pub max_score: Option<u32>,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            physics: Physics::Ple,
+            rewards: Rewards::default(),
+            course: CourseSpec::Random,
+            max_steps: None,
+            max_score: None,
+        }
+    }
+}
+
+/// The result of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    pub observation: Features,
+    pub reward: f32,
+    /// The bird died: the episode is over and its last state has no future value.
+    pub terminated: bool,
+    /// A time or score limit (or the end of a list course) cut the episode short: still
+    /// bootstrap from `observation`.
+    pub truncated: bool,
+    /// Pipes passed so far in this episode.
+    pub score: u32,
+}
+
+/// One Flappy Bird game.
+#[derive(Clone, Debug)]
+pub struct Env {
+    config: EnvConfig,
+    game: Game,
+    course: Course,
+    steps: u64,
+    over: bool,
+    /// The config's limits, with "none" as the largest value (no test of an Option per step).
+    max_steps: u64,
+    max_score: u32,
+}
+
+impl Env {
+    /// A new env; its course is seeded with `seed` (used by random courses only). The game is
+    /// already reset, so [`Env::step`] may be called at once.
+    pub fn new(config: EnvConfig, seed: u64) -> Env {
+        let mut course = Course::new(config.physics, &config.course, seed);
+        let game = Self::new_game(config.physics, &mut course);
+        Env {
+            max_steps: config.max_steps.unwrap_or(u64::MAX),
+            max_score: config.max_score.unwrap_or(u32::MAX),
+            config,
+            game,
+            course,
+            steps: 0,
+            over: false,
+        }
+    }
+
+    fn new_game(physics: Physics, course: &mut Course) -> Game {
+        let gaps = [course.next_gap(), course.next_gap(), course.next_gap()];
+        Game::new(physics, gaps)
+    }
+
+    /// Starts a new episode. With a seed, a random course is reseeded; without one it goes on
+    /// with its stream (seed once, then never again). A list course restarts from its start.
+    pub fn reset(&mut self, seed: Option<u64>) -> Features {
+        self.course.restart(seed);
+        self.game = Self::new_game(self.config.physics, &mut self.course);
+        self.steps = 0;
+        self.over = false;
+        self.game.features()
+    }
+
+    /// Plays one frame.
+    ///
+    /// # Panics
+    /// If the episode is over and [`Env::reset`] was not called.
+    #[inline]
+    pub fn step(&mut self, action: Action) -> Step {
+        assert!(
+            !self.over,
+            "Env::step after the episode ended: call reset first"
+        );
+        let course = &mut self.course;
+        let out = self
+            .game
+            .advance(action == Action::Flap, || course.next_gap());
+        self.steps += 1;
+        let rewards = &self.config.rewards;
+        let reward = if out.died {
+            rewards.death
+        } else {
+            rewards.alive + rewards.pipe * out.passed as f32
+        };
+        let limit = self.steps >= self.max_steps
+            || self.game.score >= self.max_score
+            || self.course.exhausted();
+        let truncated = !out.died && limit;
+        self.over = out.died || truncated;
+        Step {
+            observation: self.game.features(),
+            reward,
+            terminated: out.died,
+            truncated,
+            score: self.game.score,
+        }
+    }
+
+    /// The current features (the observation the last step or reset returned).
+    pub fn features(&self) -> Features {
+        self.game.features()
+    }
+
+    /// The full game state.
+    pub fn game(&self) -> &Game {
+        &self.game
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    /// Steps played in this episode.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The episode has ended (terminated or truncated) and needs a reset.
+    pub fn is_over(&self) -> bool {
+        self.over
+    }
+
+    /// A list course ran out of gaps in this episode (the episode was truncated there).
+    pub fn course_exhausted(&self) -> bool {
+        self.course.exhausted()
+    }
+
+    /// The course being played (for checkpoints: it holds the generator state).
+    pub fn course(&self) -> &Course {
+        &self.course
+    }
+}

@@ -1,0 +1,318 @@
+//! The game's mechanics: one frame of bird and pipes, for each physics preset.
+//!
+//! Every constant and the order of operations follow `physics.md` (the shared spec of the
+//! projects' Python sources). State is kept in `f64` and updated with the same arithmetic as the
+//! Python code (`x -= 4.0`, `y += vel`), so a trace matches PLE or flappy-bird-gymnasium to the
+//! last bit, and is the same on every IEEE-754 machine (only additions, subtractions and
+//! comparisons are used: no fused or transcendental operations).
+
+use serde::{Deserialize, Serialize};
+
+/// Screen width of every variant, px.
+pub const SCREEN_WIDTH: u32 = 288;
+/// Screen height of every variant, px.
+pub const SCREEN_HEIGHT: u32 = 512;
+/// Ground line `BASEY` = 0.79 * 512 (a float in every variant).
+pub const BASE_Y: f64 = 0.79 * 512.0;
+/// Row where the ground sprite is drawn (the blit truncates 404.48).
+pub const BASE_ROW: u32 = 404;
+/// Bird sprite width, px.
+pub const BIRD_WIDTH: f64 = 34.0;
+/// Bird sprite height, px.
+pub const BIRD_HEIGHT: f64 = 24.0;
+/// Bird x: PLE's centre, or the classic family's left edge (both 57 = int(0.2 * 288)).
+pub const BIRD_X: f64 = 57.0;
+/// Pipe width, px.
+pub const PIPE_WIDTH: f64 = 52.0;
+/// Pipe image height, px.
+pub const PIPE_HEIGHT: f64 = 320.0;
+/// Vertical gap between the upper and the lower pipe, px.
+pub const PIPE_GAP: f64 = 100.0;
+/// Pipe speed, px per frame.
+pub const PIPE_SPEED: f64 = 4.0;
+/// Where a recycled pipe reappears: 288 + 52 + 0.2 * 288 (PLE: centre; classic: left edge).
+pub const PIPE_RESPAWN_X: f64 = 340.0 + 57.6;
+/// Flaps are ignored unless the bird is below this y (`-2 * bird height`).
+pub const FLAP_CEILING: f64 = -2.0 * BIRD_HEIGHT;
+/// Gravity is added only while the velocity is below this (terminal fall speed).
+pub const MAX_DROP_SPEED: f64 = 10.0;
+/// PLE's flap power (the classic family sets the velocity to minus this).
+pub const FLAP_POWER: f64 = 9.0;
+
+/// Which game the simulator reproduces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Physics {
+    /// PyGame-Learning-Environment's FlappyBird (what the paper trained on through gym-ple).
+    Ple,
+    /// flappy-bird-gymnasium 0.4 (FlapPyBird's classic mechanics).
+    Classic,
+}
+
+impl Physics {
+    /// The preset's name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Physics::Ple => "ple",
+            Physics::Classic => "classic",
+        }
+    }
+
+    /// Number of distinct gap tops and the function from an index to a gap top.
+    /// PLE: `random_integers(25, 192)`; classic: `{100, 110, ..., 170}`.
+    pub(crate) fn gap_choices(self) -> u32 {
+        match self {
+            Physics::Ple => 168,
+            Physics::Classic => 8,
+        }
+    }
+
+    pub(crate) fn gap_from_index(self, i: u32) -> u32 {
+        match self {
+            Physics::Ple => 25 + i,
+            Physics::Classic => 100 + 10 * i,
+        }
+    }
+
+    /// The smallest and largest gap top this preset's own generator produces.
+    pub fn gap_range(self) -> (u32, u32) {
+        (
+            self.gap_from_index(0),
+            self.gap_from_index(self.gap_choices() - 1),
+        )
+    }
+
+    /// Initial pipe x positions (PLE: centres 340, 484, 628; classic: left edges 288, 432, 576).
+    fn initial_pipe_x(self) -> [f64; 3] {
+        match self {
+            Physics::Ple => [340.0, 340.0 + 144.0, 340.0 + 288.0],
+            Physics::Classic => [288.0, 432.0, 576.0],
+        }
+    }
+
+    /// Left edge of a pipe in screen pixels as drawn (PLE's rect is centred and pygame 2.6 rounds
+    /// the centre; the classic family blits at the truncated left edge).
+    pub fn pipe_left_px(self, x: f64) -> i32 {
+        match self {
+            Physics::Ple => round_half_away(x) - 26,
+            Physics::Classic => x as i32,
+        }
+    }
+
+    /// The bird sprite's top-left corner y as drawn. PLE blits the sprite with its top-left at the
+    /// rect's centre, so the picture sits 17 px right of and 12 px below the collision rect.
+    pub fn bird_top_px(self, y: f64) -> i32 {
+        match self {
+            Physics::Ple => round_half_away(y),
+            Physics::Classic => y as i32,
+        }
+    }
+}
+
+/// Round half away from zero, as SDL/pygame do when a float centre is set.
+fn round_half_away(v: f64) -> i32 {
+    v.round() as i32
+}
+
+/// One pipe pair: its x (PLE: centre; classic: left edge) and the y of its gap's top edge.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pipe {
+    pub x: f64,
+    pub gap: f64,
+}
+
+/// What one frame did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct FrameOutcome {
+    /// Pipes passed in this frame (0 or 1 in practice).
+    pub passed: u32,
+    /// The bird died in this frame.
+    pub died: bool,
+}
+
+/// The whole state of one game.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Game {
+    pub physics: Physics,
+    /// Bird y in the preset's own convention (PLE: centre; classic: top edge), px, down positive.
+    pub y: f64,
+    /// Bird vertical velocity, px per frame, down positive.
+    pub vel: f64,
+    /// A flap is pending or being applied (PLE's `flapped`; the classic family's flag).
+    pub flapped: bool,
+    /// PLE only: the thrust was applied in the previous update (`thrust_time != 0`).
+    pub thrusting: bool,
+    /// The three pipes, in the order the game recycles them.
+    pub pipes: [Pipe; 3],
+    /// Pipes passed.
+    pub score: u32,
+    /// Frames played in this episode.
+    pub ticks: u32,
+}
+
+impl Game {
+    /// A new game with the three initial gap tops. PLE starts at y 256 with the automatic flap
+    /// armed and velocity 0 (PLE itself carries the last episode's velocity over: a bug we do
+    /// not copy); classic starts at y 244 with velocity -9.
+    pub fn new(physics: Physics, gaps: [u32; 3]) -> Game {
+        let xs = physics.initial_pipe_x();
+        let pipes = [0, 1, 2].map(|i| Pipe {
+            x: xs[i],
+            gap: gaps[i] as f64,
+        });
+        let (y, vel, flapped) = match physics {
+            Physics::Ple => (256.0, 0.0, true),
+            Physics::Classic => (244.0, -FLAP_POWER, false),
+        };
+        Game {
+            physics,
+            y,
+            vel,
+            flapped,
+            thrusting: false,
+            pipes,
+            score: 0,
+            ticks: 0,
+        }
+    }
+
+    /// Plays one frame. `next_gap` is called once for every pipe that is recycled.
+    #[inline]
+    pub fn advance(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
+        self.ticks += 1;
+        match self.physics {
+            Physics::Ple => self.advance_ple(flap, next_gap),
+            Physics::Classic => self.advance_classic(flap, next_gap),
+        }
+    }
+
+    /// PLE's `FlappyBird.step` (physics.md 3.1). Collisions are tested on the positions from the
+    /// previous frame, then the bird and the pipes move.
+    #[inline]
+    fn advance_ple(&mut self, flap: bool, mut next_gap: impl FnMut() -> u32) -> FrameOutcome {
+        let y = self.y;
+        if flap && y > FLAP_CEILING {
+            self.vel = 0.0;
+            self.flapped = true;
+        }
+        // PLE loops over the pipes testing `is_in_pipe` with the outer pipe and the gap with every
+        // pipe whose rect overlaps the bird's (`spritecollide`), so a death needs some pipe in the
+        // horizontal zone and some overlapping pipe whose gap misses the bird.
+        let bird_overlaps_rows = y - 12.0 < SCREEN_HEIGHT as f64 && y + 12.0 > 0.0;
+        let mut in_pipe = false;
+        let mut gap_miss = false;
+        let mut passed = 0;
+        for p in &mut self.pipes {
+            let x = p.x;
+            in_pipe |= x - 26.0 - 20.0 <= BIRD_X && BIRD_X < x + 26.0;
+            // The pipe's rect is centred at round(x) (pygame 2.6 rounds half away from zero)
+            // and spans round(x) - 26 .. round(x) + 26; the bird's spans 40 .. 74. They overlap
+            // iff 14 < round(x) < 100, i.e. 14.5 <= x < 99.5, tested without rounding.
+            let overlaps = bird_overlaps_rows && (14.5..99.5).contains(&x);
+            gap_miss |= overlaps && (y <= p.gap || y + BIRD_HEIGHT > p.gap + PIPE_GAP);
+            if x - 26.0 <= BIRD_X && BIRD_X < x - 26.0 + 4.0 {
+                passed += 1;
+            }
+            if x < -PIPE_WIDTH {
+                p.x = PIPE_RESPAWN_X;
+                p.gap = next_gap() as f64;
+            }
+        }
+        let died = (in_pipe && gap_miss) || y >= BASE_Y - BIRD_HEIGHT || y <= 0.0;
+
+        // BirdPlayer.update: gravity unless the thrust was applied last frame, then the thrust
+        // in exactly one frame (dt is exactly 1/30 s).
+        if self.vel < MAX_DROP_SPEED && !self.thrusting {
+            self.vel += 1.0;
+        }
+        if self.flapped && !self.thrusting {
+            self.thrusting = true;
+            self.vel -= FLAP_POWER;
+        } else {
+            self.thrusting = false;
+            self.flapped = false;
+        }
+        self.y += self.vel;
+        for p in &mut self.pipes {
+            p.x -= PIPE_SPEED;
+        }
+        self.score += passed;
+        FrameOutcome { passed, died }
+    }
+
+    /// flappy-bird-gymnasium 0.4's `step` (physics.md 3.2): score on the old positions, move,
+    /// then test the crash on the new positions.
+    #[inline]
+    fn advance_classic(&mut self, flap: bool, mut next_gap: impl FnMut() -> u32) -> FrameOutcome {
+        if flap && self.y > FLAP_CEILING {
+            self.vel = -FLAP_POWER;
+            self.flapped = true;
+        }
+        let bird_mid = BIRD_X + BIRD_WIDTH / 2.0;
+        let mut passed = 0;
+        for p in &self.pipes {
+            let mid = p.x + PIPE_WIDTH / 2.0;
+            if mid <= bird_mid && bird_mid < mid + 4.0 {
+                passed += 1;
+            }
+        }
+        if self.vel < MAX_DROP_SPEED && !self.flapped {
+            self.vel += 1.0;
+        }
+        self.flapped = false;
+        self.y += self.vel.min(BASE_Y - self.y - BIRD_HEIGHT);
+        for p in &mut self.pipes {
+            p.x -= PIPE_SPEED;
+            if p.x < -PIPE_WIDTH {
+                p.x = PIPE_RESPAWN_X;
+                p.gap = next_gap() as f64;
+            }
+        }
+        // pygame rects truncate their float arguments toward zero.
+        let top = self.y as i32;
+        let mut died = self.y + BIRD_HEIGHT >= BASE_Y - 1.0;
+        for p in &self.pipes {
+            let left = p.x as i32;
+            let gap = p.gap as i32;
+            let overlaps_x = 57 < left + 52 && 57 + 34 > left;
+            let hits_upper = top < gap && top + 24 > gap - 320;
+            let hits_lower = top < gap + 100 + 320 && top + 24 > gap + 100;
+            died |= overlaps_x && (hits_upper || hits_lower);
+        }
+        self.score += passed;
+        FrameOutcome { passed, died }
+    }
+
+    /// Index of the bird sprite frame shown now (0 upflap, 1 midflap, 2 downflap).
+    /// PLE steps 0 -> 1 -> 2 every 15 ticks; the classic family cycles 0, 1, 2, 1 every 3.
+    pub fn bird_frame(&self) -> usize {
+        match self.physics {
+            Physics::Ple => (((self.ticks + 1) / 15) % 3) as usize,
+            Physics::Classic => [0, 1, 2, 1][((self.ticks / 3) % 4) as usize],
+        }
+    }
+
+    /// The ground's scroll offset in px (cosmetic): PLE 0, -4, ..., -48; classic 0, -4, ..., -44.
+    pub fn base_offset(&self) -> i32 {
+        match self.physics {
+            Physics::Ple => -4 * (self.ticks % 13) as i32,
+            Physics::Classic => -4 * (self.ticks % 12) as i32,
+        }
+    }
+
+    /// The bird's centre y (both presets), px.
+    pub fn bird_centre_y(&self) -> f64 {
+        match self.physics {
+            Physics::Ple => self.y,
+            Physics::Classic => self.y + BIRD_HEIGHT / 2.0,
+        }
+    }
+
+    /// A pipe's left edge, px (float, before any pixel rounding).
+    pub fn pipe_left(&self, p: &Pipe) -> f64 {
+        match self.physics {
+            Physics::Ple => p.x - PIPE_WIDTH / 2.0,
+            Physics::Classic => p.x,
+        }
+    }
+}

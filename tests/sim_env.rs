@@ -1,0 +1,233 @@
+//! The env contract: an env checker, same-seed rollouts, limits, and the vectorized env.
+
+use flapai::bench::random_actions;
+use flapai::sim::{
+    Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, VecEnv, render_frame,
+};
+
+fn configs() -> Vec<EnvConfig> {
+    [Physics::Ple, Physics::Classic]
+        .map(|physics| EnvConfig {
+            physics,
+            ..EnvConfig::default()
+        })
+        .to_vec()
+}
+
+/// Plays `n` steps of a flap-with-probability-0.1 policy, resetting after each episode.
+fn rollout(env: &mut Env, n: usize) -> Vec<Step> {
+    let actions = random_actions(9);
+    (0..n)
+        .map(|k| {
+            let s = env.step(actions[k % actions.len()]);
+            if s.terminated || s.truncated {
+                env.reset(None);
+            }
+            s
+        })
+        .collect()
+}
+
+#[test]
+fn env_checker() {
+    for config in configs() {
+        let rewards = config.rewards;
+        let mut env = Env::new(config.clone(), 5);
+        let obs = env.reset(Some(5));
+        assert!(obs.to_array().iter().all(|v| v.is_finite()));
+        let mut episodes = 0;
+        for s in rollout(&mut env, 20_000) {
+            assert!(s.observation.to_array().iter().all(|v| v.is_finite()));
+            assert!(s.observation.x_diff > 0.0, "the next pipe is always ahead");
+            assert!(!(s.terminated && s.truncated));
+            let expected = [rewards.alive, rewards.alive + rewards.pipe, rewards.death];
+            assert!(expected.contains(&s.reward), "reward {}", s.reward);
+            assert_eq!(s.terminated, s.reward == rewards.death);
+            episodes += s.terminated as u32;
+        }
+        assert!(
+            episodes > 50,
+            "{:?}: only {episodes} episodes",
+            config.physics
+        );
+        // The features are the game state's.
+        let st = env.game().state();
+        let f = env.features();
+        assert_eq!(f.x_diff, st.next_pipe_dist_to_player as f32);
+        assert_eq!(f.y_diff, (st.next_pipe_bottom_y - st.player_y) as f32);
+        assert_eq!(f.y_vel, st.player_vel as f32);
+    }
+}
+
+#[test]
+#[should_panic(expected = "call reset first")]
+fn stepping_a_finished_episode_panics() {
+    let mut env = Env::new(EnvConfig::default(), 0);
+    while !env.step(Action::Idle).terminated {}
+    env.step(Action::Idle);
+}
+
+#[test]
+fn same_seed_same_rollout_and_other_seeds_differ() {
+    for config in configs() {
+        let mut a = Env::new(config.clone(), 11);
+        let mut b = Env::new(config.clone(), 11);
+        let (ra, rb) = (rollout(&mut a, 30_000), rollout(&mut b, 30_000));
+        assert_eq!(ra, rb);
+        assert_eq!(a.game(), b.game());
+        let mut c = Env::new(config.clone(), 12);
+        assert_ne!(ra, rollout(&mut c, 30_000));
+        // Reseeding restarts the stream.
+        a.reset(Some(11));
+        let mut fresh = Env::new(config, 11);
+        assert_eq!(a.game(), fresh.game());
+        assert_eq!(rollout(&mut a, 1000), rollout(&mut fresh, 1000));
+    }
+}
+
+#[test]
+fn time_and_score_limits_truncate_not_terminate() {
+    let config = EnvConfig {
+        max_steps: Some(10),
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(config, 0);
+    for t in 1..=10 {
+        let s = env.step(Action::Flap);
+        assert_eq!((s.truncated, s.terminated), (t == 10, false), "step {t}");
+    }
+    // Hold the bird in the gap by flapping when low: score limit 1.
+    let config = EnvConfig {
+        max_score: Some(1),
+        course: CourseSpec::List(vec![150; 10]),
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(config, 0);
+    let mut obs = env.features();
+    loop {
+        let s = env.step(flapai::demo::heuristic(obs, 30.0));
+        obs = s.observation;
+        assert!(
+            !s.terminated,
+            "the heuristic survives the first pipe of gap 150"
+        );
+        if s.truncated {
+            assert_eq!(s.score, 1);
+            assert_eq!(env.steps(), 66);
+            break;
+        }
+    }
+}
+
+#[test]
+fn a_list_course_that_runs_out_truncates() {
+    let config = EnvConfig {
+        course: CourseSpec::List(vec![150, 150, 150, 150]),
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(config, 0);
+    let mut obs = env.features();
+    loop {
+        let s = env.step(flapai::demo::heuristic(obs, 30.0));
+        obs = s.observation;
+        if s.truncated {
+            // Recycles at 100 (gap 4) and 136 (gap 5: one too many).
+            assert!(env.course_exhausted());
+            assert_eq!(env.steps(), 136);
+            break;
+        }
+        assert!(!s.terminated);
+    }
+}
+
+#[test]
+fn custom_rewards_are_paid() {
+    let config = EnvConfig {
+        rewards: Rewards {
+            alive: 1.0,
+            pipe: 10.0,
+            death: -3.0,
+        },
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(config, 0);
+    let mut total = 0.0;
+    loop {
+        let s = env.step(Action::Idle);
+        total += s.reward;
+        if s.terminated {
+            break;
+        }
+    }
+    assert_eq!(total, 32.0 - 3.0);
+}
+
+/// The vectorized env must equal N envs stepped one by one, auto-reset included, on both its
+/// sequential (< 256 envs) and its parallel path.
+#[test]
+fn vec_env_matches_independent_envs() {
+    for (n, render) in [(7, true), (300, false), (260, true)] {
+        let config = EnvConfig::default();
+        let mut venv = VecEnv::new(&config, n, 40, render);
+        let mut envs: Vec<Env> = (0..n)
+            .map(|i| Env::new(config.clone(), 40 + i as u64))
+            .collect();
+        let actions = random_actions(4);
+        let mut frame = vec![0u8; FRAME_LEN];
+        let mut ended = 0;
+        for t in 0..150 {
+            let batch: Vec<Action> = (0..n)
+                .map(|i| actions[(t * n + i) % actions.len()])
+                .collect();
+            venv.step(&batch);
+            for (i, env) in envs.iter_mut().enumerate() {
+                let s = env.step(batch[i]);
+                assert_eq!(venv.rewards()[i], s.reward);
+                assert_eq!(venv.terminated(i), s.terminated);
+                if s.terminated || s.truncated {
+                    assert_eq!(venv.final_features(i), s.observation);
+                    if render {
+                        render_frame(env.game(), &mut frame);
+                        assert_eq!(venv.final_frame(i), &frame[..]);
+                    }
+                    env.reset(None);
+                    ended += 1;
+                }
+                assert_eq!(
+                    &venv.features()[i * 3..i * 3 + 3],
+                    &env.features().to_array()
+                );
+                if render {
+                    render_frame(env.game(), &mut frame);
+                    assert_eq!(
+                        &venv.frames()[i * FRAME_LEN..(i + 1) * FRAME_LEN],
+                        &frame[..]
+                    );
+                }
+            }
+            for e in venv.ended() {
+                assert!(venv.terminated(e.env) || venv.truncated(e.env));
+            }
+        }
+        assert!(
+            ended > n / 2,
+            "auto-reset exercised: {ended} episodes ended"
+        );
+    }
+}
+
+#[test]
+fn vec_env_reports_finished_episodes() {
+    let mut venv = VecEnv::new(&EnvConfig::default(), 3, 0, false);
+    let mut ends = vec![];
+    for _ in 0..40 {
+        venv.step(&[Action::Idle; 3]);
+        ends.extend_from_slice(venv.ended());
+    }
+    // Doing nothing, each env dies at step 33 with score 0 and return 32 * 0.5 - 1000.
+    assert_eq!(ends.len(), 3);
+    for (i, e) in ends.iter().enumerate() {
+        assert_eq!((e.env, e.score, e.steps, e.terminated), (i, 0, 33, true));
+        assert_eq!(e.ret, 16.0 - 1000.0);
+    }
+}
