@@ -9,10 +9,19 @@
 //! - [`bench`]: throughput measurements of the simulator;
 //! - [`demo`]: a hand-written controller that shows the simulator at work.
 
+pub mod agent;
+pub mod baseline;
 pub mod bench;
+pub mod checkpoint;
+pub mod config;
 pub mod demo;
 pub mod error;
+pub mod eval;
+pub mod metrics;
+pub mod replay;
+pub mod run;
 pub mod sim;
 pub mod trace;
+pub mod train;
 
 pub use error::{Error, Result};

@@ -3,9 +3,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use anyhow::{Context, Result, bail};
+use clap::parser::ValueSource;
+use clap::{ArgMatches, Args, CommandFactory, FromArgMatches, Parser, Subcommand};
 
+use flapai::config::{Preset, TrainConfig};
 use flapai::sim::{EnvConfig, Physics};
 
 /// flapai: reinforcement learning for Flappy Bird, after the FlapAI Bird paper.
@@ -18,12 +20,49 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Train an agent (no arguments: the paper's best agent) and evaluate it.
+    Train(TrainArgs),
+    /// Evaluate a run's newest checkpoint: greedy play on fixed evaluation courses.
+    Eval(EvalArgs),
     /// Play one game with a hand-written controller and optionally save it as a GIF.
     Demo(DemoArgs),
     /// Play an action sequence on a course and print one JSON object per step.
     Trace(TraceArgs),
     /// Measure the simulator's throughput on this machine and print one JSON object.
     Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+struct TrainArgs {
+    #[command(flatten)]
+    config: TrainConfig,
+    /// Run folder to create (default: checkpoints/<agent>-<unix time>); must not exist.
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Continue the run in this folder; --episodes is then the total to reach.
+    #[arg(long, conflicts_with_all = ["run_dir", "preset"])]
+    resume: Option<PathBuf>,
+    /// A named recipe: paper (the defaults) or solved; flags given on the command line win.
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
+    /// No progress bar or progress lines.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+struct EvalArgs {
+    /// The run folder.
+    run: PathBuf,
+    /// Evaluation episodes (default: the run's --eval-episodes).
+    #[arg(long)]
+    episodes: Option<u32>,
+    /// Score cap (default: the run's --eval-max-score).
+    #[arg(long)]
+    max_score: Option<u32>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -97,6 +136,95 @@ fn read_text(inline: Option<String>, file: Option<PathBuf>) -> Result<Option<Str
     }
 }
 
+/// The hyperparameter flags the user typed on the command line.
+fn flags_given(matches: &ArgMatches) -> Vec<String> {
+    matches
+        .ids()
+        .filter(|id| matches.value_source(id.as_str()) == Some(ValueSource::CommandLine))
+        .map(|id| id.as_str().to_owned())
+        .collect()
+}
+
+fn train(mut args: TrainArgs, matches: &ArgMatches) -> Result<()> {
+    let given = flags_given(matches);
+    let show = !args.quiet;
+    let outcome = if let Some(dir) = &args.resume {
+        let fixed: Vec<&String> = given
+            .iter()
+            .filter(|f| !["resume", "episodes", "quiet"].contains(&f.as_str()))
+            .collect();
+        if !fixed.is_empty() {
+            bail!(
+                "--resume continues a run with its saved config; only --episodes may be given \
+                 (found --{})",
+                fixed[0].replace('_', "-")
+            );
+        }
+        let episodes = given
+            .iter()
+            .any(|f| f == "episodes")
+            .then_some(args.config.episodes);
+        flapai::train::train_resume(dir, episodes, show)?
+    } else {
+        if let Some(p) = args.preset {
+            args.config
+                .apply_preset(p, |f| given.iter().any(|g| g == f));
+        }
+        args.config.validate()?;
+        let dir = match args.run_dir {
+            Some(d) => d,
+            None => default_run_dir(&args.config),
+        };
+        println!("training {} into {}", args.config.describe(), dir.display());
+        flapai::train::train_new(&args.config, &dir, show)?
+    };
+    if outcome.interrupted {
+        println!(
+            "stopped at episode {} after {:.1} s; the checkpoint is saved: continue with --resume",
+            outcome.episodes, outcome.wall_s
+        );
+    } else if let Some(report) = outcome.eval {
+        println!(
+            "trained {} episodes in {:.1} s",
+            outcome.episodes, outcome.wall_s
+        );
+        println!("{}", report.table());
+    }
+    Ok(())
+}
+
+fn default_run_dir(config: &TrainConfig) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let base = format!("checkpoints/{}-{secs}", config.agent.name());
+    let mut dir = PathBuf::from(&base);
+    let mut k = 1;
+    while dir.exists() {
+        dir = PathBuf::from(format!("{base}-{k}"));
+        k += 1;
+    }
+    dir
+}
+
+fn eval(args: EvalArgs) -> Result<()> {
+    let (agent, config, episode) = flapai::train::load_agent(&args.run)?;
+    let episodes = args.episodes.unwrap_or(config.eval_episodes);
+    let cap = args.max_score.unwrap_or(config.eval_max_score);
+    if episodes == 0 || cap == 0 {
+        bail!("--episodes and --max-score must be positive");
+    }
+    let report = flapai::eval::evaluate(&agent, &config, episodes, cap);
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("{} after {episode} training episodes", config.describe());
+        println!("{}", report.table());
+    }
+    Ok(())
+}
+
 fn demo(args: DemoArgs) -> Result<()> {
     let config = EnvConfig {
         physics: args.physics,
@@ -150,8 +278,18 @@ fn bench(args: BenchArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    let sub = matches
+        .subcommand()
+        .map(|(_, m)| m.clone())
+        .unwrap_or_default();
     let result = match cli.command {
+        Command::Train(a) => train(a, &sub),
+        Command::Eval(a) => eval(a),
         Command::Demo(a) => demo(a),
         Command::Trace(a) => trace(a),
         Command::Bench(a) => bench(a),

@@ -40,7 +40,7 @@ fn env_checker() {
             assert!(s.observation.to_array().iter().all(|v| v.is_finite()));
             assert!(s.observation.x_diff > 0.0, "the next pipe is always ahead");
             assert!(!(s.terminated && s.truncated));
-            let expected = [rewards.alive, rewards.alive + rewards.pipe, rewards.death];
+            let expected = [rewards.alive, rewards.pipe, rewards.death];
             assert!(expected.contains(&s.reward), "reward {}", s.reward);
             assert_eq!(s.terminated, s.reward == rewards.death);
             episodes += s.terminated as u32;

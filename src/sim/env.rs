@@ -33,12 +33,14 @@ impl Action {
 }
 
 /// Reward shaping. The defaults are the paper's (section 5.2): +0.5 for each frame survived,
-/// +5 for each pipe passed, -1000 on death. A terminal frame earns only `death`.
+/// +5 for a frame that passes a pipe, -1000 on death. As in the paper's code (`if not terminal:
+/// reward += 0.5 ... if reward >= 1: reward = 5`), a scoring frame earns `pipe` instead of
+/// `alive`, and the frame of the death earns only `death`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Rewards {
     /// Reward for each frame the bird survives.
     pub alive: f32,
-    /// Added for each pipe passed in a surviving frame.
+    /// Reward of a surviving frame that passes a pipe (instead of `alive`).
     pub pipe: f32,
     /// Reward of the frame in which the bird dies.
     pub death: f32,
@@ -109,7 +111,13 @@ impl Env {
     /// A new env; its course is seeded with `seed` (used by random courses only). The game is
     /// already reset, so [`Env::step`] may be called at once.
     pub fn new(config: EnvConfig, seed: u64) -> Env {
-        let mut course = Course::new(config.physics, &config.course, seed);
+        let course = Course::new(config.physics, &config.course, seed);
+        Env::from_course(config, course)
+    }
+
+    /// A new env that goes on with `course` where it stood (a checkpoint's course): the same
+    /// game as `reset(None)` on the env that course came from.
+    pub fn from_course(config: EnvConfig, mut course: Course) -> Env {
         let game = Self::new_game(config.physics, &mut course);
         Env {
             max_steps: config.max_steps.unwrap_or(u64::MAX),
@@ -155,8 +163,10 @@ impl Env {
         let rewards = &self.config.rewards;
         let reward = if out.died {
             rewards.death
+        } else if out.passed > 0 {
+            rewards.pipe
         } else {
-            rewards.alive + rewards.pipe * out.passed as f32
+            rewards.alive
         };
         let limit = self.steps >= self.max_steps
             || self.game.score >= self.max_score

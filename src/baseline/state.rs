@@ -1,0 +1,120 @@
+//! From the game to a tabular state key: the paper's features discretized by
+//! d(n, r) = r * floor(n / r) (section 5.3).
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::sim::Game;
+
+/// The grid size r of d(n, r) = r * floor(n / r), or none (raw values).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Discretization(pub Option<u32>);
+
+impl Discretization {
+    /// The cell index of `n`: floor(n / r), or for no discretization n in tenths of a pixel (the
+    /// game's positions are exact multiples of 0.2, so this keeps every distinct value apart).
+    #[inline]
+    pub fn index(self, n: f64) -> i32 {
+        match self.0 {
+            Some(r) => (n / r as f64).floor() as i32,
+            None => (n * 10.0).round() as i32,
+        }
+    }
+}
+
+impl fmt::Display for Discretization {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            Some(r) => write!(f, "{r}"),
+            None => f.write_str("none"),
+        }
+    }
+}
+
+impl FromStr for Discretization {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.eq_ignore_ascii_case("none") {
+            return Ok(Discretization(None));
+        }
+        match s.parse::<u32>() {
+            Ok(0) => Err("the discretization must be a positive grid size or `none`, not 0".into()),
+            Ok(r) => Ok(Discretization(Some(r))),
+            Err(_) => Err(format!("`{s}` is not a positive grid size or `none`")),
+        }
+    }
+}
+
+/// Which numbers make up a tabular state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TabularFeatures {
+    /// The paper's (x_diff, y_diff, y_vel); the two distances discretized, y_vel exact.
+    Paper,
+    /// The paper's three plus the height of the pipe after next relative to the next one
+    /// (discretized), so the bird can prepare for the next gap while it leaves a pipe.
+    Lookahead,
+}
+
+/// Turns a game into a table key.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StateCoder {
+    pub features: TabularFeatures,
+    pub discretization: Discretization,
+}
+
+impl StateCoder {
+    /// The state key of the game as it is now: up to four 16-bit cells packed into a u64.
+    #[inline]
+    pub fn key(&self, game: &Game) -> u64 {
+        let f = game.features();
+        let d = self.discretization;
+        let x = d.index(f.x_diff as f64);
+        let y = d.index(f.y_diff as f64);
+        let v = f.y_vel as i32;
+        let extra = match self.features {
+            TabularFeatures::Paper => 0,
+            TabularFeatures::Lookahead => {
+                let s = game.state();
+                d.index(s.next_next_pipe_top_y - s.next_pipe_top_y)
+            }
+        };
+        pack([x, y, v, extra])
+    }
+}
+
+#[inline]
+fn pack(cells: [i32; 4]) -> u64 {
+    cells
+        .iter()
+        .enumerate()
+        .fold(0u64, |k, (i, &c)| k | ((c as u16 as u64) << (16 * i)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn discretization_is_r_floor_n_over_r() {
+        let d = Discretization(Some(10));
+        assert_eq!(
+            [d.index(0.0), d.index(9.9), d.index(10.0), d.index(-0.5)],
+            [0, 0, 1, -1]
+        );
+        let none = Discretization(None);
+        assert_ne!(none.index(366.6), none.index(366.0));
+        assert_eq!("none".parse::<Discretization>(), Ok(Discretization(None)));
+        assert_eq!("5".parse::<Discretization>(), Ok(Discretization(Some(5))));
+        assert!("0".parse::<Discretization>().unwrap_err().contains("not 0"));
+        assert!("ten".parse::<Discretization>().is_err());
+    }
+
+    #[test]
+    fn keys_separate_cells() {
+        assert_ne!(pack([1, 2, 3, 0]), pack([2, 1, 3, 0]));
+        assert_ne!(pack([-1, 0, 0, 0]), pack([0, -1, 0, 0]));
+    }
+}

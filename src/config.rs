@@ -1,0 +1,341 @@
+//! The training config: the one place every hyperparameter lives. Each field's `///` line is
+//! its `--help`; the resolved config is saved as `config.json` in the run folder before the first
+//! episode and read back by `eval`, `watch` and `--resume`.
+
+use clap::{Args, ValueEnum};
+use serde::{Deserialize, Serialize};
+
+use crate::baseline::{Discretization, StateCoder, TabularFeatures};
+use crate::error::{Error, Result};
+use crate::replay::Order;
+use crate::sim::{CourseSpec, EnvConfig, Physics, Rewards};
+
+/// Which agent learns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum AgentKind {
+    /// Flaps with probability --flap-prob; learns nothing (the paper's baseline).
+    Random,
+    /// Tabular SARSA (the paper's algorithm 2).
+    Sarsa,
+    /// Tabular Q-learning (the paper's algorithm 1).
+    Qlearning,
+}
+
+impl AgentKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            AgentKind::Random => "random",
+            AgentKind::Sarsa => "sarsa",
+            AgentKind::Qlearning => "qlearning",
+        }
+    }
+}
+
+/// Named recipes that set several hyperparameters at once; flags given on the command line
+/// still win.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The paper's best row: Q-learning, r = 10, backward updates, epsilon 0 (the defaults).
+    Paper,
+    /// A tabular recipe that never dies: see the README's results.
+    Solved,
+}
+
+fn parse_discretization(s: &str) -> std::result::Result<Discretization, String> {
+    s.parse()
+}
+
+/// Every hyperparameter of a training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Args)]
+pub struct TrainConfig {
+    /// Agent: random (baseline), sarsa or qlearning.
+    #[arg(long, value_enum, default_value_t = AgentKind::Qlearning)]
+    pub agent: AgentKind,
+    /// Physics preset: ple (PyGame-Learning-Environment, the paper's game) or classic.
+    #[arg(long, value_enum, default_value_t = Physics::Ple)]
+    pub physics: Physics,
+    /// Grid size r of d(n, r) = r * floor(n / r) for x_diff and y_diff, or `none`.
+    #[arg(long, default_value = "10", value_parser = parse_discretization)]
+    pub discretization: Discretization,
+    /// State features of the table: paper (x_diff, y_diff, y_vel) or lookahead (+ next gap).
+    #[arg(long, value_enum, default_value_t = TabularFeatures::Paper)]
+    pub features: TabularFeatures,
+    /// Order of the updates over the episode memory after each episode.
+    #[arg(long, value_enum, default_value_t = Order::Backward)]
+    pub order: Order,
+    /// Exploration: probability of a random action.
+    #[arg(long, default_value_t = 0.0)]
+    pub epsilon: f64,
+    /// Decay epsilon as epsilon / (episode + 1).
+    #[arg(long)]
+    pub epsilon_decay: bool,
+    /// Learning rate eta of the tabular update (0.95: the best of a sweep, see the README).
+    #[arg(long, default_value_t = 0.95)]
+    pub lr: f64,
+    /// Decay the learning rate as lr / (episode + 1).
+    #[arg(long)]
+    pub lr_decay: bool,
+    /// Discount factor gamma (the paper uses 1).
+    #[arg(long, default_value_t = 1.0)]
+    pub gamma: f64,
+    /// Probability of flapping for random actions and for breaking exact ties.
+    #[arg(long, default_value_t = 0.1)]
+    pub flap_prob: f64,
+    /// Training episodes (with --resume: the total to reach).
+    #[arg(long, default_value_t = 8000)]
+    pub episodes: u64,
+    /// Seed of the training course and of exploration.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Reward for each frame survived.
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
+    pub reward_alive: f32,
+    /// Reward of a frame that passes a pipe (replaces the alive reward, as in the paper's code).
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    pub reward_pipe: f32,
+    /// Reward of the frame in which the bird dies.
+    #[arg(long, default_value_t = -1000.0, allow_negative_numbers = true)]
+    pub reward_death: f32,
+    /// Truncate a training episode at this score (a time limit: it is still bootstrapped).
+    #[arg(long, default_value_t = 10_000)]
+    pub train_max_score: u32,
+    /// Write a checkpoint every this many episodes (and at the end, and on Ctrl-C).
+    #[arg(long, default_value_t = 500)]
+    pub checkpoint_every: u64,
+    /// Evaluate every this many episodes during training (0: only at the end).
+    #[arg(long, default_value_t = 0)]
+    pub eval_every: u64,
+    /// Evaluation episodes (fixed seeds, disjoint from training).
+    #[arg(long, default_value_t = 100)]
+    pub eval_episodes: u32,
+    /// Evaluation score cap: an episode that reaches it counts as capped.
+    #[arg(long, default_value_t = 10_000)]
+    pub eval_max_score: u32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Wrap {
+            #[command(flatten)]
+            c: TrainConfig,
+        }
+        Wrap::parse_from(["flapai"]).c
+    }
+}
+
+impl TrainConfig {
+    /// Checks every value; the message names the flag and the bad value.
+    pub fn validate(&self) -> Result<()> {
+        let unit = |name: &str, v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(Error::invalid(format!(
+                    "--{name} must be in [0, 1], not {v}"
+                )))
+            }
+        };
+        unit("epsilon", self.epsilon)?;
+        unit("flap-prob", self.flap_prob)?;
+        unit("gamma", self.gamma)?;
+        if !(self.lr > 0.0 && self.lr <= 1.0) {
+            return Err(Error::invalid(format!(
+                "--lr must be in (0, 1] for a tabular agent, not {}",
+                self.lr
+            )));
+        }
+        let positive = |name: &str, v: u64| {
+            if v > 0 {
+                Ok(())
+            } else {
+                Err(Error::invalid(format!("--{name} must be positive, not 0")))
+            }
+        };
+        positive("episodes", self.episodes)?;
+        positive("checkpoint-every", self.checkpoint_every)?;
+        positive("eval-episodes", self.eval_episodes as u64)?;
+        positive("eval-max-score", self.eval_max_score as u64)?;
+        positive("train-max-score", self.train_max_score as u64)?;
+        for (name, v) in [
+            ("reward-alive", self.reward_alive),
+            ("reward-pipe", self.reward_pipe),
+            ("reward-death", self.reward_death),
+        ] {
+            if !v.is_finite() {
+                return Err(Error::invalid(format!("--{name} must be finite, not {v}")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The preset's values, for every field the user did not set (`is_set(field)`).
+    pub fn apply_preset(&mut self, preset: Preset, is_set: impl Fn(&str) -> bool) {
+        let base = TrainConfig::default();
+        let recipe = match preset {
+            Preset::Paper => base,
+            Preset::Solved => TrainConfig {
+                features: TabularFeatures::Lookahead,
+                discretization: Discretization(Some(5)),
+                ..base
+            },
+        };
+        macro_rules! take {
+            ($($field:ident),*) => {$(
+                if !is_set(stringify!($field)) {
+                    self.$field = recipe.$field.clone();
+                }
+            )*};
+        }
+        take!(
+            agent,
+            physics,
+            discretization,
+            features,
+            order,
+            epsilon,
+            epsilon_decay,
+            lr,
+            lr_decay,
+            gamma,
+            flap_prob,
+            episodes,
+            reward_alive,
+            reward_pipe,
+            reward_death,
+            train_max_score
+        );
+    }
+
+    pub fn rewards(&self) -> Rewards {
+        Rewards {
+            alive: self.reward_alive,
+            pipe: self.reward_pipe,
+            death: self.reward_death,
+        }
+    }
+
+    /// The training env: random course from the run's seed, truncated at the training cap.
+    pub fn train_env(&self) -> EnvConfig {
+        EnvConfig {
+            physics: self.physics,
+            rewards: self.rewards(),
+            course: CourseSpec::Random,
+            max_steps: None,
+            max_score: Some(self.train_max_score),
+        }
+    }
+
+    /// The evaluation env: the same game, capped at the evaluation score.
+    pub fn eval_env(&self, max_score: u32) -> EnvConfig {
+        EnvConfig {
+            max_score: Some(max_score),
+            ..self.train_env()
+        }
+    }
+
+    pub fn coder(&self) -> StateCoder {
+        StateCoder {
+            features: self.features,
+            discretization: self.discretization,
+        }
+    }
+
+    /// Epsilon in episode `i` (0-based).
+    pub fn epsilon_at(&self, i: u64) -> f64 {
+        if self.epsilon_decay {
+            self.epsilon / (i + 1) as f64
+        } else {
+            self.epsilon
+        }
+    }
+
+    /// Learning rate in episode `i` (0-based).
+    pub fn lr_at(&self, i: u64) -> f64 {
+        if self.lr_decay {
+            self.lr / (i + 1) as f64
+        } else {
+            self.lr
+        }
+    }
+
+    /// A one-line summary for logs and tables.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} r={} {} {} eps={}{} lr={}{} gamma={} physics={}",
+            self.agent.name(),
+            self.discretization,
+            self.features_name(),
+            self.order.name(),
+            self.epsilon,
+            if self.epsilon_decay { "/(i+1)" } else { "" },
+            self.lr,
+            if self.lr_decay { "/(i+1)" } else { "" },
+            self.gamma,
+            self.physics.name()
+        )
+    }
+
+    fn features_name(&self) -> &'static str {
+        match self.features {
+            TabularFeatures::Paper => "paper-features",
+            TabularFeatures::Lookahead => "lookahead-features",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_best_row_and_valid() {
+        let c = TrainConfig::default();
+        assert_eq!(c.agent, AgentKind::Qlearning);
+        assert_eq!(c.discretization, Discretization(Some(10)));
+        assert_eq!(
+            (c.order, c.epsilon, c.episodes),
+            (Order::Backward, 0.0, 8000)
+        );
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn bad_values_name_the_flag() {
+        let bad = [
+            TrainConfig {
+                lr: 0.0,
+                ..Default::default()
+            },
+            TrainConfig {
+                epsilon: 1.5,
+                ..Default::default()
+            },
+            TrainConfig {
+                episodes: 0,
+                ..Default::default()
+            },
+        ];
+        let msgs: Vec<String> = bad
+            .iter()
+            .map(|c| c.validate().unwrap_err().to_string())
+            .collect();
+        assert!(msgs[0].contains("--lr"));
+        assert!(msgs[1].contains("--epsilon"));
+        assert!(msgs[2].contains("--episodes"));
+    }
+
+    #[test]
+    fn presets_keep_flags_the_user_set() {
+        let mut c = TrainConfig {
+            lr: 0.3,
+            ..Default::default()
+        };
+        c.apply_preset(Preset::Solved, |f| f == "lr");
+        assert_eq!(c.lr, 0.3);
+        assert_eq!(c.features, TabularFeatures::Lookahead);
+    }
+}

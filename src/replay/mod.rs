@@ -1,0 +1,109 @@
+//! Memories of play: the episode memory that every agent learns from after an episode, replayed
+//! forward or backward (the paper's algorithms 1 and 2).
+
+use serde::{Deserialize, Serialize};
+
+/// The order in which an episode's transitions are replayed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Order {
+    /// First frame first (the paper's forward updates).
+    Forward,
+    /// Last frame first: the death's -1000 reaches the earlier states in one pass.
+    Backward,
+}
+
+impl Order {
+    pub fn name(self) -> &'static str {
+        match self {
+            Order::Forward => "forward",
+            Order::Backward => "backward",
+        }
+    }
+}
+
+/// One step of play: `(s, a, r, s', a')` and whether `s'` ended the episode by death. The next
+/// action is the one the policy chose in `s'` (SARSA's target; unused by Q-learning); when
+/// `terminal` is true, `s'` has no future value and is never bootstrapped from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Transition<S> {
+    pub state: S,
+    pub action: u8,
+    pub reward: f32,
+    pub next_state: S,
+    pub next_action: u8,
+    pub terminal: bool,
+}
+
+/// The transitions of the episode being played, cleared at the start of each episode.
+#[derive(Clone, Debug, Default)]
+pub struct EpisodeMemory<S> {
+    transitions: Vec<Transition<S>>,
+}
+
+impl<S> EpisodeMemory<S> {
+    pub fn new() -> Self {
+        EpisodeMemory {
+            transitions: Vec::new(),
+        }
+    }
+
+    pub fn clear(&mut self) {
+        self.transitions.clear();
+    }
+
+    pub fn push(&mut self, t: Transition<S>) {
+        self.transitions.push(t);
+    }
+
+    pub fn len(&self) -> usize {
+        self.transitions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.transitions.is_empty()
+    }
+
+    /// The transitions in replay order.
+    pub fn replay(&self, order: Order) -> Box<dyn Iterator<Item = &Transition<S>> + '_> {
+        match order {
+            Order::Forward => Box::new(self.transitions.iter()),
+            Order::Backward => Box::new(self.transitions.iter().rev()),
+        }
+    }
+
+    /// The transitions in the order they were played.
+    pub fn as_slice(&self) -> &[Transition<S>] {
+        &self.transitions
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(state: u32) -> Transition<u32> {
+        Transition {
+            state,
+            action: 0,
+            reward: 0.0,
+            next_state: state + 1,
+            next_action: 1,
+            terminal: false,
+        }
+    }
+
+    #[test]
+    fn replays_forward_and_backward() {
+        let mut m = EpisodeMemory::new();
+        for s in 0..4 {
+            m.push(t(s));
+        }
+        let f: Vec<u32> = m.replay(Order::Forward).map(|t| t.state).collect();
+        let b: Vec<u32> = m.replay(Order::Backward).map(|t| t.state).collect();
+        assert_eq!(f, [0, 1, 2, 3]);
+        assert_eq!(b, [3, 2, 1, 0]);
+        m.clear();
+        assert!(m.is_empty());
+    }
+}

@@ -1,0 +1,170 @@
+//! A run folder: the resolved config, the metrics, the evaluations and the checkpoints.
+//!
+//! ```text
+//! DIR/config.json            {"flapai": version, "format": 1, "config": {...}}
+//! DIR/metrics.csv            one row per training episode
+//! DIR/eval.csv               one row per evaluation
+//! DIR/checkpoints/episode-00008000.ckpt   the last few checkpoints, named by episode
+//! ```
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::write_atomic;
+use crate::config::TrainConfig;
+use crate::error::{Error, Result};
+
+pub const CONFIG_FILE: &str = "config.json";
+pub const METRICS_FILE: &str = "metrics.csv";
+pub const EVAL_FILE: &str = "eval.csv";
+pub const CHECKPOINT_DIR: &str = "checkpoints";
+/// Checkpoints kept besides the newest.
+const KEEP_OLD_CHECKPOINTS: usize = 2;
+/// The run-folder format this build writes.
+const RUN_FORMAT: u32 = 1;
+
+#[derive(Serialize, Deserialize)]
+struct Manifest {
+    flapai: String,
+    format: u32,
+    config: TrainConfig,
+}
+
+/// An existing or new run folder.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// Creates a new run folder and saves the config in it. A folder that already exists and is
+    /// not empty is refused: nothing in it is touched.
+    pub fn create(path: &Path, config: &TrainConfig) -> Result<RunDir> {
+        if path.exists() {
+            let empty = fs::read_dir(path)
+                .map_err(|e| Error::io(path, e))?
+                .next()
+                .is_none();
+            if !empty {
+                return Err(Error::invalid(format!(
+                    "{}: the folder exists; pick a new --run-dir, or continue it with --resume {}",
+                    path.display(),
+                    path.display()
+                )));
+            }
+        }
+        fs::create_dir_all(path.join(CHECKPOINT_DIR)).map_err(|e| Error::io(path, e))?;
+        let run = RunDir {
+            path: path.to_owned(),
+        };
+        let manifest = Manifest {
+            flapai: env!("CARGO_PKG_VERSION").into(),
+            format: RUN_FORMAT,
+            config: config.clone(),
+        };
+        let json = serde_json::to_vec_pretty(&manifest).expect("a config always serializes");
+        write_atomic(&run.config_path(), &json)?;
+        Ok(run)
+    }
+
+    /// Opens an existing run and reads its config.
+    pub fn open(path: &Path) -> Result<(RunDir, TrainConfig)> {
+        let run = RunDir {
+            path: path.to_owned(),
+        };
+        let cfg = run.config_path();
+        if !path.is_dir() {
+            return Err(Error::invalid(format!(
+                "{}: no such run folder",
+                path.display()
+            )));
+        }
+        let text = match fs::read_to_string(&cfg) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(Error::invalid(format!(
+                    "{}: not a flapai run folder (no {CONFIG_FILE})",
+                    path.display()
+                )));
+            }
+            Err(e) => return Err(Error::io(&cfg, e)),
+        };
+        let manifest: Manifest = serde_json::from_str(&text)
+            .map_err(|e| Error::invalid(format!("{}: {e}", cfg.display())))?;
+        if manifest.format > RUN_FORMAT {
+            return Err(Error::invalid(format!(
+                "{}: run format {} is newer than this flapai reads ({RUN_FORMAT})",
+                cfg.display(),
+                manifest.format
+            )));
+        }
+        manifest
+            .config
+            .validate()
+            .map_err(|e| Error::invalid(format!("{}: {e}", cfg.display())))?;
+        Ok((run, manifest.config))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn config_path(&self) -> PathBuf {
+        self.path.join(CONFIG_FILE)
+    }
+
+    pub fn metrics_path(&self) -> PathBuf {
+        self.path.join(METRICS_FILE)
+    }
+
+    pub fn eval_path(&self) -> PathBuf {
+        self.path.join(EVAL_FILE)
+    }
+
+    pub fn checkpoint_path(&self, episode: u64) -> PathBuf {
+        self.path
+            .join(CHECKPOINT_DIR)
+            .join(format!("episode-{episode:08}.ckpt"))
+    }
+
+    /// Checkpoints in the folder, oldest first, with their episode numbers.
+    pub fn checkpoints(&self) -> Result<Vec<(u64, PathBuf)>> {
+        let dir = self.path.join(CHECKPOINT_DIR);
+        let entries = match fs::read_dir(&dir) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(Error::io(&dir, e)),
+        };
+        let mut found = Vec::new();
+        for entry in entries {
+            let p = entry.map_err(|e| Error::io(&dir, e))?.path();
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if let Some(n) = name
+                .strip_prefix("episode-")
+                .and_then(|n| n.strip_suffix(".ckpt"))
+                .and_then(|n| n.parse::<u64>().ok())
+            {
+                found.push((n, p));
+            }
+        }
+        found.sort();
+        Ok(found)
+    }
+
+    /// The newest checkpoint, if any.
+    pub fn latest_checkpoint(&self) -> Result<Option<(u64, PathBuf)>> {
+        Ok(self.checkpoints()?.pop())
+    }
+
+    /// Deletes all but the newest few checkpoints.
+    pub fn prune_checkpoints(&self) -> Result<()> {
+        let all = self.checkpoints()?;
+        let old = all.len().saturating_sub(KEEP_OLD_CHECKPOINTS + 1);
+        for (_, p) in &all[..old] {
+            fs::remove_file(p).map_err(|e| Error::io(p, e))?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,343 @@
+//! The training loop of the tabular family (random, SARSA, Q-learning): play an episode,
+//! remember it, learn from it, record it; checkpoint every N episodes, at the end and on Ctrl-C.
+
+use std::io::IsTerminal;
+use std::path::Path;
+use std::sync::Once;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+use crate::agent::{Agent, TabularCheckpoint};
+use crate::checkpoint::{self, Kind};
+use crate::config::TrainConfig;
+use crate::error::{Error, Result};
+use crate::eval::{EvalReport, evaluate};
+use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows, rewrite_rows};
+use crate::replay::{EpisodeMemory, Transition};
+use crate::run::RunDir;
+use crate::sim::{Course, Env};
+
+/// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Installs the Ctrl-C handler once per process. A second Ctrl-C exits at once (the last
+/// checkpoint on disk stays good: checkpoints are replaced atomically).
+pub fn install_stop_handler() {
+    static ONCE: Once = Once::new();
+    static HITS: AtomicU32 = AtomicU32::new(0);
+    ONCE.call_once(|| {
+        let _ = ctrlc::set_handler(|| {
+            if HITS.fetch_add(1, Ordering::SeqCst) > 0 {
+                std::process::exit(130);
+            }
+            STOP.store(true, Ordering::SeqCst);
+        });
+    });
+}
+
+/// How a call to [`train`] ended.
+#[derive(Debug)]
+pub struct TrainOutcome {
+    /// Episodes completed in total.
+    pub episodes: u64,
+    /// Stopped by Ctrl-C before reaching the target.
+    pub interrupted: bool,
+    /// The final evaluation (None when interrupted).
+    pub eval: Option<EvalReport>,
+    /// Training seconds in total.
+    pub wall_s: f64,
+}
+
+/// What the loop carries between episodes (and what a checkpoint stores).
+struct State {
+    agent: Agent,
+    episode: u64,
+    total_steps: u64,
+    wall_s: f64,
+    rng: Pcg64Mcg,
+    course: Course,
+}
+
+impl State {
+    fn fresh(config: &TrainConfig) -> State {
+        let env = config.train_env();
+        State {
+            agent: Agent::new(config),
+            episode: 0,
+            total_steps: 0,
+            wall_s: 0.0,
+            // Exploration has its own stream, apart from the course's.
+            rng: Pcg64Mcg::seed_from_u64(config.seed ^ 0xa11c_e5ee_d000_0001),
+            course: Course::new(env.physics, &env.course, config.seed),
+        }
+    }
+
+    fn load(run: &RunDir, config: &TrainConfig) -> Result<State> {
+        let Some((_, path)) = run.latest_checkpoint()? else {
+            return Ok(State::fresh(config));
+        };
+        let ck: TabularCheckpoint = checkpoint::load(&path, Kind::Tabular)?;
+        let agent = ck
+            .agent_for(config)
+            .map_err(|e| Error::invalid(format!("{}: {e}", path.display())))?;
+        Ok(State {
+            agent,
+            episode: ck.episode,
+            total_steps: ck.total_steps,
+            wall_s: ck.wall_s,
+            rng: ck.rng,
+            course: ck.course,
+        })
+    }
+
+    fn save(&self, run: &RunDir, config: &TrainConfig) -> Result<()> {
+        let table = match &self.agent {
+            Agent::Random => Vec::new(),
+            Agent::Tabular(t) => {
+                if let Some((k, q)) = t.table.first_non_finite() {
+                    return Err(Error::invalid(format!(
+                        "Q-value of state {k:#x} is {q:?}: not finite; stopping without \
+                         writing it (the last good checkpoint is kept)"
+                    )));
+                }
+                t.table.to_sorted_vec()
+            }
+        };
+        let ck = TabularCheckpoint {
+            agent: config.agent,
+            coder: config.coder(),
+            episode: self.episode,
+            total_steps: self.total_steps,
+            wall_s: self.wall_s,
+            table,
+            rng: self.rng.clone(),
+            course: self.course.clone(),
+        };
+        checkpoint::save(&run.checkpoint_path(self.episode), Kind::Tabular, &ck)?;
+        run.prune_checkpoints()
+    }
+}
+
+/// Starts a new run in `dir` (refused if it exists and is not empty).
+pub fn train_new(config: &TrainConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
+    config.validate()?;
+    let run = RunDir::create(dir, config)?;
+    run_loop(&run, config, State::fresh(config), show_progress)
+}
+
+/// Continues the run in `dir` up to `episodes` in total (or its config's target).
+pub fn train_resume(
+    dir: &Path,
+    episodes: Option<u64>,
+    show_progress: bool,
+) -> Result<TrainOutcome> {
+    let (run, mut config) = RunDir::open(dir)?;
+    if let Some(n) = episodes {
+        config.episodes = n;
+        config.validate()?;
+    }
+    let state = State::load(&run, &config)?;
+    // Metrics written after the checkpoint belong to episodes that will be played again.
+    let keep = |p: &Path, n: u64| -> Result<()> {
+        let rows: Vec<EpisodeRow> = read_rows(p)?;
+        if rows.iter().any(|r| r.episode > n) || rows.len() as u64 != n {
+            let kept: Vec<EpisodeRow> = rows.into_iter().filter(|r| r.episode <= n).collect();
+            rewrite_rows(p, &kept)?;
+        }
+        Ok(())
+    };
+    keep(&run.metrics_path(), state.episode)?;
+    let evals: Vec<EvalRow> = read_rows(&run.eval_path())?;
+    if evals.iter().any(|r| r.episode > state.episode) {
+        let kept: Vec<EvalRow> = evals
+            .into_iter()
+            .filter(|r| r.episode <= state.episode)
+            .collect();
+        rewrite_rows(&run.eval_path(), &kept)?;
+    }
+    run_loop(&run, &config, state, show_progress)
+}
+
+fn progress_bar(config: &TrainConfig, start: u64, show: bool) -> ProgressBar {
+    if !show || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(config.episodes);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} episodes ({per_sec}) {msg}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(start);
+    bar
+}
+
+fn run_loop(
+    run: &RunDir,
+    config: &TrainConfig,
+    mut state: State,
+    show_progress: bool,
+) -> Result<TrainOutcome> {
+    install_stop_handler();
+    let mut env = Env::from_course(config.train_env(), state.course.clone());
+    let mut memory: EpisodeMemory<u64> = EpisodeMemory::new();
+    let mut metrics = CsvLog::append(&run.metrics_path())?;
+    let mut evals = CsvLog::append(&run.eval_path())?;
+    let bar = progress_bar(config, state.episode, show_progress);
+    let plain = show_progress && !std::io::stderr().is_terminal();
+    let mut recent = Recent::new(100);
+    let session_start = Instant::now();
+    let wall_before = state.wall_s;
+    let (mut last_report, mut last_line, mut frames_since) = (Instant::now(), Instant::now(), 0u64);
+    let mut interrupted = false;
+
+    while state.episode < config.episodes {
+        if STOP.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        let i = state.episode;
+        let (epsilon, lr) = (config.epsilon_at(i), config.lr_at(i));
+        let started = Instant::now();
+
+        // Play one episode, remembering (s, a, r, s', a').
+        memory.clear();
+        let mut ret = 0.0f64;
+        let (mut s, mut a) = state
+            .agent
+            .act(env.game(), epsilon, config.flap_prob, &mut state.rng);
+        let last = loop {
+            let step = env.step(a);
+            ret += step.reward as f64;
+            let (s2, a2) = state
+                .agent
+                .act(env.game(), epsilon, config.flap_prob, &mut state.rng);
+            memory.push(Transition {
+                state: s,
+                action: a.index() as u8,
+                reward: step.reward,
+                next_state: s2,
+                next_action: a2.index() as u8,
+                terminal: step.terminated,
+            });
+            if step.terminated || step.truncated {
+                break step;
+            }
+            (s, a) = (s2, a2);
+        };
+
+        // Learn from it.
+        if let Agent::Tabular(t) = &mut state.agent {
+            t.learn(&memory, config.order, lr, config.gamma);
+        }
+
+        // Record it.
+        state.episode += 1;
+        let steps = memory.len() as u64;
+        state.total_steps += steps;
+        state.wall_s = wall_before + session_start.elapsed().as_secs_f64();
+        let dt = started.elapsed().as_secs_f64();
+        metrics.write(&EpisodeRow {
+            episode: state.episode,
+            steps,
+            score: last.score,
+            ret,
+            epsilon,
+            lr,
+            table_states: state.agent.table_states() as u64,
+            truncated: last.truncated,
+            wall_s: state.wall_s,
+            sps: steps as f64 / dt.max(1e-9),
+        })?;
+        recent.push(last.score);
+        frames_since += steps;
+
+        // The course as it stands before the next episode's pipes: what a checkpoint stores.
+        state.course = env.course().clone();
+        let done = state.episode == config.episodes;
+        if config.eval_every > 0 && state.episode % config.eval_every == 0 && !done {
+            let report = evaluate(
+                &state.agent,
+                config,
+                config.eval_episodes,
+                config.eval_max_score,
+            );
+            evals.write(&report.row(state.episode))?;
+            evals.sync()?;
+        }
+        if state.episode % config.checkpoint_every == 0 || done {
+            metrics.sync()?;
+            state.save(run, config)?;
+        }
+        env.reset(None);
+
+        if last_report.elapsed() > Duration::from_millis(250) || done {
+            let secs = last_report.elapsed().as_secs_f64();
+            let msg = format!(
+                "{:.2}M frames/s | last-100 mean {:.1} max {} | states {}",
+                frames_since as f64 / secs / 1e6,
+                recent.mean(),
+                recent.max(),
+                state.agent.table_states()
+            );
+            bar.set_position(state.episode);
+            bar.set_message(msg.clone());
+            if plain && (last_line.elapsed() > Duration::from_secs(10) || done) {
+                eprintln!("episode {}/{}: {msg}", state.episode, config.episodes);
+                last_line = Instant::now();
+            }
+            (last_report, frames_since) = (Instant::now(), 0);
+        }
+    }
+    bar.finish_and_clear();
+    metrics.sync()?;
+    if interrupted {
+        state.save(run, config)?;
+        return Ok(TrainOutcome {
+            episodes: state.episode,
+            interrupted: true,
+            eval: None,
+            wall_s: state.wall_s,
+        });
+    }
+    let report = evaluate(
+        &state.agent,
+        config,
+        config.eval_episodes,
+        config.eval_max_score,
+    );
+    // A resume of a finished run evaluates again but records the evaluation only once.
+    let recorded: Vec<EvalRow> = read_rows(&run.eval_path())?;
+    if recorded.last().is_none_or(|r| r.episode != state.episode) {
+        evals.write(&report.row(state.episode))?;
+        evals.sync()?;
+    }
+    Ok(TrainOutcome {
+        episodes: state.episode,
+        interrupted: false,
+        eval: Some(report),
+        wall_s: state.wall_s,
+    })
+}
+
+/// Loads the agent of a run folder's newest checkpoint, with its config.
+pub fn load_agent(dir: &Path) -> Result<(Agent, TrainConfig, u64)> {
+    let (run, config) = RunDir::open(dir)?;
+    let Some((_, path)) = run.latest_checkpoint()? else {
+        return Err(Error::invalid(format!(
+            "{}: the run has no checkpoint yet",
+            dir.display()
+        )));
+    };
+    let ck: TabularCheckpoint = checkpoint::load(&path, Kind::Tabular)?;
+    let agent = ck
+        .agent_for(&config)
+        .map_err(|e| Error::invalid(format!("{}: {e}", path.display())))?;
+    Ok((agent, config, ck.episode))
+}
