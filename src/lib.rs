@@ -17,11 +17,14 @@ pub mod config;
 pub mod demo;
 pub mod error;
 pub mod eval;
+pub mod experiment;
 pub mod metrics;
+pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod sim;
 pub mod trace;
 pub mod train;
+pub mod watch;
 
 pub use error::{Error, Result};

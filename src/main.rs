@@ -24,6 +24,12 @@ enum Command {
     Train(TrainArgs),
     /// Evaluate a run's newest checkpoint: greedy play on fixed evaluation courses.
     Eval(EvalArgs),
+    /// Draw one greedy episode of a trained agent as an animated GIF or PNG frames.
+    Watch(WatchArgs),
+    /// Draw a run's training curves as PNG.
+    Plot(PlotArgs),
+    /// Rerun a published experiment (paper: every row of the paper's Table 1).
+    Experiment(ExperimentArgs),
     /// Play one game with a hand-written controller and optionally save it as a GIF.
     Demo(DemoArgs),
     /// Play an action sequence on a course and print one JSON object per step.
@@ -63,6 +69,55 @@ struct EvalArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Args, Debug)]
+struct WatchArgs {
+    /// The run folder.
+    run: PathBuf,
+    /// Output: a path ending in .gif writes an animated GIF, any other a folder of PNG frames.
+    #[arg(long)]
+    gif: PathBuf,
+    /// Seed of the course (default: the first evaluation course).
+    #[arg(long, default_value_t = flapai::eval::EVAL_SEED_BASE)]
+    seed: u64,
+    /// Stop the episode at this score (a GIF of a long game is large: ~38 frames per pipe).
+    #[arg(long, default_value_t = 30)]
+    max_score: u32,
+}
+
+#[derive(Args, Debug)]
+struct PlotArgs {
+    /// The run folder.
+    run: PathBuf,
+    /// Output PNG (default: RUN/training.png).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum Experiment {
+    /// Every row of the paper's Table 1 (tabular agents and the baseline).
+    Paper,
+}
+
+#[derive(Args, Debug)]
+struct ExperimentArgs {
+    /// Which experiment.
+    #[arg(value_enum)]
+    which: Experiment,
+    /// Output folder (must not exist or be empty).
+    #[arg(long, default_value_os_t = flapai::experiment::default_out())]
+    out: PathBuf,
+    /// Training episodes per row.
+    #[arg(long, default_value_t = 8000)]
+    episodes: u64,
+    /// Seed of every row.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Evaluation episodes per row.
+    #[arg(long, default_value_t = 100)]
+    eval_episodes: u32,
 }
 
 #[derive(Args, Debug)]
@@ -225,6 +280,60 @@ fn eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+fn watch(args: WatchArgs) -> Result<()> {
+    let (agent, config, episode) = flapai::train::load_agent(&args.run)?;
+    if args.max_score == 0 {
+        bail!("--max-score must be positive");
+    }
+    let (score, pictures) = flapai::watch::record(&agent, &config, args.seed, args.max_score);
+    flapai::sim::record::save_episode(&pictures, &args.gif)?;
+    println!(
+        "{} after {episode} episodes: score {score} on course {}; saved {} pictures to {}",
+        config.describe(),
+        args.seed,
+        pictures.len(),
+        args.gif.display()
+    );
+    Ok(())
+}
+
+fn plot(args: PlotArgs) -> Result<()> {
+    let (run, config) = flapai::run::RunDir::open(&args.run)?;
+    let rows: Vec<flapai::metrics::EpisodeRow> = flapai::metrics::read_rows(&run.metrics_path())?;
+    let evals: Vec<flapai::metrics::EvalRow> = flapai::metrics::read_rows(&run.eval_path())?;
+    let out = args.out.unwrap_or_else(|| run.path().join("training.png"));
+    flapai::plot::training_plot(&rows, &evals, &config.describe(), &out)?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+fn experiment(args: ExperimentArgs) -> Result<()> {
+    match args.which {
+        Experiment::Paper => {
+            let base = TrainConfig {
+                episodes: args.episodes,
+                seed: args.seed,
+                eval_episodes: args.eval_episodes,
+                ..TrainConfig::default()
+            };
+            base.validate()?;
+            eprintln!(
+                "training the 13 rows of Table 1 ({} episodes each) on {} threads into {}",
+                args.episodes,
+                rayon::current_num_threads(),
+                args.out.display()
+            );
+            let table = flapai::experiment::run_paper(&base, &args.out)?;
+            println!("{}", flapai::experiment::markdown(&table, &base));
+            println!(
+                "wrote paper-table.md, paper-table.csv and curves.png to {}",
+                args.out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 fn demo(args: DemoArgs) -> Result<()> {
     let config = EnvConfig {
         physics: args.physics,
@@ -290,6 +399,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Train(a) => train(a, &sub),
         Command::Eval(a) => eval(a),
+        Command::Watch(a) => watch(a),
+        Command::Plot(a) => plot(a),
+        Command::Experiment(a) => experiment(a),
         Command::Demo(a) => demo(a),
         Command::Trace(a) => trace(a),
         Command::Bench(a) => bench(a),

@@ -1,0 +1,192 @@
+//! Training curves as PNG, drawn in Rust with plotters (fonts embedded: no system fonts needed).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::metrics::{EpisodeRow, EvalRow};
+
+/// Episodes in the moving mean.
+pub const WINDOW: usize = 100;
+/// At most this many raw score points are drawn (evenly subsampled).
+const MAX_POINTS: usize = 4000;
+
+fn fonts() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            epaint_default_fonts::UBUNTU_LIGHT,
+        );
+    });
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::invalid(format!("{}: cannot draw the plot: {e}", path.display()))
+}
+
+/// Moving mean over `WINDOW` episodes and running max of the scores, per episode.
+pub fn curves(rows: &[EpisodeRow]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+    let mut mean = Vec::with_capacity(rows.len());
+    let mut max = Vec::with_capacity(rows.len());
+    let (mut sum, mut best) = (0.0f64, 0u32);
+    for (i, r) in rows.iter().enumerate() {
+        sum += r.score as f64;
+        if i >= WINDOW {
+            sum -= rows[i - WINDOW].score as f64;
+        }
+        best = best.max(r.score);
+        let n = (i + 1).min(WINDOW) as f64;
+        mean.push((r.episode as f64, sum / n));
+        max.push((r.episode as f64, best as f64));
+    }
+    (mean, max)
+}
+
+/// One run's curves: score per episode, its moving mean and running max, and the evaluations.
+pub fn training_plot(
+    rows: &[EpisodeRow],
+    evals: &[EvalRow],
+    title: &str,
+    path: &Path,
+) -> Result<()> {
+    if rows.is_empty() {
+        return Err(Error::invalid(format!(
+            "{}: no training episodes to plot",
+            path.display()
+        )));
+    }
+    fonts();
+    let (mean, max) = curves(rows);
+    let last = rows.last().unwrap().episode as f64;
+    let top = max
+        .last()
+        .unwrap()
+        .1
+        .max(evals.iter().map(|e| e.mean + e.std).fold(1.0, f64::max));
+    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..last.max(1.0), 0.0..top * 1.05)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .y_desc("score (pipes passed)")
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let stride = rows.len().div_ceil(MAX_POINTS);
+    chart
+        .draw_series(rows.iter().step_by(stride).map(|r| {
+            Circle::new(
+                (r.episode as f64, r.score as f64),
+                1,
+                RGBColor(170, 170, 170).filled(),
+            )
+        }))
+        .map_err(|e| err(path, e))?
+        .label("score")
+        .legend(|(x, y)| Circle::new((x + 10, y), 3, RGBColor(170, 170, 170).filled()));
+    chart
+        .draw_series(LineSeries::new(mean, BLUE.stroke_width(2)))
+        .map_err(|e| err(path, e))?
+        .label(format!("mean of the last {WINDOW}"))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(max, RED.stroke_width(2)))
+        .map_err(|e| err(path, e))?
+        .label("running max")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+    if !evals.is_empty() {
+        let green = RGBColor(0, 140, 60);
+        chart
+            .draw_series(evals.iter().map(|e| {
+                ErrorBar::new_vertical(
+                    e.episode as f64,
+                    (e.mean - e.std).max(0.0),
+                    e.mean,
+                    e.mean + e.std,
+                    green.stroke_width(2),
+                    10,
+                )
+            }))
+            .map_err(|e| err(path, e))?
+            .label("evaluation mean ± std")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, green.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+/// Several runs' moving means on one chart (the paper experiment's figure).
+pub fn comparison_plot(
+    series: &[(String, Vec<EpisodeRow>)],
+    title: &str,
+    path: &Path,
+) -> Result<()> {
+    fonts();
+    let all: Vec<(String, Vec<(f64, f64)>)> = series
+        .iter()
+        .map(|(name, rows)| (name.clone(), curves(rows).0))
+        .collect();
+    let last = all
+        .iter()
+        .flat_map(|s| s.1.last())
+        .map(|p| p.0)
+        .fold(1.0, f64::max);
+    let top = all
+        .iter()
+        .flat_map(|s| s.1.iter())
+        .map(|p| p.1)
+        .fold(1.0, f64::max);
+    let root = BitMapBackend::new(path, (1200, 750)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..last, 0.0..top * 1.05)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .y_desc(format!("score, mean of the last {WINDOW}"))
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for (i, (name, points)) in all.into_iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(|e| err(path, e))?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}

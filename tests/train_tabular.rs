@@ -1,0 +1,151 @@
+//! Tabular training: resume equals an uninterrupted run, same seed same run, learning happens,
+//! and bad run folders and checkpoints are clear errors.
+
+use std::path::Path;
+
+use flapai::config::{AgentKind, TrainConfig};
+use flapai::metrics::{EpisodeRow, read_rows};
+use flapai::train::{load_agent, train_new, train_resume};
+
+fn small(agent: AgentKind, episodes: u64) -> TrainConfig {
+    TrainConfig {
+        agent,
+        episodes,
+        checkpoint_every: 50,
+        eval_episodes: 10,
+        eval_max_score: 50,
+        ..TrainConfig::default()
+    }
+}
+
+fn rows(dir: &Path) -> Vec<EpisodeRow> {
+    read_rows(&dir.join("metrics.csv")).unwrap()
+}
+
+fn deterministic(dir: &Path) -> Vec<(u64, u64, u32, u64, u64, u64, u64, bool)> {
+    rows(dir).iter().map(EpisodeRow::deterministic).collect()
+}
+
+#[test]
+fn a_stopped_and_resumed_run_equals_one_left_alone() {
+    for agent in [AgentKind::Qlearning, AgentKind::Sarsa, AgentKind::Random] {
+        let tmp = tempfile::tempdir().unwrap();
+        let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+        let config = TrainConfig {
+            epsilon: 0.05,
+            ..small(agent, 400)
+        };
+        train_new(&config, &whole, false).unwrap();
+        // Stop after 170 episodes (the last checkpoint is at 150, rows 151..170 are written
+        // after it, as a crash would leave them), then resume to 400.
+        train_new(
+            &TrainConfig {
+                episodes: 170,
+                ..config.clone()
+            },
+            &split,
+            false,
+        )
+        .unwrap();
+        std::fs::remove_file(split.join("checkpoints/episode-00000170.ckpt")).unwrap();
+        let out = train_resume(&split, Some(400), false).unwrap();
+        assert_eq!(out.episodes, 400);
+        assert_eq!(deterministic(&whole), deterministic(&split), "{agent:?}");
+        let (a, _, _) = load_agent(&whole).unwrap();
+        let (b, _, _) = load_agent(&split).unwrap();
+        assert_eq!(a, b, "{agent:?}: the same Q-table");
+    }
+}
+
+#[test]
+fn same_seed_same_run_other_seed_other_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = small(AgentKind::Qlearning, 200);
+    let a = train_new(&config, &tmp.path().join("a"), false).unwrap();
+    let b = train_new(&config, &tmp.path().join("b"), false).unwrap();
+    assert_eq!(
+        deterministic(&tmp.path().join("a")),
+        deterministic(&tmp.path().join("b"))
+    );
+    assert_eq!(a.eval.unwrap().scores, b.eval.unwrap().scores);
+    let other = TrainConfig { seed: 1, ..config };
+    train_new(&other, &tmp.path().join("c"), false).unwrap();
+    assert_ne!(
+        deterministic(&tmp.path().join("a")),
+        deterministic(&tmp.path().join("c"))
+    );
+}
+
+#[test]
+fn q_learning_learns_to_pass_pipes() {
+    // A random agent almost never scores; 4000 episodes of the default Q-learning pass tens of
+    // pipes (evaluation capped at 50).
+    let tmp = tempfile::tempdir().unwrap();
+    let learned = train_new(
+        &small(AgentKind::Qlearning, 4000),
+        &tmp.path().join("q"),
+        false,
+    )
+    .unwrap()
+    .eval
+    .unwrap();
+    let random = train_new(&small(AgentKind::Random, 10), &tmp.path().join("r"), false)
+        .unwrap()
+        .eval
+        .unwrap();
+    assert!(random.mean < 1.0, "random mean {}", random.mean);
+    assert!(learned.mean > 10.0, "Q-learning mean {}", learned.mean);
+    assert!(learned.max >= 20, "Q-learning max {}", learned.max);
+}
+
+#[test]
+fn an_existing_run_folder_is_refused_and_left_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    train_new(&small(AgentKind::Qlearning, 60), &dir, false).unwrap();
+    let before = std::fs::read(dir.join("metrics.csv")).unwrap();
+    let err = train_new(&small(AgentKind::Qlearning, 60), &dir, false).unwrap_err();
+    assert!(err.to_string().contains("the folder exists"), "{err}");
+    assert_eq!(std::fs::read(dir.join("metrics.csv")).unwrap(), before);
+}
+
+#[test]
+fn resuming_a_folder_without_a_run_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let err = train_resume(&tmp.path().join("nothing"), None, false).unwrap_err();
+    assert!(err.to_string().contains("no such run folder"), "{err}");
+    let err = train_resume(tmp.path(), None, false).unwrap_err();
+    assert!(err.to_string().contains("not a flapai run folder"), "{err}");
+}
+
+#[test]
+fn a_damaged_or_foreign_checkpoint_is_named_and_kept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    train_new(&small(AgentKind::Qlearning, 100), &dir, false).unwrap();
+    let ckpt = dir.join("checkpoints/episode-00000100.ckpt");
+    let good = std::fs::read(&ckpt).unwrap();
+
+    std::fs::write(&ckpt, &good[..good.len() / 2]).unwrap();
+    let err = train_resume(&dir, Some(200), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("episode-00000100.ckpt") && err.contains("truncated"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&ckpt).unwrap(),
+        &good[..good.len() / 2],
+        "left as it was"
+    );
+
+    // A SARSA checkpoint in a Q-learning run.
+    let other = tmp.path().join("sarsa");
+    train_new(&small(AgentKind::Sarsa, 100), &other, false).unwrap();
+    std::fs::copy(other.join("checkpoints/episode-00000100.ckpt"), &ckpt).unwrap();
+    let err = train_resume(&dir, Some(200), false)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("holds a sarsa agent"), "{err}");
+}
