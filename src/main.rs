@@ -195,6 +195,8 @@ fn read_text(inline: Option<String>, file: Option<PathBuf>) -> Result<Option<Str
 fn flags_given(matches: &ArgMatches) -> Vec<String> {
     matches
         .ids()
+        // Derive adds an argument group per struct, named after it (`TrainConfig`): not a flag.
+        .filter(|id| !id.as_str().starts_with(char::is_uppercase))
         .filter(|id| matches.value_source(id.as_str()) == Some(ValueSource::CommandLine))
         .map(|id| id.as_str().to_owned())
         .collect()

@@ -1,0 +1,111 @@
+//! The training commands run as a user runs them: train, eval --json, watch, plot, experiment.
+
+use assert_cmd::Command;
+
+fn flapai() -> Command {
+    Command::cargo_bin("flapai").expect("the flapai binary is built")
+}
+
+fn stderr_of(args: &[&str]) -> String {
+    let out = flapai().args(args).assert().failure().get_output().clone();
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn train_then_eval_watch_and_plot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let out = flapai()
+        .args(["train", "--run-dir", run_s, "--episodes", "300", "--seed", "3", "--eval-episodes", "5"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let text = String::from_utf8_lossy(&out);
+    assert!(text.contains("trained 300 episodes") && text.contains("evaluation: 5 episodes"), "{text}");
+    for f in ["config.json", "metrics.csv", "eval.csv", "checkpoints/episode-00000300.ckpt"] {
+        assert!(run.join(f).exists(), "{f}");
+    }
+
+    let out = flapai()
+        .args(["eval", run_s, "--json", "--episodes", "7", "--max-score", "20"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    for key in ["episodes", "mean", "std", "median", "max", "capped", "max_score", "physics"] {
+        assert!(!v[key].is_null(), "missing {key}");
+    }
+    assert_eq!((v["episodes"].as_u64(), v["max_score"].as_u64()), (Some(7), Some(20)));
+    assert_eq!(v["physics"], "ple");
+
+    // Resume to a larger total.
+    flapai()
+        .args(["train", "--resume", run_s, "--episodes", "400", "--quiet"])
+        .assert()
+        .success();
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 401, "header + 400 rows");
+    assert!(stderr_of(&["train", "--resume", run_s, "--lr", "0.5"]).contains("only --episodes may be given"));
+
+    let gif = tmp.path().join("w.gif");
+    flapai()
+        .args(["watch", run_s, "--max-score", "2", "--gif", gif.to_str().unwrap()])
+        .assert()
+        .success();
+    assert_eq!(&std::fs::read(&gif).unwrap()[..6], b"GIF89a");
+
+    flapai().args(["plot", run_s]).assert().success();
+    assert_eq!(&std::fs::read(run.join("training.png")).unwrap()[1..4], b"PNG");
+}
+
+#[test]
+fn bad_arguments_fail_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("r");
+    let run_s = run.to_str().unwrap();
+    let cases: [(&[&str], &str); 7] = [
+        (&["train", "--agent", "dqn"], "invalid value 'dqn'"),
+        (&["train", "--lr", "0"], "--lr must be in (0, 1]"),
+        (&["train", "--epsilon", "1.5"], "--epsilon must be in [0, 1]"),
+        (&["train", "--discretization", "0"], "not 0"),
+        (&["train", "--episodes", "0"], "--episodes must be positive"),
+        (&["train", "--physics", "atari"], "invalid value 'atari'"),
+        (&["eval", "/nonexistent/run"], "no such run folder"),
+    ];
+    for (args, msg) in cases {
+        let mut full: Vec<&str> = args.to_vec();
+        if args[0] == "train" {
+            full.extend(["--run-dir", run_s]);
+        }
+        let err = stderr_of(&full);
+        assert!(err.contains(msg), "{args:?}: {err}");
+        assert!(!run.exists(), "{args:?} created the run folder");
+    }
+    assert!(stderr_of(&["train", "--resume", tmp.path().to_str().unwrap()]).contains("not a flapai run folder"));
+}
+
+#[test]
+fn experiment_paper_writes_the_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    let stdout = flapai()
+        .args(["experiment", "paper", "--episodes", "40", "--eval-episodes", "3", "--out"])
+        .arg(&out)
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let text = String::from_utf8_lossy(&stdout);
+    assert!(text.contains("| Q-learning, r = 10, backward, eps = 0 |"), "{text}");
+    assert!(text.contains("Differences from the paper's protocol"));
+    let csv = std::fs::read_to_string(out.join("paper-table.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 14, "header + 13 rows");
+    assert!(out.join("paper-table.md").exists() && out.join("curves.png").exists());
+    assert!(out.join("baseline/training.png").exists());
+}
