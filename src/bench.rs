@@ -83,11 +83,17 @@ pub fn frame_steps_per_s(config: &EnvConfig, min: Duration) -> f64 {
     })
 }
 
-/// Env steps per second of a [`VecEnv`] of `n` envs (all of rayon's threads), with or without
+/// Env steps per second of a [`VecEnv`] of `n` envs on `threads` threads, with or without
 /// frames.
-pub fn vec_steps_per_s(config: &EnvConfig, n: usize, render: bool, min: Duration) -> f64 {
+pub fn vec_steps_per_s(
+    config: &EnvConfig,
+    n: usize,
+    render: bool,
+    threads: usize,
+    min: Duration,
+) -> f64 {
     let actions = random_actions(3);
-    let mut venv = VecEnv::new(config, n, 0, render);
+    let mut venv = VecEnv::with_threads(config, n, 0, render, threads);
     let mut k = 0usize;
     let mut batch = vec![Action::Idle; n];
     rate(min, n as u64, || {
@@ -104,43 +110,51 @@ pub fn vec_steps_per_s(config: &EnvConfig, n: usize, render: bool, min: Duration
 #[derive(Clone, Debug, Serialize)]
 pub struct SimBench {
     pub physics: &'static str,
+    /// Threads of the vectorized cases (the machine's cores).
     pub threads: usize,
     pub seconds_per_case: f64,
-    /// Single-thread feature steps per second.
+    /// One env on one thread: feature steps per second (each step waits for the last).
     pub feature_steps_per_s: f64,
-    /// Single-thread 80 x 80 frames per second (step + render).
+    /// One env on one thread: 80 x 80 frames per second (step + render).
     pub frame_steps_per_s: f64,
-    /// Feature steps per second of a VecEnv on all threads.
+    /// A batch of `feature_envs` envs on one thread: feature steps per second.
+    pub batch_feature_steps_per_s: f64,
+    /// The same batch on all threads.
     pub vec_feature_steps_per_s: f64,
-    pub vec_feature_envs: usize,
-    /// vec_feature_steps_per_s / feature_steps_per_s.
+    pub feature_envs: usize,
+    /// vec_feature_steps_per_s / batch_feature_steps_per_s.
     pub vec_feature_speedup: f64,
-    /// Frames per second of a rendering VecEnv on all threads.
+    /// A batch of `frame_envs` rendering envs on one thread: frames per second.
+    pub batch_frame_steps_per_s: f64,
+    /// The same batch on all threads.
     pub vec_frame_steps_per_s: f64,
-    pub vec_frame_envs: usize,
-    /// vec_frame_steps_per_s / frame_steps_per_s.
+    pub frame_envs: usize,
+    /// vec_frame_steps_per_s / batch_frame_steps_per_s.
     pub vec_frame_speedup: f64,
 }
 
 /// Measures every case, each for at least `seconds`.
 pub fn run(config: &EnvConfig, seconds: f64) -> SimBench {
     let min = Duration::from_secs_f64(seconds);
-    let feature = feature_steps_per_s(config, min);
-    let frame = frame_steps_per_s(config, min);
-    let (nf, nr) = (1 << 14, 1 << 10);
-    let vec_feature = vec_steps_per_s(config, nf, false, min);
-    let vec_frame = vec_steps_per_s(config, nr, true, min);
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let (nf, nr) = (4096, 64);
+    let batch_feature = vec_steps_per_s(config, nf, false, 1, min);
+    let vec_feature = vec_steps_per_s(config, nf, false, cores, min);
+    let batch_frame = vec_steps_per_s(config, nr, true, 1, min);
+    let vec_frame = vec_steps_per_s(config, nr, true, cores, min);
     SimBench {
         physics: config.physics.name(),
-        threads: rayon::current_num_threads(),
+        threads: cores,
         seconds_per_case: seconds,
-        feature_steps_per_s: feature,
-        frame_steps_per_s: frame,
+        feature_steps_per_s: feature_steps_per_s(config, min),
+        frame_steps_per_s: frame_steps_per_s(config, min),
+        batch_feature_steps_per_s: batch_feature,
         vec_feature_steps_per_s: vec_feature,
-        vec_feature_envs: nf,
-        vec_feature_speedup: vec_feature / feature,
+        feature_envs: nf,
+        vec_feature_speedup: vec_feature / batch_feature,
+        batch_frame_steps_per_s: batch_frame,
         vec_frame_steps_per_s: vec_frame,
-        vec_frame_envs: nr,
-        vec_frame_speedup: vec_frame / frame,
+        frame_envs: nr,
+        vec_frame_speedup: vec_frame / batch_frame,
     }
 }

@@ -17,30 +17,68 @@ fn train_then_eval_watch_and_plot() {
     let run = tmp.path().join("run");
     let run_s = run.to_str().unwrap();
     let out = flapai()
-        .args(["train", "--run-dir", run_s, "--episodes", "300", "--seed", "3", "--eval-episodes", "5"])
+        .args([
+            "train",
+            "--run-dir",
+            run_s,
+            "--episodes",
+            "300",
+            "--seed",
+            "3",
+            "--eval-episodes",
+            "5",
+        ])
         .assert()
         .success()
         .get_output()
         .stdout
         .clone();
     let text = String::from_utf8_lossy(&out);
-    assert!(text.contains("trained 300 episodes") && text.contains("evaluation: 5 episodes"), "{text}");
-    for f in ["config.json", "metrics.csv", "eval.csv", "checkpoints/episode-00000300.ckpt"] {
+    assert!(
+        text.contains("trained 300 episodes") && text.contains("evaluation: 5 episodes"),
+        "{text}"
+    );
+    for f in [
+        "config.json",
+        "metrics.csv",
+        "eval.csv",
+        "checkpoints/episode-00000300.ckpt",
+    ] {
         assert!(run.join(f).exists(), "{f}");
     }
 
     let out = flapai()
-        .args(["eval", run_s, "--json", "--episodes", "7", "--max-score", "20"])
+        .args([
+            "eval",
+            run_s,
+            "--json",
+            "--episodes",
+            "7",
+            "--max-score",
+            "20",
+        ])
         .assert()
         .success()
         .get_output()
         .stdout
         .clone();
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
-    for key in ["episodes", "mean", "std", "median", "max", "capped", "max_score", "physics"] {
+    for key in [
+        "episodes",
+        "mean",
+        "std",
+        "median",
+        "max",
+        "capped",
+        "max_score",
+        "physics",
+    ] {
         assert!(!v[key].is_null(), "missing {key}");
     }
-    assert_eq!((v["episodes"].as_u64(), v["max_score"].as_u64()), (Some(7), Some(20)));
+    assert_eq!(
+        (v["episodes"].as_u64(), v["max_score"].as_u64()),
+        (Some(7), Some(20))
+    );
     assert_eq!(v["physics"], "ple");
 
     // Resume to a larger total.
@@ -50,17 +88,30 @@ fn train_then_eval_watch_and_plot() {
         .success();
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert_eq!(metrics.lines().count(), 401, "header + 400 rows");
-    assert!(stderr_of(&["train", "--resume", run_s, "--lr", "0.5"]).contains("only --episodes may be given"));
+    assert!(
+        stderr_of(&["train", "--resume", run_s, "--lr", "0.5"])
+            .contains("only --episodes may be given")
+    );
 
     let gif = tmp.path().join("w.gif");
     flapai()
-        .args(["watch", run_s, "--max-score", "2", "--gif", gif.to_str().unwrap()])
+        .args([
+            "watch",
+            run_s,
+            "--max-score",
+            "2",
+            "--gif",
+            gif.to_str().unwrap(),
+        ])
         .assert()
         .success();
     assert_eq!(&std::fs::read(&gif).unwrap()[..6], b"GIF89a");
 
     flapai().args(["plot", run_s]).assert().success();
-    assert_eq!(&std::fs::read(run.join("training.png")).unwrap()[1..4], b"PNG");
+    assert_eq!(
+        &std::fs::read(run.join("training.png")).unwrap()[1..4],
+        b"PNG"
+    );
 }
 
 #[test]
@@ -71,7 +122,10 @@ fn bad_arguments_fail_before_any_work() {
     let cases: [(&[&str], &str); 7] = [
         (&["train", "--agent", "dqn"], "invalid value 'dqn'"),
         (&["train", "--lr", "0"], "--lr must be in (0, 1]"),
-        (&["train", "--epsilon", "1.5"], "--epsilon must be in [0, 1]"),
+        (
+            &["train", "--epsilon", "1.5"],
+            "--epsilon must be in [0, 1]",
+        ),
         (&["train", "--discretization", "0"], "not 0"),
         (&["train", "--episodes", "0"], "--episodes must be positive"),
         (&["train", "--physics", "atari"], "invalid value 'atari'"),
@@ -86,7 +140,10 @@ fn bad_arguments_fail_before_any_work() {
         assert!(err.contains(msg), "{args:?}: {err}");
         assert!(!run.exists(), "{args:?} created the run folder");
     }
-    assert!(stderr_of(&["train", "--resume", tmp.path().to_str().unwrap()]).contains("not a flapai run folder"));
+    assert!(
+        stderr_of(&["train", "--resume", tmp.path().to_str().unwrap()])
+            .contains("not a flapai run folder")
+    );
 }
 
 #[test]
@@ -94,7 +151,15 @@ fn experiment_paper_writes_the_table() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("exp");
     let stdout = flapai()
-        .args(["experiment", "paper", "--episodes", "40", "--eval-episodes", "3", "--out"])
+        .args([
+            "experiment",
+            "paper",
+            "--episodes",
+            "40",
+            "--eval-episodes",
+            "3",
+            "--out",
+        ])
         .arg(&out)
         .assert()
         .success()
@@ -102,7 +167,10 @@ fn experiment_paper_writes_the_table() {
         .stdout
         .clone();
     let text = String::from_utf8_lossy(&stdout);
-    assert!(text.contains("| Q-learning, r = 10, backward, eps = 0 |"), "{text}");
+    assert!(
+        text.contains("| Q-learning, r = 10, backward, eps = 0 |"),
+        "{text}"
+    );
     assert!(text.contains("Differences from the paper's protocol"));
     let csv = std::fs::read_to_string(out.join("paper-table.csv")).unwrap();
     assert_eq!(csv.lines().count(), 14, "header + 13 rows");

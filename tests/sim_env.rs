@@ -163,10 +163,10 @@ fn custom_rewards_are_paid() {
 }
 
 /// The vectorized env must equal N envs stepped one by one, auto-reset included, on both its
-/// sequential (< 256 envs) and its parallel path.
+/// sequential (little work per step) and its parallel path.
 #[test]
 fn vec_env_matches_independent_envs() {
-    for (n, render) in [(7, true), (300, false), (260, true)] {
+    for (n, render) in [(7, true), (300, false), (2500, false), (260, true)] {
         let config = EnvConfig::default();
         let mut venv = VecEnv::new(&config, n, 40, render);
         let mut envs: Vec<Env> = (0..n)

@@ -34,6 +34,7 @@ pub mod observe;
 pub mod physics;
 pub mod picture;
 pub mod record;
+mod spin_pool;
 pub mod sprites;
 pub mod vec_env;
 

@@ -3,17 +3,17 @@
 //! Features land in one `[N, 3]` buffer and, when frames are on, frames in one contiguous
 //! `[N, 80, 80]` buffer, ready to become a tensor. Each env owns its course (seeded once with
 //! `seed + i`) and resets itself when its episode ends; the observation that ended the episode
-//! is kept in `final_*` so that a truncated episode can still be bootstrapped. Envs are stepped
-//! on rayon's threads when the batch is large enough to pay for it.
-
-use rayon::prelude::*;
+//! is kept in `final_*` so that a truncated episode can still be bootstrapped. Large batches are
+//! split over a [`SpinPool`] of persistent threads, one fixed part of the envs per thread.
 
 use super::env::{Action, Env, EnvConfig};
 use super::frame::{FRAME_LEN, render_frame};
 use super::observe::Features;
+use super::spin_pool::SpinPool;
 
-/// Batches smaller than this are stepped on the calling thread.
-const PARALLEL_MIN_ENVS: usize = 256;
+/// Env steps per batch step (a frame counts as ~100 feature steps) below which the batch is
+/// stepped on the calling thread: smaller work does not pay for handing it to another core.
+const PARALLEL_MIN_WORK: usize = 2048;
 
 /// How an episode that just ended went.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -59,12 +59,47 @@ pub struct VecEnv {
     out: Outputs,
     ended: Vec<EpisodeEnd>,
     render: bool,
+    pool: Option<SpinPool>,
+}
+
+/// A raw pointer that may cross threads; each thread touches a disjoint range through it.
+struct Shared<T>(*mut T);
+impl<T> Clone for Shared<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Shared<T> {}
+unsafe impl<T> Send for Shared<T> {}
+unsafe impl<T> Sync for Shared<T> {}
+
+impl<T> Shared<T> {
+    /// The element pointer `i` places on. A method (not `.0`) so that closures capture the
+    /// whole `Shared`, which is `Sync`, rather than its raw field.
+    fn at(self, i: usize) -> *mut T {
+        // SAFETY: callers stay inside the buffer the pointer came from.
+        unsafe { self.0.add(i) }
+    }
 }
 
 impl VecEnv {
     /// `n` envs with the same config, env `i` seeded with `seed + i`. With `render`, every step
-    /// also draws each env's 80 x 80 frame.
+    /// also draws each env's 80 x 80 frame. Large batches use every core.
     pub fn new(config: &EnvConfig, n: usize, seed: u64, render: bool) -> VecEnv {
+        let work = if render { n * 100 } else { n };
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        let threads = if work >= PARALLEL_MIN_WORK { cores } else { 1 };
+        VecEnv::with_threads(config, n, seed, render, threads)
+    }
+
+    /// As [`VecEnv::new`], stepped on exactly `threads` threads (the caller's included).
+    pub fn with_threads(
+        config: &EnvConfig,
+        n: usize,
+        seed: u64,
+        render: bool,
+        threads: usize,
+    ) -> VecEnv {
         assert!(n > 0, "a VecEnv needs at least one env");
         let slots: Vec<Slot> = (0..n)
             .map(|i| Slot {
@@ -91,11 +126,13 @@ impl VecEnv {
                 );
             }
         }
+        let threads = threads.clamp(1, n);
         VecEnv {
             slots,
             out,
             ended: Vec::new(),
             render,
+            pool: (threads > 1).then(|| SpinPool::new(threads)),
         }
     }
 
@@ -115,37 +152,45 @@ impl VecEnv {
     /// If `actions.len()` differs from the number of envs.
     pub fn step(&mut self, actions: &[Action]) {
         assert_eq!(actions.len(), self.slots.len(), "one action per env");
+        let n = self.slots.len();
+        let render = self.render;
         let o = &mut self.out;
-        if self.slots.len() < PARALLEL_MIN_ENVS {
-            for (i, (s, &a)) in self.slots.iter_mut().zip(actions).enumerate() {
-                let frames = self.render.then(|| {
-                    let r = i * FRAME_LEN..(i + 1) * FRAME_LEN;
-                    (&mut o.frames[r.clone()], &mut o.final_frames[r])
-                });
-                let f = &mut o.features[i * 3..i * 3 + 3];
-                step_slot(s, a, f, &mut o.rewards[i], &mut o.ends[i], frames);
+        let slots = Shared(self.slots.as_mut_ptr());
+        let features = Shared(o.features.as_mut_ptr());
+        let rewards = Shared(o.rewards.as_mut_ptr());
+        let ends = Shared(o.ends.as_mut_ptr());
+        let frames = Shared(o.frames.as_mut_ptr());
+        let final_frames = Shared(o.final_frames.as_mut_ptr());
+        let parts = self.pool.as_ref().map_or(1, SpinPool::parts);
+        let part = |p: usize| {
+            for i in p * n / parts..(p + 1) * n / parts {
+                // SAFETY: every buffer holds `n` envs' entries and part `p` touches only envs
+                // p*n/parts .. (p+1)*n/parts, so no two threads touch the same element; the
+                // buffers outlive the call (`run` returns only when every part is done).
+                unsafe {
+                    let frames = render.then(|| {
+                        (
+                            std::slice::from_raw_parts_mut(frames.at(i * FRAME_LEN), FRAME_LEN),
+                            std::slice::from_raw_parts_mut(
+                                final_frames.at(i * FRAME_LEN),
+                                FRAME_LEN,
+                            ),
+                        )
+                    });
+                    step_slot(
+                        &mut *slots.at(i),
+                        actions[i],
+                        std::slice::from_raw_parts_mut(features.at(i * 3), 3),
+                        &mut *rewards.at(i),
+                        &mut *ends.at(i),
+                        frames,
+                    );
+                }
             }
-        } else {
-            let per_env = self
-                .slots
-                .par_iter_mut()
-                .zip(actions.par_iter())
-                .zip(o.features.par_chunks_mut(3))
-                .zip(o.rewards.par_iter_mut())
-                .zip(o.ends.par_iter_mut());
-            if self.render {
-                let frames = o
-                    .frames
-                    .par_chunks_mut(FRAME_LEN)
-                    .zip(o.final_frames.par_chunks_mut(FRAME_LEN));
-                per_env.zip(frames).with_min_len(16).for_each(
-                    |(((((s, &a), f), r), e), (fr, ffr))| step_slot(s, a, f, r, e, Some((fr, ffr))),
-                );
-            } else {
-                per_env
-                    .with_min_len(512)
-                    .for_each(|((((s, &a), f), r), e)| step_slot(s, a, f, r, e, None));
-            }
+        };
+        match &self.pool {
+            Some(pool) => pool.run(&part),
+            None => part(0),
         }
         self.ended.clear();
         for (i, &e) in self.out.ends.iter().enumerate() {
