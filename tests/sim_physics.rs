@@ -14,9 +14,10 @@ fn ple_env(gaps: Vec<u32>) -> Env {
 /// A game whose pipes are far away (none can kill or score).
 fn open_sky(physics: Physics) -> Game {
     let mut g = Game::new(physics, [150, 150, 150]);
-    for (i, p) in g.pipes.iter_mut().enumerate() {
-        p.x = 1000.0 + 200.0 * i as f64;
-    }
+    g.set_pipes([0, 1, 2].map(|i| Pipe {
+        x: 1000.0 + 200.0 * i as f64,
+        gap: 150.0,
+    }));
     g
 }
 
@@ -88,7 +89,7 @@ fn ple_death_zone_and_survival_window() {
         let x = x10 as f64 / 10.0;
         for y in 60..=260 {
             let mut g = open_sky(Physics::Ple);
-            g.pipes[0] = Pipe { x, gap };
+            g.set_pipes([Pipe { x, gap }, g.pipes[1], g.pipes[2]]);
             g.y = y as f64;
             g.vel = 0.0;
             g.flapped = false;
@@ -117,7 +118,7 @@ fn ple_pipes_score_when_their_left_edge_reaches_the_bird_centre() {
     let mut g = open_sky(Physics::Ple);
     g.flapped = false;
     for x in [79.0, 79.5, 80.0, 83.0, 83.5, 84.0] {
-        g.pipes[0] = Pipe { x, gap: 150.0 };
+        g.set_pipes([Pipe { x, gap: 150.0 }, g.pipes[1], g.pipes[2]]);
         g.y = 200.0;
         g.vel = 0.0;
         let scores = (79.0 < x && x <= 83.0) as u32;
@@ -189,7 +190,7 @@ fn classic_rect_window_is_77_top_positions() {
         for y in 100..=260 {
             let mut g = open_sky(Physics::Classic);
             // The crash test runs after the move: place the pipe so it lands on x.
-            g.pipes[0] = Pipe { x: x + 4.0, gap };
+            g.set_pipes([Pipe { x: x + 4.0, gap }, g.pipes[1], g.pipes[2]]);
             g.y = y as f64;
             g.vel = 0.0;
             g.flapped = true; // a pending flap skips gravity: the bird stays at y

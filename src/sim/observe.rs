@@ -42,51 +42,16 @@ impl Game {
     /// `x + 52 - 57`). A pipe is ahead while this is positive.
     #[inline]
     fn pipe_dist(&self, x: f64) -> f64 {
-        x + self.right_edge_offset() - 57.0
-    }
-
-    /// From a pipe's x to its right edge: PLE's x is the centre, classic's the left edge.
-    #[inline]
-    fn right_edge_offset(&self) -> f64 {
-        match self.physics {
-            Physics::Ple => PIPE_WIDTH / 2.0,
-            Physics::Classic => PIPE_WIDTH,
-        }
-    }
-
-    /// Indices of the nearest and second-nearest pipes still ahead of the bird.
-    #[inline]
-    fn next_two_pipes(&self) -> (usize, usize) {
-        let d = self.pipes.map(|p| self.pipe_dist(p.x));
-        // Exactly one pipe can be behind the bird; the other two are ahead, 144+ px apart.
-        let behind = (0..3).find(|&i| d[i] <= 0.0);
-        let (a, b) = match behind {
-            Some(0) => (1, 2),
-            Some(1) => (0, 2),
-            Some(_) => (0, 1),
-            None => {
-                // All three ahead: drop the farthest.
-                let far = if d[0] >= d[1] && d[0] >= d[2] {
-                    0
-                } else if d[1] >= d[2] {
-                    1
-                } else {
-                    2
-                };
-                match far {
-                    0 => (1, 2),
-                    1 => (0, 2),
-                    _ => (0, 1),
-                }
-            }
+        let right_edge = match self.physics {
+            Physics::Ple => x + PIPE_WIDTH / 2.0,
+            Physics::Classic => x + PIPE_WIDTH,
         };
-        if d[a] <= d[b] { (a, b) } else { (b, a) }
+        right_edge - 57.0
     }
 
     /// PLE's `getGameState()`.
     pub fn state(&self) -> GameState {
-        let (n, nn) = self.next_two_pipes();
-        let (p, q) = (self.pipes[n], self.pipes[nn]);
+        let (p, q) = self.next_pipes();
         GameState {
             player_y: self.y,
             player_vel: self.vel,
@@ -102,20 +67,10 @@ impl Game {
     /// The paper's three features.
     #[inline]
     pub fn features(&self) -> Features {
-        // The next pipe is the ahead pipe with the smallest distance.
-        let mut best = f64::INFINITY;
-        let mut gap = 0.0;
-        let offset = self.right_edge_offset();
-        for p in &self.pipes {
-            let d = p.x + offset - 57.0;
-            if d > 0.0 && d < best {
-                best = d;
-                gap = p.gap;
-            }
-        }
+        let (p, _) = self.next_pipes();
         Features {
-            x_diff: best as f32,
-            y_diff: (gap + PIPE_GAP - self.y) as f32,
+            x_diff: self.pipe_dist(p.x) as f32,
+            y_diff: (p.gap + PIPE_GAP - self.y) as f32,
             y_vel: self.vel as f32,
         }
     }

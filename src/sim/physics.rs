@@ -142,8 +142,15 @@ pub struct Game {
     pub flapped: bool,
     /// PLE only: the thrust was applied in the previous update (`thrust_time != 0`).
     pub thrusting: bool,
-    /// The three pipes, in the order the game recycles them.
+    /// The three pipes, in the order the game recycles them (set them with
+    /// [`Game::set_pipes`], which keeps `next` right).
     pub pipes: [Pipe; 3],
+    /// Index of the next pipe: the nearest one still ahead of the bird (PLE: centre x > 31;
+    /// classic: left edge > 5). Pipes are recycled in cyclic order and are 144+ px apart, so
+    /// this is the only pipe that can kill the bird or score, the one before it
+    /// (`(next + 2) % 3`) the only one that can be recycled, and the one after it the pipe after
+    /// next. Keeping it saves scanning all three pipes for each test.
+    next: usize,
     /// Pipes passed.
     pub score: u32,
     /// Frames played in this episode.
@@ -164,15 +171,55 @@ impl Game {
             Physics::Ple => (256.0, 0.0, true),
             Physics::Classic => (244.0, -FLAP_POWER, false),
         };
-        Game {
+        let mut game = Game {
             physics,
             y,
             vel,
             flapped,
             thrusting: false,
             pipes,
+            next: 0,
             score: 0,
             ticks: 0,
+        };
+        game.sync_next();
+        game
+    }
+
+    /// Pipes behind this x (PLE: centre; classic: left edge) have passed the bird.
+    #[inline]
+    fn behind_x(&self) -> f64 {
+        match self.physics {
+            Physics::Ple => BIRD_X - PIPE_WIDTH / 2.0,
+            Physics::Classic => BIRD_X - PIPE_WIDTH,
+        }
+    }
+
+    /// Replaces the pipes (tests and tools that build a position by hand).
+    pub fn set_pipes(&mut self, pipes: [Pipe; 3]) {
+        self.pipes = pipes;
+        self.sync_next();
+    }
+
+    fn sync_next(&mut self) {
+        let behind = self.behind_x();
+        self.next = (0..3)
+            .filter(|&i| self.pipes[i].x > behind)
+            .min_by(|&a, &b| self.pipes[a].x.total_cmp(&self.pipes[b].x))
+            .unwrap_or(0);
+    }
+
+    /// The next pipe and the one after it (see `next`).
+    #[inline]
+    pub fn next_pipes(&self) -> (Pipe, Pipe) {
+        (self.pipes[self.next], self.pipes[(self.next + 1) % 3])
+    }
+
+    /// After the pipes moved: the next pipe moves on once it is behind the bird.
+    #[inline]
+    fn advance_next(&mut self) {
+        if self.pipes[self.next].x <= self.behind_x() {
+            self.next = (self.next + 1) % 3;
         }
     }
 
@@ -195,30 +242,25 @@ impl Game {
             self.vel = 0.0;
             self.flapped = true;
         }
-        // PLE loops over the pipes testing `is_in_pipe` with the outer pipe and the gap with every
-        // pipe whose rect overlaps the bird's (`spritecollide`), so a death needs some pipe in the
-        // horizontal zone and some overlapping pipe whose gap misses the bird.
-        let bird_overlaps_rows = y - 12.0 < SCREEN_HEIGHT as f64 && y + 12.0 > 0.0;
-        let mut in_pipe = false;
-        let mut gap_miss = false;
-        let mut passed = 0;
-        for p in &mut self.pipes {
-            let x = p.x;
-            in_pipe |= x - 26.0 - 20.0 <= BIRD_X && BIRD_X < x + 26.0;
-            // The pipe's rect is centred at round(x) (pygame 2.6 rounds half away from zero)
-            // and spans round(x) - 26 .. round(x) + 26; the bird's spans 40 .. 74. They overlap
-            // iff 14 < round(x) < 100, i.e. 14.5 <= x < 99.5, tested without rounding.
-            let overlaps = bird_overlaps_rows && (14.5..99.5).contains(&x);
-            gap_miss |= overlaps && (y <= p.gap || y + BIRD_HEIGHT > p.gap + PIPE_GAP);
-            if x - 26.0 <= BIRD_X && BIRD_X < x - 26.0 + 4.0 {
-                passed += 1;
-            }
-            if x < -PIPE_WIDTH {
-                p.x = PIPE_RESPAWN_X;
-                p.gap = next_gap() as f64;
-            }
+        // PLE loops over the pipes testing `is_in_pipe` (p.x - 46 <= 57 < p.x + 26) with the
+        // outer pipe and the gap with every pipe whose rect overlaps the bird's (the rect is
+        // centred at round(x), pygame 2.6 rounding half away from zero, so it overlaps the
+        // bird's 40..74 iff 14.5 <= x < 99.5). With pipes 144+ px apart only the next pipe can
+        // pass both tests, so a pipe death is: next pipe centre in (31, 99.5) and the bird
+        // outside (gap, gap + 76]. PLE's extra condition that the rects overlap vertically
+        // (-12 < y < 524) only fails where the ceiling or the ground kills anyway.
+        let p = self.pipes[self.next];
+        let in_zone = p.x - 26.0 - 20.0 <= BIRD_X && BIRD_X < p.x + 26.0 && p.x < 99.5;
+        let gap_miss = y <= p.gap || y + BIRD_HEIGHT > p.gap + PIPE_GAP;
+        let passed = (p.x - 26.0 <= BIRD_X && BIRD_X < p.x - 26.0 + 4.0) as u32;
+        let prev = (self.next + 2) % 3;
+        if self.pipes[prev].x < -PIPE_WIDTH {
+            self.pipes[prev] = Pipe {
+                x: PIPE_RESPAWN_X,
+                gap: next_gap() as f64,
+            };
         }
-        let died = (in_pipe && gap_miss) || y >= BASE_Y - BIRD_HEIGHT || y <= 0.0;
+        let died = (in_zone && gap_miss) || y >= BASE_Y - BIRD_HEIGHT || y <= 0.0;
 
         // BirdPlayer.update: gravity unless the thrust was applied last frame, then the thrust
         // in exactly one frame (dt is exactly 1/30 s).
@@ -236,6 +278,7 @@ impl Game {
         for p in &mut self.pipes {
             p.x -= PIPE_SPEED;
         }
+        self.advance_next();
         self.score += passed;
         FrameOutcome { passed, died }
     }
@@ -248,14 +291,11 @@ impl Game {
             self.vel = -FLAP_POWER;
             self.flapped = true;
         }
+        // Only the next pipe can score or hit the bird, and only the one before it can be
+        // recycled (see `next`).
         let bird_mid = BIRD_X + BIRD_WIDTH / 2.0;
-        let mut passed = 0;
-        for p in &self.pipes {
-            let mid = p.x + PIPE_WIDTH / 2.0;
-            if mid <= bird_mid && bird_mid < mid + 4.0 {
-                passed += 1;
-            }
-        }
+        let mid = self.pipes[self.next].x + PIPE_WIDTH / 2.0;
+        let passed = (mid <= bird_mid && bird_mid < mid + 4.0) as u32;
         if self.vel < MAX_DROP_SPEED && !self.flapped {
             self.vel += 1.0;
         }
@@ -263,22 +303,23 @@ impl Game {
         self.y += self.vel.min(BASE_Y - self.y - BIRD_HEIGHT);
         for p in &mut self.pipes {
             p.x -= PIPE_SPEED;
-            if p.x < -PIPE_WIDTH {
-                p.x = PIPE_RESPAWN_X;
-                p.gap = next_gap() as f64;
-            }
+        }
+        let prev = (self.next + 2) % 3;
+        if self.pipes[prev].x < -PIPE_WIDTH {
+            self.pipes[prev] = Pipe {
+                x: PIPE_RESPAWN_X,
+                gap: next_gap() as f64,
+            };
         }
         // pygame rects truncate their float arguments toward zero.
         let top = self.y as i32;
-        let mut died = self.y + BIRD_HEIGHT >= BASE_Y - 1.0;
-        for p in &self.pipes {
-            let left = p.x as i32;
-            let gap = p.gap as i32;
-            let overlaps_x = 57 < left + 52 && 57 + 34 > left;
-            let hits_upper = top < gap && top + 24 > gap - 320;
-            let hits_lower = top < gap + 100 + 320 && top + 24 > gap + 100;
-            died |= overlaps_x && (hits_upper || hits_lower);
-        }
+        let p = self.pipes[self.next];
+        let (left, gap) = (p.x as i32, p.gap as i32);
+        let overlaps_x = 57 < left + 52 && 57 + 34 > left;
+        let hits_upper = top < gap && top + 24 > gap - 320;
+        let hits_lower = top < gap + 100 + 320 && top + 24 > gap + 100;
+        let died = self.y + BIRD_HEIGHT >= BASE_Y - 1.0 || overlaps_x && (hits_upper || hits_lower);
+        self.advance_next();
         self.score += passed;
         FrameOutcome { passed, died }
     }
