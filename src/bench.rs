@@ -158,3 +158,37 @@ pub fn run(config: &EnvConfig, seconds: f64) -> SimBench {
         vec_frame_speedup: vec_frame / batch_frame,
     }
 }
+
+/// What `flapai bench --tabular` prints: the real trainer (`flapai train` defaults: Q-learning,
+/// r = 10, backward updates, epsilon 0) on one thread, frames per second of training (acting,
+/// env steps, features, episode memory and the backward updates).
+#[derive(Clone, Debug, Serialize)]
+pub struct TabularBench {
+    pub episodes: u64,
+    pub frames: u64,
+    pub train_seconds: f64,
+    pub frames_per_s: f64,
+    pub eval_mean: f64,
+}
+
+/// Trains the default agent for `episodes` in a temporary run folder and reports its speed.
+pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
+    let dir = std::env::temp_dir().join(format!("flapai-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let config = crate::config::TrainConfig {
+        episodes,
+        checkpoint_every: episodes,
+        eval_episodes: 10,
+        ..Default::default()
+    };
+    let out = crate::train::train_new(&config, &dir, false);
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = out?;
+    Ok(TabularBench {
+        episodes: out.episodes,
+        frames: out.total_steps,
+        train_seconds: out.wall_s,
+        frames_per_s: out.total_steps as f64 / out.wall_s,
+        eval_mean: out.eval.map_or(0.0, |e| e.mean),
+    })
+}

@@ -171,6 +171,9 @@ struct BenchArgs {
     /// Seconds of work per case (at least).
     #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     seconds: f64,
+    /// Instead: the tabular trainer's frames per second (default training for N episodes).
+    #[arg(long, value_name = "EPISODES")]
+    tabular: Option<u64>,
 }
 
 fn positive_f64(s: &str) -> Result<f64, String> {
@@ -379,6 +382,11 @@ fn trace(args: TraceArgs) -> Result<()> {
 }
 
 fn bench(args: BenchArgs) -> Result<()> {
+    if let Some(episodes) = args.tabular {
+        let result = flapai::bench::tabular(episodes)?;
+        println!("{}", serde_json::to_string(&result)?);
+        return Ok(());
+    }
     let config = EnvConfig {
         physics: args.physics,
         ..EnvConfig::default()

@@ -50,6 +50,8 @@ pub struct TrainOutcome {
     pub eval: Option<EvalReport>,
     /// Training seconds in total.
     pub wall_s: f64,
+    /// Frames played in all training episodes.
+    pub total_steps: u64,
 }
 
 /// What the loop carries between episodes (and what a checkpoint stores).
@@ -304,6 +306,7 @@ fn run_loop(
             interrupted: true,
             eval: None,
             wall_s: state.wall_s,
+            total_steps: state.total_steps,
         });
     }
     let report = evaluate(
@@ -323,6 +326,7 @@ fn run_loop(
         interrupted: false,
         eval: Some(report),
         wall_s: state.wall_s,
+        total_steps: state.total_steps,
     })
 }
 
