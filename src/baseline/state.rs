@@ -53,10 +53,18 @@ impl FromStr for Discretization {
 pub enum TabularFeatures {
     /// The paper's (x_diff, y_diff, y_vel); the two distances discretized, y_vel exact.
     Paper,
-    /// The paper's three plus the height of the pipe after next relative to the next one
-    /// (discretized), so the bird can prepare for the next gap while it leaves a pipe.
+    /// The paper's three plus, while the bird is inside the next pipe (x_diff < 70), whether the
+    /// gap after it is much higher (-1) or much lower (+1: 100 px or more) or neither (0): a bird
+    /// that leaves a low gap must already be climbing if the next gap is 150 px higher, and the
+    /// paper's state cannot see it. Three values only, so most states stay the paper's.
     Lookahead,
 }
+
+/// The lookahead feature is on while the next pipe is this close (px from the bird to its right
+/// edge; PLE's death zone ends at 0 and starts at 68.5).
+const LOOKAHEAD_X_DIFF: f32 = 70.0;
+/// A gap this much higher or lower than the current one is a jump worth preparing for.
+const LOOKAHEAD_JUMP: f64 = 100.0;
 
 /// Turns a game into a table key.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -76,10 +84,12 @@ impl StateCoder {
         let v = f.y_vel as i32;
         let extra = match self.features {
             TabularFeatures::Paper => 0,
-            TabularFeatures::Lookahead => {
-                let s = game.state();
-                d.index(s.next_next_pipe_top_y - s.next_pipe_top_y)
+            TabularFeatures::Lookahead if f.x_diff < LOOKAHEAD_X_DIFF => {
+                let (next, after) = game.next_pipes();
+                let delta = after.gap - next.gap;
+                (delta >= LOOKAHEAD_JUMP) as i32 - (delta <= -LOOKAHEAD_JUMP) as i32
             }
+            TabularFeatures::Lookahead => 0,
         };
         pack([x, y, v, extra])
     }

@@ -114,6 +114,11 @@ fn round_half_away(v: f64) -> i32 {
     v.round() as i32
 }
 
+/// The pipe after / before pipe `i` in the cycle 0 -> 1 -> 2 -> 0 (tables, not `% 3`: this is
+/// the hottest code of the project).
+const AFTER: [usize; 3] = [1, 2, 0];
+const BEFORE: [usize; 3] = [2, 0, 1];
+
 /// One pipe pair: its x (PLE: centre; classic: left edge) and the y of its gap's top edge.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pipe {
@@ -212,14 +217,14 @@ impl Game {
     /// The next pipe and the one after it (see `next`).
     #[inline]
     pub fn next_pipes(&self) -> (Pipe, Pipe) {
-        (self.pipes[self.next], self.pipes[(self.next + 1) % 3])
+        (self.pipes[self.next], self.pipes[AFTER[self.next]])
     }
 
     /// After the pipes moved: the next pipe moves on once it is behind the bird.
     #[inline]
     fn advance_next(&mut self) {
         if self.pipes[self.next].x <= self.behind_x() {
-            self.next = (self.next + 1) % 3;
+            self.next = AFTER[self.next];
         }
     }
 
@@ -253,7 +258,7 @@ impl Game {
         let in_zone = p.x - 26.0 - 20.0 <= BIRD_X && BIRD_X < p.x + 26.0 && p.x < 99.5;
         let gap_miss = y <= p.gap || y + BIRD_HEIGHT > p.gap + PIPE_GAP;
         let passed = (p.x - 26.0 <= BIRD_X && BIRD_X < p.x - 26.0 + 4.0) as u32;
-        let prev = (self.next + 2) % 3;
+        let prev = BEFORE[self.next];
         if self.pipes[prev].x < -PIPE_WIDTH {
             self.pipes[prev] = Pipe {
                 x: PIPE_RESPAWN_X,
@@ -304,7 +309,7 @@ impl Game {
         for p in &mut self.pipes {
             p.x -= PIPE_SPEED;
         }
-        let prev = (self.next + 2) % 3;
+        let prev = BEFORE[self.next];
         if self.pipes[prev].x < -PIPE_WIDTH {
             self.pipes[prev] = Pipe {
                 x: PIPE_RESPAWN_X,
