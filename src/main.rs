@@ -58,7 +58,7 @@ struct TrainArgs {
 
 #[derive(Args, Debug)]
 struct EvalArgs {
-    /// The run folder.
+    /// The run folder (its newest checkpoint) or one checkpoint file in it.
     run: PathBuf,
     /// Evaluation episodes (default: the run's --eval-episodes).
     #[arg(long)]
@@ -73,7 +73,7 @@ struct EvalArgs {
 
 #[derive(Args, Debug)]
 struct WatchArgs {
-    /// The run folder.
+    /// The run folder (its newest checkpoint) or one checkpoint file in it.
     run: PathBuf,
     /// Output: a path ending in .gif writes an animated GIF, any other a folder of PNG frames.
     #[arg(long)]

@@ -330,14 +330,35 @@ fn run_loop(
     })
 }
 
-/// Loads the agent of a run folder's newest checkpoint, with its config.
-pub fn load_agent(dir: &Path) -> Result<(Agent, TrainConfig, u64)> {
-    let (run, config) = RunDir::open(dir)?;
-    let Some((_, path)) = run.latest_checkpoint()? else {
-        return Err(Error::invalid(format!(
-            "{}: the run has no checkpoint yet",
-            dir.display()
-        )));
+/// Loads the agent of a run folder's newest checkpoint, or of one checkpoint file inside a run
+/// folder (`RUN/checkpoints/episode-N.ckpt`), with the run's config and the checkpoint's episode.
+pub fn load_agent(run_or_checkpoint: &Path) -> Result<(Agent, TrainConfig, u64)> {
+    let (dir, file) = if run_or_checkpoint.is_file() {
+        let dir = run_or_checkpoint
+            .parent()
+            .and_then(Path::parent)
+            .ok_or_else(|| {
+                Error::invalid(format!(
+                    "{}: not inside a run folder",
+                    run_or_checkpoint.display()
+                ))
+            })?;
+        (dir.to_owned(), Some(run_or_checkpoint.to_owned()))
+    } else {
+        (run_or_checkpoint.to_owned(), None)
+    };
+    let (run, config) = RunDir::open(&dir)?;
+    let path = match file {
+        Some(f) => f,
+        None => match run.latest_checkpoint()? {
+            Some((_, p)) => p,
+            None => {
+                return Err(Error::invalid(format!(
+                    "{}: the run has no checkpoint yet",
+                    dir.display()
+                )));
+            }
+        },
     };
     let ck: TabularCheckpoint = checkpoint::load(&path, Kind::Tabular)?;
     let agent = ck

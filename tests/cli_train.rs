@@ -80,6 +80,14 @@ fn train_then_eval_watch_and_plot() {
         (Some(7), Some(20))
     );
     assert_eq!(v["physics"], "ple");
+    // One checkpoint file instead of the run folder.
+    let ckpt = run.join("checkpoints/episode-00000300.ckpt");
+    flapai()
+        .arg("eval")
+        .arg(&ckpt)
+        .args(["--episodes", "2"])
+        .assert()
+        .success();
 
     // Resume to a larger total.
     flapai()
