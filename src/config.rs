@@ -39,7 +39,8 @@ impl AgentKind {
 pub enum Preset {
     /// The paper's best row: Q-learning, r = 10, backward updates, epsilon 0 (the defaults).
     Paper,
-    /// A tabular recipe that never dies: see the README's results.
+    /// A tabular recipe that never dies: Q-learning on the lookahead features, r = 10,
+    /// gamma 0.99, 30,000 episodes truncated at score 1000 (see the README's results).
     Solved,
 }
 
@@ -177,9 +178,16 @@ impl TrainConfig {
         let base = TrainConfig::default();
         let recipe = match preset {
             Preset::Paper => base,
+            // Never dies in evaluation (100 of 100 courses reach the 10,000 cap): the lookahead
+            // feature lets the bird prepare for a far higher or lower next gap, gamma 0.99 keeps
+            // the values bounded (with gamma 1 they grow with the time left, which the state
+            // cannot see), and training episodes truncated at 1000 keep the starts varied.
             Preset::Solved => TrainConfig {
                 features: TabularFeatures::Lookahead,
-                discretization: Discretization(Some(5)),
+                discretization: Discretization(Some(10)),
+                gamma: 0.99,
+                train_max_score: 1000,
+                episodes: 30_000,
                 ..base
             },
         };
