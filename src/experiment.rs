@@ -109,8 +109,10 @@ Differences from the paper's protocol:
   after training; the paper played 1000 greedy test games from a seeded env (no cap stated).
 - Simulator: flapai's PLE preset (velocity reset to 0 between episodes; flapai's own seeded
   courses), not gym-ple itself.
-- Learning rate 0.95 for every row (the paper does not state its eta; its code defaults to 0.1 on
-  the command line and 0.9 in the trainer); ties broken with flap probability 0.1.
+- One learning rate for every row (see the header; the paper does not state its eta, its code
+  defaults to 0.1 on the command line and 0.9 in the trainer); ties broken with flap
+  probability 0.1. The default 0.95 is tuned for epsilon 0: rows with epsilon 0.1 do better
+  with `--lr 0.5`.
 - Training episodes are truncated at score 10,000 (bootstrapped, not a death).
 - One seeded run per row; the paper's numbers are from one run each as well.";
 
@@ -213,11 +215,12 @@ pub fn markdown(table: &[RowResult], base: &TrainConfig) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# The paper's Table 1, rerun by flapai\n\n{} training episodes per row, seed {}, physics {}; \
-         evaluation: {} greedy episodes capped at {}.\n",
+        "# The paper's Table 1, rerun by flapai\n\n{} training episodes per row, seed {}, physics {}, \
+         learning rate {}; evaluation: {} greedy episodes capped at {}.\n",
         base.episodes,
         base.seed,
         base.physics.name(),
+        base.lr,
         base.eval_episodes,
         base.eval_max_score
     );

@@ -118,6 +118,9 @@ struct ExperimentArgs {
     /// Evaluation episodes per row.
     #[arg(long, default_value_t = 100)]
     eval_episodes: u32,
+    /// Learning rate of every row (the paper does not state its eta).
+    #[arg(long, default_value_t = TrainConfig::default().lr)]
+    lr: f64,
 }
 
 #[derive(Args, Debug)]
@@ -319,6 +322,7 @@ fn experiment(args: ExperimentArgs) -> Result<()> {
                 episodes: args.episodes,
                 seed: args.seed,
                 eval_episodes: args.eval_episodes,
+                lr: args.lr,
                 ..TrainConfig::default()
             };
             base.validate()?;
