@@ -1,7 +1,11 @@
 //! Memories of play: the episode memory that every agent learns from after an episode, replayed
-//! forward or backward (the paper's algorithms 1 and 2).
+//! forward or backward (the paper's algorithms 1 and 2), and the bounded replay memory of whole
+//! episodes that the network agents sample from.
 
 use serde::{Deserialize, Serialize};
+
+mod memory;
+pub use memory::ReplayMemory;
 
 /// The order in which an episode's transitions are replayed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]

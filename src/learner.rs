@@ -1,0 +1,251 @@
+//! The learner of the Q-network agents: the online network, its target copy and the optimizer,
+//! and one gradient step on a minibatch. Acting, memories and schedules live elsewhere.
+//!
+//! Targets are detached (the paper's code let gradients flow through them): they are computed
+//! on the plain device with the target network and enter the loss as constants.
+
+use std::sync::Mutex;
+
+use burn::nn::loss::{HuberLossConfig, MseLoss, Reduction};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::tensor::Bytes;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::model::{BackendKind, Ffnn, LinearQ, device};
+
+/// A network from a batch of feature vectors `[batch, 3]` to Q-values `[batch, 2]`.
+pub trait QNet: Module + Clone + std::fmt::Debug {
+    fn q(&self, x: Tensor<2>) -> Tensor<2>;
+}
+
+impl QNet for LinearQ {
+    fn q(&self, x: Tensor<2>) -> Tensor<2> {
+        self.forward(x)
+    }
+}
+
+impl QNet for Ffnn {
+    fn q(&self, x: Tensor<2>) -> Tensor<2> {
+        self.forward(x)
+    }
+}
+
+/// How a gradient step is taken.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnerConfig {
+    /// Adam's learning rate.
+    pub lr: f64,
+    /// Discount of the TD target.
+    pub gamma: f32,
+    /// Huber loss (delta 1) instead of the squared error.
+    pub huber: bool,
+    /// Clip the gradient's L2 norm at this.
+    pub grad_clip: Option<f32>,
+    /// Double DQN: the online network picks the next action, the target network values it.
+    pub double: bool,
+}
+
+/// A minibatch of transitions, flat and row-major, ready to become tensors.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Batch {
+    /// `[n, 3]` normalized features of s.
+    pub obs: Vec<f32>,
+    /// Actions taken (0 = flap, 1 = idle).
+    pub actions: Vec<i64>,
+    pub rewards: Vec<f32>,
+    /// `[n, 3]` normalized features of s'.
+    pub next_obs: Vec<f32>,
+    /// 0 where s' ended the episode by death (no bootstrap), 1 otherwise (truncation included).
+    pub not_done: Vec<f32>,
+}
+
+impl Batch {
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+}
+
+/// Burn seeds its backends globally: weight initialization holds this lock between seeding and
+/// drawing, so concurrent learners (tests run in parallel threads) still start from their seeds.
+static INIT: Mutex<()> = Mutex::new(());
+
+/// Online network, target network, optimizer.
+pub struct Learner<M: QNet> {
+    online: M,
+    target: M,
+    optim: ModuleOptimizer,
+    config: LearnerConfig,
+    /// The backend's plain device (targets, acting) and its autodiff twin (training).
+    plain: Device,
+    ad: Device,
+}
+
+impl<M: QNet> Learner<M> {
+    /// A learner whose networks `init` builds, on `backend`, from `seed`.
+    pub fn new(
+        init: impl Fn(&Device) -> M,
+        backend: BackendKind,
+        config: LearnerConfig,
+        seed: u64,
+    ) -> Result<Self> {
+        let plain = device(backend)?;
+        let ad = plain.clone().autodiff();
+        let online = {
+            let _guard = INIT.lock().unwrap_or_else(|p| p.into_inner());
+            ad.seed(seed);
+            let m = init(&ad);
+            // Burn initializes parameters lazily, on first use: use them now, under the lock.
+            let _ = m.q(Tensor::zeros([1, 3], &ad)).into_data();
+            m
+        };
+        let target = online.valid();
+        Ok(Learner {
+            online,
+            target,
+            optim: Self::optimizer(&config),
+            config,
+            plain,
+            ad,
+        })
+    }
+
+    fn optimizer(config: &LearnerConfig) -> ModuleOptimizer {
+        let adam = AdamConfig::new().with_epsilon(1e-8);
+        let adam = match config.grad_clip {
+            Some(c) => {
+                adam.with_grad_clipping(Some(burn::grad_clipping::GradientClippingConfig::Norm(c)))
+            }
+            None => adam,
+        };
+        adam.init()
+    }
+
+    pub fn config(&self) -> &LearnerConfig {
+        &self.config
+    }
+
+    fn tensor(&self, data: &[f32], rows: usize, cols: usize, dev: &Device) -> Tensor<2> {
+        Tensor::from_data(TensorData::new(data.to_vec(), [rows, cols]), dev)
+    }
+
+    /// Q-values of the online network for `n` observations (`[n, 3]` flat): `[n, 2]` flat.
+    pub fn q_values(&self, obs: &[f32], n: usize) -> Vec<f32> {
+        let x = self.tensor(obs, n, 3, &self.plain);
+        self.online
+            .valid()
+            .q(x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 Q-values")
+    }
+
+    /// Q-values of the target network (`[n, 2]` flat), for targets computed on the host (EBU).
+    pub fn target_q_values(&self, obs: &[f32], n: usize) -> Vec<f32> {
+        let x = self.tensor(obs, n, 3, &self.plain);
+        self.target
+            .q(x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 Q-values")
+    }
+
+    /// One step on a DQN minibatch: y = r + gamma * not_done * Q_target(s', a*), with a* the
+    /// target's (or, double DQN, the online network's) greedy action. Returns the loss.
+    pub fn train_dqn(&mut self, b: &Batch) -> f32 {
+        let n = b.len();
+        let next = self.tensor(&b.next_obs, n, 3, &self.plain);
+        let q_next = self.target.q(next.clone());
+        let best = if self.config.double {
+            let pick = self.online.valid().q(next).argmax(1);
+            q_next.gather(1, pick)
+        } else {
+            q_next.max_dim(1)
+        };
+        let r = self.tensor(&b.rewards, n, 1, &self.plain);
+        let nd = self.tensor(&b.not_done, n, 1, &self.plain);
+        let y = r + best * nd * self.config.gamma;
+        self.step(&b.obs, &b.actions, y)
+    }
+
+    /// One step towards given targets `y` (one per row), e.g. episodic backward targets.
+    pub fn train_on_targets(&mut self, obs: &[f32], actions: &[i64], y: &[f32]) -> f32 {
+        let y = self.tensor(y, y.len(), 1, &self.plain);
+        self.step(obs, actions, y)
+    }
+
+    fn step(&mut self, obs: &[f32], actions: &[i64], y: Tensor<2>) -> f32 {
+        let n = actions.len();
+        let s = self.tensor(obs, n, 3, &self.ad);
+        let a = Tensor::<2, Int>::from_data(TensorData::new(actions.to_vec(), [n, 1]), &self.ad);
+        let q_sa = self.online.q(s).gather(1, a);
+        let y = y.autodiff(); // a constant of the graph: no gradient flows into the target
+        let loss = if self.config.huber {
+            HuberLossConfig::new(1.0)
+                .init()
+                .forward(q_sa, y, Reduction::Mean)
+        } else {
+            MseLoss::new().forward(q_sa, y, Reduction::Mean)
+        };
+        let grads = loss.backward();
+        let value: f32 = loss.into_scalar();
+        let grads = GradientsParams::from_grads(grads, &self.online);
+        self.online = self.optim.step(self.config.lr, self.online.clone(), grads);
+        value
+    }
+
+    /// Copies the online network into the target network (a hard update).
+    pub fn sync_target(&mut self) {
+        self.target = self.online.valid();
+    }
+
+    /// The online network, target network and optimizer state as bytes (Burn's records).
+    pub fn to_record(&self) -> Result<LearnerRecord> {
+        let bytes = |b: std::result::Result<Bytes, _>, what: &str| {
+            b.map(|b| b.to_vec())
+                .map_err(|e| Error::invalid(format!("cannot encode the {what}: {e:?}")))
+        };
+        Ok(LearnerRecord {
+            online: bytes(
+                self.online.clone().into_record().into_bytes(),
+                "online network",
+            )?,
+            target: bytes(
+                self.target.clone().into_record().into_bytes(),
+                "target network",
+            )?,
+            optim: bytes(self.optim.into_bytes(), "optimizer state")?,
+        })
+    }
+
+    /// Restores a record written by [`Learner::to_record`] over this learner's networks (which
+    /// must have the same shapes).
+    pub fn load_record(&mut self, record: &LearnerRecord) -> Result<()> {
+        let module = |bytes: &[u8], what: &str| {
+            burn::store::ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+                .map_err(|e| Error::invalid(format!("the {what} record is unreadable: {e:?}")))
+        };
+        let online = module(&record.online, "online network")?;
+        let target = module(&record.target, "target network")?;
+        self.online = self.online.clone().load_record(online);
+        self.target = self.target.clone().load_record(target);
+        let optim = Self::optimizer(&self.config);
+        self.optim = optim
+            .from_bytes(Bytes::from_bytes_vec(record.optim.clone()))
+            .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e:?}")))?;
+        Ok(())
+    }
+}
+
+/// A learner's state, for checkpoints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnerRecord {
+    pub online: Vec<u8>,
+    pub target: Vec<u8>,
+    pub optim: Vec<u8>,
+}

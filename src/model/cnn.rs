@@ -1,0 +1,59 @@
+//! The paper's CNN (section 5.4.3): conv 16 @ 5x5 stride 2, ReLU, conv 32 @ 5x5 stride 2, ReLU,
+//! flatten, linear to 2. On 80 x 80 frames: 80 -> 38 -> 17, and 17 * 17 * 32 = 9248.
+
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{Linear, LinearConfig, Relu};
+use burn::prelude::*;
+
+/// Side of a valid (unpadded) convolution's output.
+pub const fn conv_out(side: usize, kernel: usize, stride: usize) -> usize {
+    (side - kernel) / stride + 1
+}
+
+/// The CNN's input: `frames` stacked 80 x 80 frames (1 is the paper's input; 2 or 4 let the
+/// network see the velocity).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CnnConfig {
+    pub frames: usize,
+    pub side: usize,
+}
+
+impl CnnConfig {
+    /// The flattened size after the two convolutions (9248 for 80 x 80), computed, not assumed.
+    pub fn flat(&self) -> usize {
+        let s = conv_out(conv_out(self.side, 5, 2), 5, 2);
+        32 * s * s
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Cnn {
+    conv1: Conv2d,
+    conv2: Conv2d,
+    fc: Linear,
+    relu: Relu,
+}
+
+impl Cnn {
+    pub fn new(config: CnnConfig, device: &Device) -> Self {
+        Cnn {
+            conv1: Conv2dConfig::new([config.frames, 16], [5, 5])
+                .with_stride([2, 2])
+                .init(device),
+            conv2: Conv2dConfig::new([16, 32], [5, 5])
+                .with_stride([2, 2])
+                .init(device),
+            fc: LinearConfig::new(config.flat(), 2).init(device),
+            relu: Relu::new(),
+        }
+    }
+
+    /// `[batch, frames, 80, 80]` pixels in [0, 1] -> `[batch, 16, 38, 38]` ->
+    /// `[batch, 32, 17, 17]` -> flatten `[batch, 9248]` -> `[batch, 2]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let x = self.relu.forward(self.conv1.forward(x));
+        let x = self.relu.forward(self.conv2.forward(x));
+        let x: Tensor<2> = x.flatten(1, 3);
+        self.fc.forward(x)
+    }
+}
