@@ -192,3 +192,69 @@ pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
         eval_mean: out.eval.map_or(0.0, |e| e.mean),
     })
 }
+
+/// One case of `flapai bench --nets`.
+#[derive(Clone, Debug, Serialize)]
+pub struct NetBench {
+    pub backend: &'static str,
+    pub case: &'static str,
+    pub per_s: f64,
+}
+
+/// The FFNN's DQN train step (batch 32: target forward on s' without autodiff, online forward,
+/// gather, Huber loss, backward, Adam; the loss read back, as the trainer does) and batch-1
+/// acting (forward, Q-values read back), through [`crate::learner::Learner`], on every compiled
+/// CPU backend. The batches are built beforehand (16, cycled), as in `ffnn_step.py`.
+pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
+    use crate::learner::{Batch, Learner, LearnerConfig};
+    use crate::model::{BackendKind, Ffnn};
+    let min = Duration::from_secs_f64(seconds);
+    let mut rng = Pcg64Mcg::seed_from_u64(0);
+    let mut uniform = move || (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
+    let batches: Vec<Batch> = (0..16)
+        .map(|_| Batch {
+            obs: (0..96).map(|_| uniform()).collect(),
+            actions: (0..32).map(|_| (uniform() > 0.5) as i64).collect(),
+            rewards: (0..32).map(|_| uniform()).collect(),
+            next_obs: (0..96).map(|_| uniform()).collect(),
+            not_done: (0..32)
+                .map(|_| if uniform() > 0.1 { 1.0 } else { 0.0 })
+                .collect(),
+        })
+        .collect();
+    let config = LearnerConfig {
+        lr: 1e-4,
+        gamma: 0.99,
+        huber: true,
+        grad_clip: None,
+        double: false,
+    };
+    let mut out = Vec::new();
+    for backend in BackendKind::compiled() {
+        if backend == BackendKind::Wgpu {
+            continue;
+        }
+        let mut learner = Learner::new(Ffnn::new, backend, config, 0)?;
+        let mut k = 0usize;
+        let train = rate(min, 1, || {
+            black_box(learner.train_dqn(&batches[k % batches.len()]));
+            k += 1;
+        });
+        let act = rate(min, 1, || {
+            let q = learner.q_values(&batches[k % batches.len()].obs[..3], 1);
+            black_box(q[0] > q[1]);
+            k += 1;
+        });
+        out.push(NetBench {
+            backend: backend.name(),
+            case: "ffnn_train_b32",
+            per_s: train,
+        });
+        out.push(NetBench {
+            backend: backend.name(),
+            case: "ffnn_act_b1",
+            per_s: act,
+        });
+    }
+    Ok(out)
+}

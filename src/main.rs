@@ -175,8 +175,11 @@ struct BenchArgs {
     #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
     seconds: f64,
     /// Instead: the tabular trainer's frames per second (default training for N episodes).
-    #[arg(long, value_name = "EPISODES")]
+    #[arg(long, value_name = "EPISODES", conflicts_with = "nets")]
     tabular: Option<u64>,
+    /// Instead: the FFNN's DQN train step (batch 32) and batch-1 acting on each CPU backend.
+    #[arg(long)]
+    nets: bool,
 }
 
 fn positive_f64(s: &str) -> Result<f64, String> {
@@ -386,6 +389,12 @@ fn trace(args: TraceArgs) -> Result<()> {
 }
 
 fn bench(args: BenchArgs) -> Result<()> {
+    if args.nets {
+        for case in flapai::bench::nets(args.seconds)? {
+            println!("{}", serde_json::to_string(&case)?);
+        }
+        return Ok(());
+    }
     if let Some(episodes) = args.tabular {
         let result = flapai::bench::tabular(episodes)?;
         println!("{}", serde_json::to_string(&result)?);
