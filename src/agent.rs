@@ -8,13 +8,16 @@ use serde::{Deserialize, Serialize};
 use crate::baseline::{Algorithm, QTable, StateCoder, TabularAgent, epsilon_greedy, random_action};
 use crate::config::{AgentKind, TrainConfig};
 use crate::error::{Error, Result};
+use crate::netagent::NetPolicy;
 use crate::sim::{Action, Course, Game};
 
 /// A tabular-family agent: the paper's random baseline or a Q-table learner.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub enum Agent {
     Random,
     Tabular(TabularAgent),
+    /// A trained Q-network (built by [`crate::netagent`], not by [`Agent::new`]).
+    Net(NetPolicy),
 }
 
 impl Agent {
@@ -25,6 +28,9 @@ impl Agent {
             AgentKind::Random => Agent::Random,
             AgentKind::Sarsa => Agent::Tabular(TabularAgent::new(Algorithm::Sarsa, coder)),
             AgentKind::Qlearning => Agent::Tabular(TabularAgent::new(Algorithm::QLearning, coder)),
+            AgentKind::Linear | AgentKind::Ffnn => {
+                panic!("network agents are built by netagent::NetLearner, not Agent::new")
+            }
         }
     }
 
@@ -46,13 +52,14 @@ impl Agent {
                     epsilon_greedy(t.table.get(key), epsilon, flap_prob, rng),
                 )
             }
+            Agent::Net(p) => (0, p.act(game, epsilon, flap_prob, rng)),
         }
     }
 
     /// States in the Q-table (0 for the random agent).
     pub fn table_states(&self) -> usize {
         match self {
-            Agent::Random => 0,
+            Agent::Random | Agent::Net(_) => 0,
             Agent::Tabular(t) => t.table.len(),
         }
     }

@@ -24,12 +24,14 @@ const HEADER: usize = 8 + 4 + 4 + 8 + 4;
 #[repr(u32)]
 pub enum Kind {
     Tabular = 1,
+    Network = 2,
 }
 
 impl Kind {
     fn name(code: u32) -> String {
         match code {
             1 => "tabular".into(),
+            2 => "network".into(),
             n => format!("unknown kind {n}"),
         }
     }

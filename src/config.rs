@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::baseline::{Discretization, StateCoder, TabularFeatures};
 use crate::error::{Error, Result};
+use crate::model::BackendKind;
 use crate::replay::Order;
 use crate::sim::{CourseSpec, EnvConfig, Physics, Rewards};
 
@@ -20,6 +21,22 @@ pub enum AgentKind {
     Sarsa,
     /// Tabular Q-learning (the paper's algorithm 1).
     Qlearning,
+    /// Q-learning with a linear Q-network on the features (Burn).
+    Linear,
+    /// Q-learning with the FFNN 3-50-20-2 on the features (Burn).
+    Ffnn,
+}
+
+/// How a Q-network learns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum LearnMode {
+    /// The paper's: after each episode one gradient step per transition, in --order.
+    Paper,
+    /// DQN: uniform minibatches from the replay memory, target network.
+    Dqn,
+    /// Episodic backward update (Lee et al. 2019): whole episodes, targets computed backward.
+    Ebu,
 }
 
 impl AgentKind {
@@ -28,7 +45,22 @@ impl AgentKind {
             AgentKind::Random => "random",
             AgentKind::Sarsa => "sarsa",
             AgentKind::Qlearning => "qlearning",
+            AgentKind::Linear => "linear",
+            AgentKind::Ffnn => "ffnn",
         }
+    }
+
+    /// A Q-network agent (Burn), not a tabular one.
+    pub fn is_network(self) -> bool {
+        matches!(self, AgentKind::Linear | AgentKind::Ffnn)
+    }
+}
+
+fn default_backend() -> BackendKind {
+    if cfg!(feature = "flex") {
+        BackendKind::Flex
+    } else {
+        BackendKind::Ndarray
     }
 }
 
@@ -51,7 +83,7 @@ fn parse_discretization(s: &str) -> std::result::Result<Discretization, String> 
 /// Every hyperparameter of a training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Args)]
 pub struct TrainConfig {
-    /// Agent: random (baseline), sarsa or qlearning.
+    /// Agent: random (baseline), sarsa, qlearning (tabular), linear or ffnn (Q-networks).
     #[arg(long, value_enum, default_value_t = AgentKind::Qlearning)]
     pub agent: AgentKind,
     /// Physics preset: ple (PyGame-Learning-Environment, the paper's game) or classic.
@@ -114,6 +146,48 @@ pub struct TrainConfig {
     /// Evaluation score cap: an episode that reaches it counts as capped.
     #[arg(long, default_value_t = 10_000)]
     pub eval_max_score: u32,
+    /// Networks: how they learn (paper, dqn, or ebu: episodic backward update).
+    #[arg(long, value_enum, default_value_t = LearnMode::Ebu)]
+    pub mode: LearnMode,
+    /// Networks: Burn backend (ndarray, flex, or wgpu if compiled in).
+    #[arg(long, value_enum, default_value_t = default_backend())]
+    pub backend: BackendKind,
+    /// Networks: Adam's learning rate.
+    #[arg(long, default_value_t = 5e-4)]
+    pub net_lr: f64,
+    /// Networks: minibatch size.
+    #[arg(long, default_value_t = 32)]
+    pub batch_size: usize,
+    /// Networks: transitions the replay memory holds (oldest whole episodes go first).
+    #[arg(long, default_value_t = 100_000)]
+    pub replay_capacity: usize,
+    /// Networks: env steps before the first update.
+    #[arg(long, default_value_t = 1_000)]
+    pub learning_starts: u64,
+    /// Networks: env steps per gradient update (dqn and ebu).
+    #[arg(long, default_value_t = 4)]
+    pub train_every: u64,
+    /// Networks: gradient updates between target-network syncs (hard updates).
+    #[arg(long, default_value_t = 500)]
+    pub target_every: u64,
+    /// Networks: epsilon at the start, decayed linearly to --epsilon over --epsilon-steps.
+    #[arg(long, default_value_t = 1.0)]
+    pub epsilon_start: f64,
+    /// Networks: env steps of the linear epsilon decay.
+    #[arg(long, default_value_t = 50_000)]
+    pub epsilon_steps: u64,
+    /// Networks (ebu): diffusion factor beta of the backward targets.
+    #[arg(long, default_value_t = 0.5)]
+    pub ebu_beta: f64,
+    /// Networks (dqn): double-DQN targets.
+    #[arg(long)]
+    pub double_dqn: bool,
+    /// Networks: squared-error loss instead of Huber.
+    #[arg(long)]
+    pub mse: bool,
+    /// Networks: clip the gradient norm at this (0: no clipping).
+    #[arg(long, default_value_t = 10.0)]
+    pub grad_clip: f32,
 }
 
 impl Default for TrainConfig {
@@ -143,6 +217,33 @@ impl TrainConfig {
         unit("epsilon", self.epsilon)?;
         unit("flap-prob", self.flap_prob)?;
         unit("gamma", self.gamma)?;
+        if self.agent.is_network() {
+            unit("epsilon-start", self.epsilon_start)?;
+            unit("ebu-beta", self.ebu_beta)?;
+            if !(self.net_lr > 0.0 && self.net_lr.is_finite()) {
+                return Err(Error::invalid(format!(
+                    "--net-lr must be positive, not {}",
+                    self.net_lr
+                )));
+            }
+            if !(self.grad_clip >= 0.0 && self.grad_clip.is_finite()) {
+                return Err(Error::invalid(format!(
+                    "--grad-clip must be >= 0, not {}",
+                    self.grad_clip
+                )));
+            }
+            for (name, v) in [
+                ("batch-size", self.batch_size as u64),
+                ("replay-capacity", self.replay_capacity as u64),
+                ("train-every", self.train_every),
+                ("target-every", self.target_every),
+            ] {
+                if v == 0 {
+                    return Err(Error::invalid(format!("--{name} must be positive, not 0")));
+                }
+            }
+            crate::model::device(self.backend)?;
+        }
         if !(self.lr > 0.0 && self.lr <= 1.0) {
             return Err(Error::invalid(format!(
                 "--lr must be in (0, 1] for a tabular agent, not {}",
@@ -252,6 +353,12 @@ impl TrainConfig {
         }
     }
 
+    /// Networks: epsilon after `steps` env steps (linear from --epsilon-start to --epsilon).
+    pub fn net_epsilon_at(&self, steps: u64) -> f64 {
+        let f = (steps as f64 / self.epsilon_steps.max(1) as f64).min(1.0);
+        self.epsilon_start + f * (self.epsilon - self.epsilon_start)
+    }
+
     /// Epsilon in episode `i` (0-based).
     pub fn epsilon_at(&self, i: u64) -> f64 {
         if self.epsilon_decay {
@@ -272,6 +379,21 @@ impl TrainConfig {
 
     /// A one-line summary for logs and tables.
     pub fn describe(&self) -> String {
+        if self.agent.is_network() {
+            return format!(
+                "{} mode={:?} backend={} adam-lr={} gamma={} batch={} epsilon {}->{} over {} steps physics={}",
+                self.agent.name(),
+                self.mode,
+                self.backend.name(),
+                self.net_lr,
+                self.gamma,
+                self.batch_size,
+                self.epsilon_start,
+                self.epsilon,
+                self.epsilon_steps,
+                self.physics.name()
+            );
+        }
         format!(
             "{} r={} {} {} eps={}{} lr={}{} gamma={} physics={}",
             self.agent.name(),

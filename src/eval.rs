@@ -35,7 +35,11 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
-    fn from_scores(scores: Vec<u32>, max_score: u32, physics: &'static str) -> EvalReport {
+    pub(crate) fn from_scores(
+        scores: Vec<u32>,
+        max_score: u32,
+        physics: &'static str,
+    ) -> EvalReport {
         let n = scores.len() as f64;
         let mean = scores.iter().map(|&s| s as f64).sum::<f64>() / n;
         let var = scores
@@ -101,6 +105,9 @@ impl EvalReport {
 
 /// Plays `episodes` greedy episodes, in parallel, one fixed course each.
 pub fn evaluate(agent: &Agent, config: &TrainConfig, episodes: u32, max_score: u32) -> EvalReport {
+    if let Agent::Net(policy) = agent {
+        return crate::netagent::evaluate(policy, config, episodes, max_score);
+    }
     let env_config = config.eval_env(max_score);
     let scores: Vec<u32> = (0..episodes as u64)
         .into_par_iter()

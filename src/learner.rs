@@ -130,6 +130,11 @@ impl<M: QNet> Learner<M> {
         &self.config
     }
 
+    /// A copy of the online network without autodiff, for acting, and its device.
+    pub fn online(&self) -> (M, Device) {
+        (self.online.valid(), self.plain.clone())
+    }
+
     fn tensor(&self, data: &[f32], rows: usize, cols: usize, dev: &Device) -> Tensor<2> {
         Tensor::from_data(TensorData::new(data.to_vec(), [rows, cols]), dev)
     }

@@ -21,6 +21,7 @@ pub mod experiment;
 pub mod learner;
 pub mod metrics;
 pub mod model;
+pub mod netagent;
 pub mod plot;
 pub mod replay;
 pub mod run;

@@ -39,6 +39,12 @@ pub struct EpisodeRow {
     /// The episode ended by truncation (training score cap), not death.
     #[serde(rename = "train/truncated")]
     pub truncated: bool,
+    /// Networks: mean loss of the gradient updates made during the episode (empty if none).
+    #[serde(rename = "train/loss")]
+    pub loss: Option<f64>,
+    /// Networks: gradient updates so far.
+    #[serde(rename = "train/updates")]
+    pub updates: u64,
     /// Training seconds since the run started (resumes included).
     #[serde(rename = "time/wall_s")]
     pub wall_s: f64,
@@ -49,7 +55,7 @@ pub struct EpisodeRow {
 
 impl EpisodeRow {
     /// The columns that a seeded run reproduces exactly (all but the clock).
-    pub fn deterministic(&self) -> (u64, u64, u32, u64, u64, u64, u64, bool) {
+    pub fn deterministic(&self) -> (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64) {
         (
             self.episode,
             self.steps,
@@ -59,6 +65,8 @@ impl EpisodeRow {
             self.lr.to_bits(),
             self.table_states,
             self.truncated,
+            self.loss.map(f64::to_bits),
+            self.updates,
         )
     }
 }

@@ -22,7 +22,7 @@ use crate::run::RunDir;
 use crate::sim::{Course, Env};
 
 /// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
-static STOP: AtomicBool = AtomicBool::new(false);
+pub(crate) static STOP: AtomicBool = AtomicBool::new(false);
 
 /// Installs the Ctrl-C handler once per process. A second Ctrl-C exits at once (the last
 /// checkpoint on disk stays good: checkpoints are replaced atomically).
@@ -98,7 +98,7 @@ impl State {
 
     fn save(&self, run: &RunDir, config: &TrainConfig) -> Result<()> {
         let table = match &self.agent {
-            Agent::Random => Vec::new(),
+            Agent::Random | Agent::Net(_) => Vec::new(),
             Agent::Tabular(t) => {
                 if let Some((k, q)) = t.table.first_non_finite() {
                     return Err(Error::invalid(format!(
@@ -128,6 +128,9 @@ impl State {
 pub fn train_new(config: &TrainConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
     config.validate()?;
     let run = RunDir::create(dir, config)?;
+    if config.agent.is_network() {
+        return crate::netagent::run(&run, config, None);
+    }
     run_loop(&run, config, State::fresh(config), show_progress)
 }
 
@@ -142,7 +145,13 @@ pub fn train_resume(
         config.episodes = n;
         config.validate()?;
     }
-    let state = State::load(&run, &config)?;
+    let latest = run.latest_checkpoint()?;
+    let (episode, state) = if config.agent.is_network() {
+        (latest.as_ref().map_or(0, |c| c.0), None)
+    } else {
+        let s = State::load(&run, &config)?;
+        (s.episode, Some(s))
+    };
     // Metrics written after the checkpoint belong to episodes that will be played again.
     let keep = |p: &Path, n: u64| -> Result<()> {
         let rows: Vec<EpisodeRow> = read_rows(p)?;
@@ -152,16 +161,16 @@ pub fn train_resume(
         }
         Ok(())
     };
-    keep(&run.metrics_path(), state.episode)?;
+    keep(&run.metrics_path(), episode)?;
     let evals: Vec<EvalRow> = read_rows(&run.eval_path())?;
-    if evals.iter().any(|r| r.episode > state.episode) {
-        let kept: Vec<EvalRow> = evals
-            .into_iter()
-            .filter(|r| r.episode <= state.episode)
-            .collect();
+    if evals.iter().any(|r| r.episode > episode) {
+        let kept: Vec<EvalRow> = evals.into_iter().filter(|r| r.episode <= episode).collect();
         rewrite_rows(&run.eval_path(), &kept)?;
     }
-    run_loop(&run, &config, state, show_progress)
+    match state {
+        Some(state) => run_loop(&run, &config, state, show_progress),
+        None => crate::netagent::run(&run, &config, latest.as_ref().map(|c| c.1.as_path())),
+    }
 }
 
 fn progress_bar(config: &TrainConfig, start: u64, show: bool) -> ProgressBar {
@@ -254,6 +263,8 @@ fn run_loop(
             lr,
             table_states: state.agent.table_states() as u64,
             truncated: last.truncated,
+            loss: None,
+            updates: 0,
             wall_s: state.wall_s,
             sps: steps as f64 / dt.max(1e-9),
         })?;
@@ -360,6 +371,10 @@ pub fn load_agent(run_or_checkpoint: &Path) -> Result<(Agent, TrainConfig, u64)>
             }
         },
     };
+    if config.agent.is_network() {
+        let (policy, episode) = crate::netagent::load_policy(&path, &config)?;
+        return Ok((Agent::Net(policy), config, episode));
+    }
     let ck: TabularCheckpoint = checkpoint::load(&path, Kind::Tabular)?;
     let agent = ck
         .agent_for(&config)

@@ -22,7 +22,9 @@ fn rows(dir: &Path) -> Vec<EpisodeRow> {
     read_rows(&dir.join("metrics.csv")).unwrap()
 }
 
-fn deterministic(dir: &Path) -> Vec<(u64, u64, u32, u64, u64, u64, u64, bool)> {
+type Row = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64);
+
+fn deterministic(dir: &Path) -> Vec<Row> {
     rows(dir).iter().map(EpisodeRow::deterministic).collect()
 }
 

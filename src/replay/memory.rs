@@ -5,11 +5,12 @@
 use std::collections::VecDeque;
 
 use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
 
 use super::Transition;
 
 /// A ring of transitions, at most `capacity` of them, evicting the oldest whole episodes.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReplayMemory<O> {
     capacity: usize,
     transitions: VecDeque<Transition<O>>,

@@ -1,0 +1,123 @@
+//! CPU smoke training of the feature Q-networks on ndarray, in each learning mode: runs end to
+//! end, a stopped and resumed run equals one left alone, same seed same run, and a checkpoint of
+//! another agent is refused.
+
+use std::path::Path;
+
+use flapai::config::{AgentKind, LearnMode, TrainConfig};
+use flapai::metrics::{EpisodeRow, read_rows};
+use flapai::model::BackendKind;
+use flapai::train::{train_new, train_resume};
+
+fn small(agent: AgentKind, mode: LearnMode, episodes: u64) -> TrainConfig {
+    TrainConfig {
+        agent,
+        mode,
+        backend: BackendKind::Ndarray,
+        episodes,
+        gamma: 0.99,
+        learning_starts: 100,
+        target_every: 50,
+        epsilon_steps: 2_000,
+        checkpoint_every: 10,
+        eval_episodes: 4,
+        eval_max_score: 5,
+        ..TrainConfig::default()
+    }
+}
+
+type Row = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64);
+
+fn rows(dir: &Path) -> Vec<Row> {
+    read_rows::<EpisodeRow>(&dir.join("metrics.csv"))
+        .unwrap()
+        .iter()
+        .map(EpisodeRow::deterministic)
+        .collect()
+}
+
+#[test]
+fn every_mode_trains_and_resumes_exactly() {
+    for (agent, mode) in [
+        (AgentKind::Ffnn, LearnMode::Ebu),
+        (AgentKind::Ffnn, LearnMode::Dqn),
+        (AgentKind::Linear, LearnMode::Paper),
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+        let config = small(agent, mode, 40);
+        let out = train_new(&config, &whole, false).unwrap();
+        assert_eq!(out.episodes, 40);
+        let r = rows(&whole);
+        assert!(
+            r.iter().any(|row| row.8.is_some()),
+            "{agent:?} {mode:?}: no update was made"
+        );
+        // Stop after 25 (last checkpoint at 20), drop the checkpoint at 25, resume to 40.
+        train_new(
+            &TrainConfig {
+                episodes: 25,
+                ..config.clone()
+            },
+            &split,
+            false,
+        )
+        .unwrap();
+        std::fs::remove_file(split.join("checkpoints/episode-00000025.ckpt")).unwrap();
+        train_resume(&split, Some(40), false).unwrap();
+        assert_eq!(r, rows(&split), "{agent:?} {mode:?}");
+    }
+}
+
+#[test]
+fn same_seed_same_network_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = small(AgentKind::Ffnn, LearnMode::Ebu, 20);
+    let a = train_new(&config, &tmp.path().join("a"), false).unwrap();
+    let b = train_new(&config, &tmp.path().join("b"), false).unwrap();
+    assert_eq!(rows(&tmp.path().join("a")), rows(&tmp.path().join("b")));
+    assert_eq!(a.eval.unwrap().scores, b.eval.unwrap().scores);
+}
+
+#[test]
+fn a_checkpoint_of_another_agent_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (ffnn, linear) = (tmp.path().join("ffnn"), tmp.path().join("linear"));
+    train_new(&small(AgentKind::Ffnn, LearnMode::Ebu, 10), &ffnn, false).unwrap();
+    train_new(
+        &small(AgentKind::Linear, LearnMode::Ebu, 10),
+        &linear,
+        false,
+    )
+    .unwrap();
+    let ck = "checkpoints/episode-00000010.ckpt";
+    std::fs::copy(linear.join(ck), ffnn.join(ck)).unwrap();
+    let err = train_resume(&ffnn, Some(20), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("episode-00000010.ckpt") && err.contains("linear"),
+        "{err}"
+    );
+    // A tabular checkpoint is another kind altogether.
+    let tab = tmp.path().join("tab");
+    train_new(
+        &TrainConfig {
+            episodes: 10,
+            checkpoint_every: 10,
+            eval_episodes: 2,
+            ..Default::default()
+        },
+        &tab,
+        false,
+    )
+    .unwrap();
+    std::fs::copy(tab.join(ck), ffnn.join(ck)).unwrap();
+    let err = train_resume(&ffnn, Some(20), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("a tabular checkpoint, but this run needs a network one"),
+        "{err}"
+    );
+}
