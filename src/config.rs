@@ -110,7 +110,7 @@ pub struct TrainConfig {
     /// Decay the learning rate as lr / (episode + 1).
     #[arg(long)]
     pub lr_decay: bool,
-    /// Discount factor gamma (the paper uses 1).
+    /// Discount factor gamma (the paper uses 1; network agents default to 0.99 unless given).
     #[arg(long, default_value_t = 1.0)]
     pub gamma: f64,
     /// Probability of flapping for random actions and for breaking exact ties.
@@ -317,6 +317,14 @@ impl TrainConfig {
             reward_death,
             train_max_score
         );
+    }
+
+    /// Defaults that differ for the network agents, for every field the user did not set:
+    /// gamma 0.99 (with gamma 1 the bootstrapped values of a network grow without bound).
+    pub fn apply_network_defaults(&mut self, is_set: impl Fn(&str) -> bool) {
+        if self.agent.is_network() && !is_set("gamma") {
+            self.gamma = 0.99;
+        }
     }
 
     pub fn rewards(&self) -> Rewards {

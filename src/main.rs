@@ -232,10 +232,11 @@ fn train(mut args: TrainArgs, matches: &ArgMatches) -> Result<()> {
             .then_some(args.config.episodes);
         flapai::train::train_resume(dir, episodes, show)?
     } else {
+        let is_set = |f: &str| given.iter().any(|g| g == f);
         if let Some(p) = args.preset {
-            args.config
-                .apply_preset(p, |f| given.iter().any(|g| g == f));
+            args.config.apply_preset(p, is_set);
         }
+        args.config.apply_network_defaults(is_set);
         args.config.validate()?;
         let dir = match args.run_dir {
             Some(d) => d,
