@@ -19,12 +19,12 @@ use crate::config::{AgentKind, LearnMode, TrainConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport};
 use crate::learner::{Batch, Learner, LearnerConfig, LearnerRecord};
-use crate::metrics::{CsvLog, EpisodeRow, Recent};
+use crate::metrics::EpisodeRow;
 use crate::model::{Ffnn, LinearQ, normalize_features};
 use crate::replay::{EpisodeMemory, Order, ReplayMemory, Transition};
 use crate::run::RunDir;
 use crate::sim::{Action, Course, Env, Game, VecEnv};
-use crate::train::{STOP, TrainOutcome, install_stop_handler};
+use crate::train::{EpisodeLog, STOP, TrainOutcome, install_stop_handler};
 
 /// The normalized features of one observation.
 pub type Obs = [f32; 3];
@@ -322,17 +322,20 @@ pub fn load_policy(path: &Path, config: &TrainConfig) -> Result<(NetPolicy, u64)
 }
 
 /// Trains a network agent in `run` from `resume_from` (a checkpoint) or from scratch.
-pub fn run(run: &RunDir, config: &TrainConfig, resume_from: Option<&Path>) -> Result<TrainOutcome> {
+pub fn run(
+    run: &RunDir,
+    config: &TrainConfig,
+    resume_from: Option<&Path>,
+    show_progress: bool,
+) -> Result<TrainOutcome> {
     install_stop_handler();
     let mut state = match resume_from {
         Some(p) => State::load(p, config)?,
         None => State::fresh(config)?,
     };
     let mut env = Env::from_course(config.train_env(), state.course.clone());
-    let mut metrics = CsvLog::append(&run.metrics_path())?;
-    let mut evals = CsvLog::append(&run.eval_path())?;
+    let mut log = EpisodeLog::open(run)?;
     let mut memory: EpisodeMemory<Obs> = EpisodeMemory::new();
-    let mut recent = Recent::new(100);
     let (session_start, wall_before) = (Instant::now(), state.wall_s);
     let mut last_line = Instant::now();
     let mut interrupted = false;
@@ -438,7 +441,7 @@ pub fn run(run: &RunDir, config: &TrainConfig, resume_from: Option<&Path>) -> Re
 
         state.episode += 1;
         state.wall_s = wall_before + session_start.elapsed().as_secs_f64();
-        metrics.write(&EpisodeRow {
+        let row = EpisodeRow {
             episode: state.episode,
             steps: n as u64,
             score: last.score,
@@ -451,26 +454,24 @@ pub fn run(run: &RunDir, config: &TrainConfig, resume_from: Option<&Path>) -> Re
             updates: state.updates,
             wall_s: state.wall_s,
             sps: n as f64 / started.elapsed().as_secs_f64().max(1e-9),
-        })?;
-        recent.push(last.score);
+        };
         state.course = env.course().clone();
-        let done = state.episode == config.episodes;
-        if config.eval_every > 0 && state.episode % config.eval_every == 0 && !done {
-            let r = evaluate(
-                &state.learner.policy(),
-                config,
-                config.eval_episodes,
-                config.eval_max_score,
-            );
-            evals.write(&r.row(state.episode))?;
-            evals.sync()?;
-        }
-        if state.episode % config.checkpoint_every == 0 || done {
-            metrics.sync()?;
-            state.save(run, config)?;
-        }
+        let policy = || state.learner.policy();
+        log.episode(
+            &row,
+            config,
+            || {
+                evaluate(
+                    &policy(),
+                    config,
+                    config.eval_episodes,
+                    config.eval_max_score,
+                )
+            },
+            || state.save(run, config),
+        )?;
         env.reset(None);
-        if last_line.elapsed().as_secs() >= 5 {
+        if show_progress && last_line.elapsed().as_secs() >= 5 {
             eprintln!(
                 "episode {}/{}: {} steps, {} updates, epsilon {:.3}, loss {}, last-100 mean {:.1} max {}",
                 state.episode,
@@ -479,38 +480,26 @@ pub fn run(run: &RunDir, config: &TrainConfig, resume_from: Option<&Path>) -> Re
                 state.updates,
                 epsilon,
                 mean_loss.map_or("-".into(), |l| format!("{l:.4}")),
-                recent.mean(),
-                recent.max()
+                log.recent.mean(),
+                log.recent.max()
             );
             last_line = Instant::now();
         }
     }
-    metrics.sync()?;
-    if interrupted {
-        state.save(run, config)?;
-        return Ok(TrainOutcome {
-            episodes: state.episode,
-            interrupted: true,
-            eval: None,
-            wall_s: state.wall_s,
-            total_steps: state.total_steps,
-        });
-    }
-    let report = evaluate(
-        &state.learner.policy(),
-        config,
-        config.eval_episodes,
-        config.eval_max_score,
-    );
-    evals.write(&report.row(state.episode))?;
-    evals.sync()?;
-    Ok(TrainOutcome {
-        episodes: state.episode,
-        interrupted: false,
-        eval: Some(report),
-        wall_s: state.wall_s,
-        total_steps: state.total_steps,
-    })
+    let policy = || state.learner.policy();
+    log.finish(
+        (state.episode, state.wall_s, state.total_steps),
+        interrupted,
+        || {
+            evaluate(
+                &policy(),
+                config,
+                config.eval_episodes,
+                config.eval_max_score,
+            )
+        },
+        || state.save(run, config),
+    )
 }
 
 /// The evaluation protocol for a network: all courses played at once, one batched forward pass

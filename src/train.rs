@@ -54,6 +54,83 @@ pub struct TrainOutcome {
     pub total_steps: u64,
 }
 
+/// What both training loops (tabular here, networks in `netagent`) do around their episodes:
+/// the metrics and evaluation files, the recent scores, and when to evaluate and checkpoint.
+pub(crate) struct EpisodeLog {
+    metrics: CsvLog,
+    evals: CsvLog,
+    eval_path: std::path::PathBuf,
+    pub(crate) recent: Recent,
+}
+
+impl EpisodeLog {
+    pub(crate) fn open(run: &RunDir) -> Result<EpisodeLog> {
+        Ok(EpisodeLog {
+            metrics: CsvLog::append(&run.metrics_path())?,
+            evals: CsvLog::append(&run.eval_path())?,
+            eval_path: run.eval_path(),
+            recent: Recent::new(100),
+        })
+    }
+
+    /// Records a finished episode, then evaluates (every `--eval-every`, not at the end: the
+    /// final evaluation is [`EpisodeLog::finish`]'s) and checkpoints (every
+    /// `--checkpoint-every` and at the end) when due; the metrics reach the disk before the
+    /// checkpoint that covers them.
+    pub(crate) fn episode(
+        &mut self,
+        row: &EpisodeRow,
+        config: &TrainConfig,
+        evaluate: impl FnOnce() -> EvalReport,
+        save: impl FnOnce() -> Result<()>,
+    ) -> Result<()> {
+        self.metrics.write(row)?;
+        self.recent.push(row.score);
+        let (episode, done) = (row.episode, row.episode == config.episodes);
+        if config.eval_every > 0 && episode % config.eval_every == 0 && !done {
+            self.evals.write(&evaluate().row(episode))?;
+            self.evals.sync()?;
+        }
+        if episode % config.checkpoint_every == 0 || done {
+            self.metrics.sync()?;
+            save()?;
+        }
+        Ok(())
+    }
+
+    /// Ends a session: on an interrupt, checkpoints; otherwise evaluates and records the final
+    /// evaluation (once: a resume of a finished run evaluates again without a second row).
+    pub(crate) fn finish(
+        mut self,
+        progress: (u64, f64, u64),
+        interrupted: bool,
+        evaluate: impl FnOnce() -> EvalReport,
+        save: impl FnOnce() -> Result<()>,
+    ) -> Result<TrainOutcome> {
+        let (episodes, wall_s, total_steps) = progress;
+        self.metrics.sync()?;
+        let eval = if interrupted {
+            save()?;
+            None
+        } else {
+            let report = evaluate();
+            let recorded: Vec<EvalRow> = read_rows(&self.eval_path)?;
+            if recorded.last().is_none_or(|r| r.episode != episodes) {
+                self.evals.write(&report.row(episodes))?;
+                self.evals.sync()?;
+            }
+            Some(report)
+        };
+        Ok(TrainOutcome {
+            episodes,
+            interrupted,
+            eval,
+            wall_s,
+            total_steps,
+        })
+    }
+}
+
 /// What the loop carries between episodes (and what a checkpoint stores).
 struct State {
     agent: Agent,
@@ -129,7 +206,7 @@ pub fn train_new(config: &TrainConfig, dir: &Path, show_progress: bool) -> Resul
     config.validate()?;
     let run = RunDir::create(dir, config)?;
     if config.agent.is_network() {
-        return crate::netagent::run(&run, config, None);
+        return crate::netagent::run(&run, config, None, show_progress);
     }
     run_loop(&run, config, State::fresh(config), show_progress)
 }
@@ -169,7 +246,12 @@ pub fn train_resume(
     }
     match state {
         Some(state) => run_loop(&run, &config, state, show_progress),
-        None => crate::netagent::run(&run, &config, latest.as_ref().map(|c| c.1.as_path())),
+        None => crate::netagent::run(
+            &run,
+            &config,
+            latest.as_ref().map(|c| c.1.as_path()),
+            show_progress,
+        ),
     }
 }
 
@@ -198,11 +280,9 @@ fn run_loop(
     install_stop_handler();
     let mut env = Env::from_course(config.train_env(), state.course.clone());
     let mut memory: EpisodeMemory<u64> = EpisodeMemory::new();
-    let mut metrics = CsvLog::append(&run.metrics_path())?;
-    let mut evals = CsvLog::append(&run.eval_path())?;
+    let mut log = EpisodeLog::open(run)?;
     let bar = progress_bar(config, state.episode, show_progress);
     let plain = show_progress && !std::io::stderr().is_terminal();
-    let mut recent = Recent::new(100);
     let session_start = Instant::now();
     let wall_before = state.wall_s;
     let (mut last_report, mut last_line, mut frames_since) = (Instant::now(), Instant::now(), 0u64);
@@ -254,7 +334,7 @@ fn run_loop(
         state.total_steps += steps;
         state.wall_s = wall_before + session_start.elapsed().as_secs_f64();
         let dt = started.elapsed().as_secs_f64();
-        metrics.write(&EpisodeRow {
+        let row = EpisodeRow {
             episode: state.episode,
             steps,
             score: last.score,
@@ -267,27 +347,24 @@ fn run_loop(
             updates: 0,
             wall_s: state.wall_s,
             sps: steps as f64 / dt.max(1e-9),
-        })?;
-        recent.push(last.score);
+        };
         frames_since += steps;
-
         // The course as it stands before the next episode's pipes: what a checkpoint stores.
         state.course = env.course().clone();
         let done = state.episode == config.episodes;
-        if config.eval_every > 0 && state.episode % config.eval_every == 0 && !done {
-            let report = evaluate(
-                &state.agent,
-                config,
-                config.eval_episodes,
-                config.eval_max_score,
-            );
-            evals.write(&report.row(state.episode))?;
-            evals.sync()?;
-        }
-        if state.episode % config.checkpoint_every == 0 || done {
-            metrics.sync()?;
-            state.save(run, config)?;
-        }
+        log.episode(
+            &row,
+            config,
+            || {
+                evaluate(
+                    &state.agent,
+                    config,
+                    config.eval_episodes,
+                    config.eval_max_score,
+                )
+            },
+            || state.save(run, config),
+        )?;
         env.reset(None);
 
         if last_report.elapsed() > Duration::from_millis(250) || done {
@@ -295,8 +372,8 @@ fn run_loop(
             let msg = format!(
                 "{:.2}M frames/s | last-100 mean {:.1} max {} | states {}",
                 frames_since as f64 / secs / 1e6,
-                recent.mean(),
-                recent.max(),
+                log.recent.mean(),
+                log.recent.max(),
                 state.agent.table_states()
             );
             bar.set_position(state.episode);
@@ -309,36 +386,19 @@ fn run_loop(
         }
     }
     bar.finish_and_clear();
-    metrics.sync()?;
-    if interrupted {
-        state.save(run, config)?;
-        return Ok(TrainOutcome {
-            episodes: state.episode,
-            interrupted: true,
-            eval: None,
-            wall_s: state.wall_s,
-            total_steps: state.total_steps,
-        });
-    }
-    let report = evaluate(
-        &state.agent,
-        config,
-        config.eval_episodes,
-        config.eval_max_score,
-    );
-    // A resume of a finished run evaluates again but records the evaluation only once.
-    let recorded: Vec<EvalRow> = read_rows(&run.eval_path())?;
-    if recorded.last().is_none_or(|r| r.episode != state.episode) {
-        evals.write(&report.row(state.episode))?;
-        evals.sync()?;
-    }
-    Ok(TrainOutcome {
-        episodes: state.episode,
-        interrupted: false,
-        eval: Some(report),
-        wall_s: state.wall_s,
-        total_steps: state.total_steps,
-    })
+    log.finish(
+        (state.episode, state.wall_s, state.total_steps),
+        interrupted,
+        || {
+            evaluate(
+                &state.agent,
+                config,
+                config.eval_episodes,
+                config.eval_max_score,
+            )
+        },
+        || state.save(run, config),
+    )
 }
 
 /// Loads the agent of a run folder's newest checkpoint, or of one checkpoint file inside a run

@@ -11,7 +11,7 @@ fn flapai_path() -> std::path::PathBuf {
 fn stop_with(signal: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let mut child = Command::new(flapai_path())
+    let child = Command::new(flapai_path())
         .args([
             "train",
             "--quiet",
