@@ -28,6 +28,8 @@ enum Command {
     Watch(WatchArgs),
     /// Draw a run's training curves as PNG.
     Plot(PlotArgs),
+    /// Copy a run's config and one checkpoint (without a network's replay memory) to a new folder.
+    Export(ExportArgs),
     /// Rerun a published experiment (paper: every row of the paper's Table 1).
     Experiment(ExperimentArgs),
     /// Play one game with a hand-written controller and optionally save it as a GIF.
@@ -93,6 +95,15 @@ struct PlotArgs {
     /// Output PNG (default: RUN/training.png).
     #[arg(long)]
     out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct ExportArgs {
+    /// The run folder (its newest checkpoint) or one checkpoint file in it.
+    run: PathBuf,
+    /// The new run folder (must not exist).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -319,6 +330,13 @@ fn plot(args: PlotArgs) -> Result<()> {
     Ok(())
 }
 
+fn export(args: ExportArgs) -> Result<()> {
+    let dst = flapai::train::export(&args.run, &args.out)?;
+    let size = std::fs::metadata(&dst).map(|m| m.len()).unwrap_or(0);
+    println!("wrote {} ({size} bytes) and its config", dst.display());
+    Ok(())
+}
+
 fn experiment(args: ExperimentArgs) -> Result<()> {
     match args.which {
         Experiment::Paper => {
@@ -426,6 +444,7 @@ fn main() -> ExitCode {
         Command::Watch(a) => watch(a),
         Command::Plot(a) => plot(a),
         Command::Experiment(a) => experiment(a),
+        Command::Export(a) => export(a),
         Command::Demo(a) => demo(a),
         Command::Trace(a) => trace(a),
         Command::Bench(a) => bench(a),

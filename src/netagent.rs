@@ -542,3 +542,12 @@ pub fn evaluate(
         config.physics.name(),
     )
 }
+
+/// Rewrites the network checkpoint `src` as `dst` without its replay memory: a few KB that
+/// evaluate, watch and resume (with an empty memory) like the original.
+pub fn write_without_replay(src: &Path, dst: &Path) -> Result<()> {
+    let mut ck: NetCheckpoint = checkpoint::load(src, Kind::Network)?;
+    ck.replay = ReplayMemory::new(ck.replay.capacity());
+    ck.ebu = EbuCursor::default();
+    checkpoint::save(dst, Kind::Network, &ck)
+}

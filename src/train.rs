@@ -2,7 +2,7 @@
 //! remember it, learn from it, record it; checkpoint every N episodes, at the end and on Ctrl-C.
 
 use std::io::IsTerminal;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::time::{Duration, Instant};
@@ -399,6 +399,27 @@ fn run_loop(
         },
         || state.save(run, config),
     )
+}
+
+/// Copies a run's config and one checkpoint (the newest, or the one given) into a new run folder
+/// `out`, without the replay memory of a network checkpoint: a small folder to ship or share,
+/// that `eval`, `watch` and `--resume` accept.
+pub fn export(run_or_checkpoint: &Path, out: &Path) -> Result<PathBuf> {
+    let (_, config, episode) = load_agent(run_or_checkpoint)?;
+    let src = if run_or_checkpoint.is_file() {
+        run_or_checkpoint.to_owned()
+    } else {
+        RunDir::open(run_or_checkpoint)?.0.checkpoint_path(episode)
+    };
+    let dst_run = RunDir::create(out, &config)?;
+    let dst = dst_run.checkpoint_path(episode);
+    if config.agent.is_network() {
+        crate::netagent::write_without_replay(&src, &dst)?;
+    } else {
+        let bytes = std::fs::read(&src).map_err(|e| Error::io(&src, e))?;
+        checkpoint::write_atomic(&dst, &bytes)?;
+    }
+    Ok(dst)
 }
 
 /// Loads the agent of a run folder's newest checkpoint, or of one checkpoint file inside a run

@@ -185,3 +185,47 @@ fn experiment_paper_writes_the_table() {
     assert!(out.join("paper-table.md").exists() && out.join("curves.png").exists());
     assert!(out.join("baseline/training.png").exists());
 }
+
+#[test]
+fn the_shipped_ffnn_plays_right_after_cloning() {
+    let run = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/pretrained/ffnn");
+    let out = flapai()
+        .args([
+            "eval",
+            run,
+            "--json",
+            "--episodes",
+            "5",
+            "--max-score",
+            "50",
+        ])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert!(v["mean"].as_f64().unwrap() >= 40.0, "{v}");
+    let tmp = tempfile::tempdir().unwrap();
+    let gif = tmp.path().join("ffnn.gif");
+    flapai()
+        .args([
+            "watch",
+            run,
+            "--max-score",
+            "3",
+            "--gif",
+            gif.to_str().unwrap(),
+        ])
+        .assert()
+        .success();
+    // export refuses an existing folder and leaves it alone
+    let err = flapai()
+        .args(["export", run, "--out", run])
+        .assert()
+        .failure()
+        .get_output()
+        .stderr
+        .clone();
+    assert!(String::from_utf8_lossy(&err).contains("the folder exists"));
+}

@@ -57,6 +57,11 @@ impl<O: Clone> ReplayMemory<O> {
         }
     }
 
+    /// The most transitions it holds.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
     /// Transitions stored.
     pub fn len(&self) -> usize {
         self.transitions.len()
