@@ -267,7 +267,9 @@ impl State {
         })
     }
 
-    fn save(&self, run: &RunDir, config: &TrainConfig) -> Result<()> {
+    /// Writes the checkpoint of this episode (and prunes old ones), or with `best` the run's
+    /// best model so far (`checkpoints/best.ckpt`, kept beside the latest).
+    fn save(&self, run: &RunDir, config: &TrainConfig, best: bool) -> Result<()> {
         let ck = NetCheckpoint {
             agent: config.agent,
             mode: config.mode,
@@ -281,6 +283,9 @@ impl State {
             replay: self.replay.clone(),
             ebu: self.ebu.clone(),
         };
+        if best {
+            return checkpoint::save(&run.best_checkpoint_path(), Kind::Network, &ck);
+        }
         checkpoint::save(&run.checkpoint_path(self.episode), Kind::Network, &ck)?;
         run.prune_checkpoints()
     }
@@ -468,7 +473,7 @@ pub fn run(
                     config.eval_max_score,
                 )
             },
-            || state.save(run, config),
+            |best| state.save(run, config, best),
         )?;
         env.reset(None);
         if show_progress && last_line.elapsed().as_secs() >= 5 {
@@ -498,7 +503,7 @@ pub fn run(
                 config.eval_max_score,
             )
         },
-        || state.save(run, config),
+        || state.save(run, config, false),
     )
 }
 

@@ -5,6 +5,7 @@
 //! DIR/metrics.csv            one row per training episode
 //! DIR/eval.csv               one row per evaluation
 //! DIR/checkpoints/episode-00008000.ckpt   the last few checkpoints, named by episode
+//! DIR/checkpoints/best.ckpt               the best periodic evaluation's model (--eval-every)
 //! ```
 
 use std::fs;
@@ -127,6 +128,11 @@ impl RunDir {
         self.path
             .join(CHECKPOINT_DIR)
             .join(format!("episode-{episode:08}.ckpt"))
+    }
+
+    /// The best model so far by periodic evaluation (not counted among the episode checkpoints).
+    pub fn best_checkpoint_path(&self) -> PathBuf {
+        self.path.join(CHECKPOINT_DIR).join("best.ckpt")
     }
 
     /// Checkpoints in the folder, oldest first, with their episode numbers.

@@ -61,6 +61,8 @@ pub(crate) struct EpisodeLog {
     evals: CsvLog,
     eval_path: std::path::PathBuf,
     pub(crate) recent: Recent,
+    /// The best periodic evaluation's mean so far (its model is `checkpoints/best.ckpt`).
+    best_mean: Option<f64>,
 }
 
 impl EpisodeLog {
@@ -70,6 +72,10 @@ impl EpisodeLog {
             evals: CsvLog::append(&run.eval_path())?,
             eval_path: run.eval_path(),
             recent: Recent::new(100),
+            best_mean: read_rows::<EvalRow>(&run.eval_path())?
+                .iter()
+                .map(|r| r.mean)
+                .reduce(f64::max),
         })
     }
 
@@ -82,18 +88,24 @@ impl EpisodeLog {
         row: &EpisodeRow,
         config: &TrainConfig,
         evaluate: impl FnOnce() -> EvalReport,
-        save: impl FnOnce() -> Result<()>,
+        save: impl Fn(bool) -> Result<()>,
     ) -> Result<()> {
         self.metrics.write(row)?;
         self.recent.push(row.score);
         let (episode, done) = (row.episode, row.episode == config.episodes);
         if config.eval_every > 0 && episode % config.eval_every == 0 && !done {
-            self.evals.write(&evaluate().row(episode))?;
+            let report = evaluate();
+            self.evals.write(&report.row(episode))?;
             self.evals.sync()?;
+            if self.best_mean.is_none_or(|b| report.mean > b) {
+                self.best_mean = Some(report.mean);
+                self.metrics.sync()?;
+                save(true)?;
+            }
         }
         if episode % config.checkpoint_every == 0 || done {
             self.metrics.sync()?;
-            save()?;
+            save(false)?;
         }
         Ok(())
     }
@@ -173,7 +185,9 @@ impl State {
         })
     }
 
-    fn save(&self, run: &RunDir, config: &TrainConfig) -> Result<()> {
+    /// Writes the checkpoint of this episode (and prunes old ones), or with `best` the run's
+    /// best model so far (`checkpoints/best.ckpt`, kept beside the latest).
+    fn save(&self, run: &RunDir, config: &TrainConfig, best: bool) -> Result<()> {
         let table = match &self.agent {
             Agent::Random | Agent::Net(_) => Vec::new(),
             Agent::Tabular(t) => {
@@ -196,6 +210,9 @@ impl State {
             rng: self.rng.clone(),
             course: self.course.clone(),
         };
+        if best {
+            return checkpoint::save(&run.best_checkpoint_path(), Kind::Tabular, &ck);
+        }
         checkpoint::save(&run.checkpoint_path(self.episode), Kind::Tabular, &ck)?;
         run.prune_checkpoints()
     }
@@ -363,7 +380,7 @@ fn run_loop(
                     config.eval_max_score,
                 )
             },
-            || state.save(run, config),
+            |best| state.save(run, config, best),
         )?;
         env.reset(None);
 
@@ -397,7 +414,7 @@ fn run_loop(
                 config.eval_max_score,
             )
         },
-        || state.save(run, config),
+        || state.save(run, config, false),
     )
 }
 

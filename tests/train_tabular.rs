@@ -156,3 +156,29 @@ fn a_damaged_or_foreign_checkpoint_is_named_and_kept() {
         .to_string();
     assert!(err.contains("holds a sarsa agent"), "{err}");
 }
+
+#[test]
+fn the_best_model_is_kept_beside_the_latest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let config = TrainConfig {
+        eval_every: 500,
+        ..small(AgentKind::Qlearning, 2000)
+    };
+    train_new(&config, &dir, false).unwrap();
+    let evals: Vec<flapai::metrics::EvalRow> = read_rows(&dir.join("eval.csv")).unwrap();
+    assert_eq!(
+        evals.iter().map(|e| e.episode).collect::<Vec<_>>(),
+        [500, 1000, 1500, 2000]
+    );
+    let best = dir.join("checkpoints/best.ckpt");
+    let (_, _, episode) = load_agent(&best).unwrap();
+    let best_mean = evals[..3].iter().map(|e| e.mean).fold(f64::MIN, f64::max);
+    let picked = evals.iter().find(|e| e.episode == episode).unwrap();
+    assert_eq!(
+        picked.mean, best_mean,
+        "best.ckpt is the best periodic evaluation's model"
+    );
+    // The newest regular checkpoint is still what eval and resume use.
+    assert_eq!(load_agent(&dir).unwrap().2, 2000);
+}
