@@ -4,6 +4,7 @@
 //! One env, checkpoints at episode boundaries (so a resume is exact on a CPU backend). Batched
 //! acting over a `VecEnv` is the next step (issue 4, item 5).
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Instant;
@@ -343,6 +344,9 @@ pub fn run(
     let mut memory: EpisodeMemory<Obs> = EpisodeMemory::new();
     let (session_start, wall_before) = (Instant::now(), state.wall_s);
     let mut last_line = Instant::now();
+    let bar = crate::train::progress_bar(config, state.episode, show_progress);
+    let plain = show_progress && !std::io::stderr().is_terminal();
+    let (mut last_report, mut reported) = (Instant::now(), (state.total_steps, state.updates));
     let mut interrupted = false;
 
     while state.episode < config.episodes {
@@ -476,21 +480,27 @@ pub fn run(
             |best| state.save(run, config, best),
         )?;
         env.reset(None);
-        if show_progress && last_line.elapsed().as_secs() >= 5 {
-            eprintln!(
-                "episode {}/{}: {} steps, {} updates, epsilon {:.3}, loss {}, last-100 mean {:.1} max {}",
-                state.episode,
-                config.episodes,
-                state.total_steps,
-                state.updates,
-                epsilon,
-                mean_loss.map_or("-".into(), |l| format!("{l:.4}")),
+        let since = last_report.elapsed().as_secs_f64();
+        if since > 0.25 || state.episode == config.episodes {
+            let msg = format!(
+                "{:.0} env steps/s | {:.0} updates/s | last-100 mean {:.1} max {} | eps {:.3} | loss {}",
+                (state.total_steps - reported.0) as f64 / since,
+                (state.updates - reported.1) as f64 / since,
                 log.recent.mean(),
-                log.recent.max()
+                log.recent.max(),
+                epsilon,
+                mean_loss.map_or("-".into(), |l| format!("{l:.4}"))
             );
-            last_line = Instant::now();
+            bar.set_position(state.episode);
+            bar.set_message(msg.clone());
+            if plain && last_line.elapsed().as_secs() >= 10 {
+                eprintln!("episode {}/{}: {msg}", state.episode, config.episodes);
+                last_line = Instant::now();
+            }
+            (last_report, reported) = (Instant::now(), (state.total_steps, state.updates));
         }
     }
+    bar.finish_and_clear();
     let policy = || state.learner.policy();
     log.finish(
         (state.episode, state.wall_s, state.total_steps),

@@ -272,7 +272,8 @@ pub fn train_resume(
     }
 }
 
-fn progress_bar(config: &TrainConfig, start: u64, show: bool) -> ProgressBar {
+/// The progress bar of a training run (hidden when not shown or stderr is not a terminal).
+pub(crate) fn progress_bar(config: &TrainConfig, start: u64, show: bool) -> ProgressBar {
     if !show || !std::io::stderr().is_terminal() {
         return ProgressBar::hidden();
     }
