@@ -114,6 +114,12 @@ fn round_half_away(v: f64) -> i32 {
     v.round() as i32
 }
 
+/// A pipe whose x (PLE: centre) is at or left of this has passed the bird (its right edge is at
+/// or behind the bird's centre, 57).
+const PLE_BEHIND_X: f64 = BIRD_X - PIPE_WIDTH / 2.0;
+/// The same for the classic family, whose x is the left edge.
+const CLASSIC_BEHIND_X: f64 = BIRD_X - PIPE_WIDTH;
+
 /// The pipe after / before pipe `i` in the cycle 0 -> 1 -> 2 -> 0 (tables, not `% 3`: this is
 /// the hottest code of the project).
 const AFTER: [usize; 3] = [1, 2, 0];
@@ -195,8 +201,8 @@ impl Game {
     #[inline]
     fn behind_x(&self) -> f64 {
         match self.physics {
-            Physics::Ple => BIRD_X - PIPE_WIDTH / 2.0,
-            Physics::Classic => BIRD_X - PIPE_WIDTH,
+            Physics::Ple => PLE_BEHIND_X,
+            Physics::Classic => CLASSIC_BEHIND_X,
         }
     }
 
@@ -222,8 +228,8 @@ impl Game {
 
     /// After the pipes moved: the next pipe moves on once it is behind the bird.
     #[inline]
-    fn advance_next(&mut self) {
-        if self.pipes[self.next].x <= self.behind_x() {
+    fn advance_next(&mut self, behind_x: f64) {
+        if self.pipes[self.next].x <= behind_x {
             self.next = AFTER[self.next];
         }
     }
@@ -283,7 +289,7 @@ impl Game {
         for p in &mut self.pipes {
             p.x -= PIPE_SPEED;
         }
-        self.advance_next();
+        self.advance_next(PLE_BEHIND_X);
         self.score += passed;
         FrameOutcome { passed, died }
     }
@@ -324,7 +330,7 @@ impl Game {
         let hits_upper = top < gap && top + 24 > gap - 320;
         let hits_lower = top < gap + 100 + 320 && top + 24 > gap + 100;
         let died = self.y + BIRD_HEIGHT >= BASE_Y - 1.0 || overlaps_x && (hits_upper || hits_lower);
-        self.advance_next();
+        self.advance_next(CLASSIC_BEHIND_X);
         self.score += passed;
         FrameOutcome { passed, died }
     }
