@@ -43,6 +43,7 @@ impl BackendKind {
 
 /// The device of a backend, or a clear error if this build does not have it.
 pub fn device(kind: BackendKind) -> Result<Device> {
+    #[allow(unused_variables)] // unused when every backend is compiled in
     let missing = |feature: &str| {
         Error::invalid(format!(
             "the {} backend is not compiled into this build: rebuild with `--features {feature}` \
@@ -62,8 +63,37 @@ pub fn device(kind: BackendKind) -> Result<Device> {
         #[cfg(not(feature = "flex"))]
         BackendKind::Flex => Err(missing("flex")),
         #[cfg(feature = "wgpu")]
-        BackendKind::Wgpu => Ok(Device::wgpu(DeviceKind::default())),
+        BackendKind::Wgpu => wgpu_device(),
         #[cfg(not(feature = "wgpu"))]
         BackendKind::Wgpu => Err(missing("wgpu")),
+    }
+}
+
+/// The default wgpu device, checked with one tiny operation: without a usable adapter (no GPU and
+/// no software Vulkan such as Mesa's lavapipe) wgpu panics on first use, which becomes an error.
+#[cfg(feature = "wgpu")]
+fn wgpu_device() -> Result<Device> {
+    use std::sync::OnceLock;
+    static CHECKED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    let device = Device::wgpu(DeviceKind::default());
+    let probe = device.clone();
+    let ok = CHECKED.get_or_init(|| {
+        std::panic::catch_unwind(move || {
+            let t = Tensor::<1>::zeros([1], &probe);
+            let _ = t.into_data();
+        })
+        .map_err(|p| {
+            p.downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default()
+        })
+    });
+    match ok {
+        Ok(()) => Ok(device),
+        Err(why) => Err(Error::invalid(format!(
+            "the wgpu backend found no usable adapter (a GPU, or Mesa's software Vulkan: \
+             `apt-get install mesa-vulkan-drivers`): {why}"
+        ))),
     }
 }
