@@ -284,11 +284,7 @@ impl State {
             replay: self.replay.clone(),
             ebu: self.ebu.clone(),
         };
-        if best {
-            return checkpoint::save(&run.best_checkpoint_path(), Kind::Network, &ck);
-        }
-        checkpoint::save(&run.checkpoint_path(self.episode), Kind::Network, &ck)?;
-        run.prune_checkpoints()
+        run.save_checkpoint(Kind::Network, &ck, self.episode, best)
     }
 
     fn load(path: &Path, config: &TrainConfig) -> Result<State> {

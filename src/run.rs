@@ -130,6 +130,22 @@ impl RunDir {
             .join(format!("episode-{episode:08}.ckpt"))
     }
 
+    /// Writes a checkpoint atomically: the one of `episode` (then prunes the oldest), or with
+    /// `best` the best model so far.
+    pub fn save_checkpoint<T: serde::Serialize>(
+        &self,
+        kind: crate::checkpoint::Kind,
+        value: &T,
+        episode: u64,
+        best: bool,
+    ) -> Result<()> {
+        if best {
+            return crate::checkpoint::save(&self.best_checkpoint_path(), kind, value);
+        }
+        crate::checkpoint::save(&self.checkpoint_path(episode), kind, value)?;
+        self.prune_checkpoints()
+    }
+
     /// The best model so far by periodic evaluation (not counted among the episode checkpoints).
     pub fn best_checkpoint_path(&self) -> PathBuf {
         self.path.join(CHECKPOINT_DIR).join("best.ckpt")

@@ -210,11 +210,7 @@ impl State {
             rng: self.rng.clone(),
             course: self.course.clone(),
         };
-        if best {
-            return checkpoint::save(&run.best_checkpoint_path(), Kind::Tabular, &ck);
-        }
-        checkpoint::save(&run.checkpoint_path(self.episode), Kind::Tabular, &ck)?;
-        run.prune_checkpoints()
+        run.save_checkpoint(Kind::Tabular, &ck, self.episode, best)
     }
 }
 
