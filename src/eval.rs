@@ -103,6 +103,11 @@ impl EvalReport {
     }
 }
 
+/// The run's own evaluation: `--eval-episodes` courses capped at `--eval-max-score`.
+pub fn evaluate_run(agent: &Agent, config: &TrainConfig) -> EvalReport {
+    evaluate(agent, config, config.eval_episodes, config.eval_max_score)
+}
+
 /// Plays `episodes` greedy episodes, in parallel, one fixed course each.
 pub fn evaluate(agent: &Agent, config: &TrainConfig, episodes: u32, max_score: u32) -> EvalReport {
     if let Agent::Net(policy) = agent {

@@ -14,11 +14,12 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::Agent;
 use crate::baseline::epsilon_greedy;
 use crate::checkpoint::{self, Kind};
 use crate::config::{AgentKind, LearnMode, TrainConfig};
 use crate::error::{Error, Result};
-use crate::eval::{EVAL_SEED_BASE, EvalReport};
+use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate_run};
 use crate::learner::{Batch, Learner, LearnerConfig, LearnerRecord};
 use crate::metrics::EpisodeRow;
 use crate::model::{Ffnn, LinearQ, normalize_features};
@@ -461,18 +462,10 @@ pub fn run(
             sps: n as f64 / started.elapsed().as_secs_f64().max(1e-9),
         };
         state.course = env.course().clone();
-        let policy = || state.learner.policy();
         log.episode(
             &row,
             config,
-            || {
-                evaluate(
-                    &policy(),
-                    config,
-                    config.eval_episodes,
-                    config.eval_max_score,
-                )
-            },
+            || evaluate_run(&Agent::Net(state.learner.policy()), config),
             |best| state.save(run, config, best),
         )?;
         env.reset(None);
@@ -497,18 +490,10 @@ pub fn run(
         }
     }
     bar.finish_and_clear();
-    let policy = || state.learner.policy();
     log.finish(
         (state.episode, state.wall_s, state.total_steps),
         interrupted,
-        || {
-            evaluate(
-                &policy(),
-                config,
-                config.eval_episodes,
-                config.eval_max_score,
-            )
-        },
+        || evaluate_run(&Agent::Net(state.learner.policy()), config),
         || state.save(run, config, false),
     )
 }

@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
@@ -26,6 +27,22 @@ fn fonts() {
 
 fn err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::invalid(format!("{}: cannot draw the plot: {e}", path.display()))
+}
+
+/// The series legend, upper left, as both charts draw it.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    font_size: u32,
+    path: &Path,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", font_size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))
 }
 
 /// Moving mean over `WINDOW` episodes and running max of the scores, per episode.
@@ -122,14 +139,7 @@ pub fn training_plot(
             .label("evaluation mean ± std")
             .legend(move |(x, y)| Circle::new((x + 10, y), 4, green.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(path, e))?;
+    legend(&mut chart, 15, path)?;
     root.present().map_err(|e| err(path, e))
 }
 
@@ -180,13 +190,6 @@ pub fn comparison_plot(
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(path, e))?;
+    legend(&mut chart, 14, path)?;
     root.present().map_err(|e| err(path, e))
 }

@@ -15,7 +15,7 @@ use crate::agent::{Agent, TabularCheckpoint};
 use crate::checkpoint::{self, Kind};
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
-use crate::eval::{EvalReport, evaluate};
+use crate::eval::{EvalReport, evaluate_run};
 use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows, rewrite_rows};
 use crate::replay::{EpisodeMemory, Transition};
 use crate::run::RunDir;
@@ -369,14 +369,7 @@ fn run_loop(
         log.episode(
             &row,
             config,
-            || {
-                evaluate(
-                    &state.agent,
-                    config,
-                    config.eval_episodes,
-                    config.eval_max_score,
-                )
-            },
+            || evaluate_run(&state.agent, config),
             |best| state.save(run, config, best),
         )?;
         env.reset(None);
@@ -403,14 +396,7 @@ fn run_loop(
     log.finish(
         (state.episode, state.wall_s, state.total_steps),
         interrupted,
-        || {
-            evaluate(
-                &state.agent,
-                config,
-                config.eval_episodes,
-                config.eval_max_score,
-            )
-        },
+        || evaluate_run(&state.agent, config),
         || state.save(run, config, false),
     )
 }
