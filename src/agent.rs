@@ -28,7 +28,7 @@ impl Agent {
             AgentKind::Random => Agent::Random,
             AgentKind::Sarsa => Agent::Tabular(TabularAgent::new(Algorithm::Sarsa, coder)),
             AgentKind::Qlearning => Agent::Tabular(TabularAgent::new(Algorithm::QLearning, coder)),
-            AgentKind::Linear | AgentKind::Ffnn => {
+            AgentKind::Linear | AgentKind::Ffnn | AgentKind::Cnn => {
                 panic!("network agents are built by netagent::NetLearner, not Agent::new")
             }
         }

@@ -234,7 +234,7 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
         if backend == BackendKind::Wgpu {
             continue;
         }
-        let mut learner = Learner::new(Ffnn::new, backend, config, 0)?;
+        let mut learner = Learner::new(Ffnn::new, 3, backend, config, 0)?;
         let mut k = 0usize;
         let train = rate(min, 1, || {
             black_box(learner.train_dqn(&batches[k % batches.len()]));

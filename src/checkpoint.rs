@@ -6,7 +6,7 @@
 //! the old one, so a crash at any instant leaves either the old or the new file, never a mix.
 
 use std::fs::{self, File};
-use std::io::Write;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use serde::Serialize;
@@ -16,7 +16,8 @@ use crate::error::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"FLAPAICK";
 /// The newest format this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// 2: network checkpoints store the replay memory as episodes of observations stored once.
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 4 + 8 + 4;
 
 /// Which agent family a checkpoint belongs to.
@@ -37,23 +38,68 @@ impl Kind {
     }
 }
 
-/// Serializes `value` into a checkpoint file at `path`, atomically.
+/// Serializes `value` into a checkpoint file at `path`, atomically. The payload is streamed
+/// to the file (a replay memory of frames is hundreds of MB: it is never copied in memory).
 pub fn save<T: Serialize>(path: &Path, kind: Kind, value: &T) -> Result<()> {
-    let payload = postcard::to_stdvec(value).map_err(|e| {
-        Error::invalid(format!("{}: cannot encode checkpoint: {e}", path.display()))
-    })?;
-    let mut bytes = Vec::with_capacity(HEADER + payload.len());
-    bytes.extend_from_slice(MAGIC);
-    bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    bytes.extend_from_slice(&(kind as u32).to_le_bytes());
-    bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-    bytes.extend_from_slice(&payload);
-    write_atomic(path, &bytes)
+    let tmp = path.with_extension("tmp");
+    let result = (|| -> std::io::Result<()> {
+        let mut f = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
+        f.write_all(MAGIC)?;
+        f.write_all(&FORMAT_VERSION.to_le_bytes())?;
+        f.write_all(&(kind as u32).to_le_bytes())?;
+        f.write_all(&[0; 12])?; // length and checksum, filled in below
+        let mut body = Checksummed {
+            inner: f,
+            crc: crc32fast::Hasher::new(),
+            len: 0,
+        };
+        postcard::to_io(value, &mut body).map_err(std::io::Error::other)?;
+        let (len, crc) = (body.len, body.crc.finalize());
+        let mut f = body.inner.into_inner().map_err(|e| e.into_error())?;
+        f.seek(SeekFrom::Start(16))?;
+        f.write_all(&len.to_le_bytes())?;
+        f.write_all(&crc.to_le_bytes())?;
+        f.sync_all()
+    })();
+    result
+        .map_err(|e| {
+            let _ = fs::remove_file(&tmp);
+            Error::io(path, e)
+        })
+        .and_then(|()| commit(&tmp, path))
+}
+
+/// A writer that counts and checksums what passes through it.
+struct Checksummed<W> {
+    inner: W,
+    crc: crc32fast::Hasher,
+    len: u64,
+}
+
+impl<W: Write> Write for Checksummed<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.crc.update(&buf[..n]);
+        self.len += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
 }
 
 /// Reads a checkpoint of `kind` from `path`; every problem is an error naming the file.
 pub fn load<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T> {
+    load_with(path, kind, |_, payload| postcard::from_bytes(payload))
+}
+
+/// Reads a checkpoint of `kind` and decodes its payload with `decode(format version, payload)`
+/// (older formats are decoded by the caller's own rules).
+pub fn load_with<T>(
+    path: &Path,
+    kind: Kind,
+    decode: impl FnOnce(u32, &[u8]) -> postcard::Result<T>,
+) -> Result<T> {
     let bytes = fs::read(path).map_err(|e| Error::io(path, e))?;
     let bad = |what: String| Error::invalid(format!("{}: {what}", path.display()));
     if bytes.len() < HEADER {
@@ -91,7 +137,7 @@ pub fn load<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T> {
     if crc32fast::hash(payload) != u32_at(24) {
         return Err(bad("corrupt checkpoint: checksum mismatch".into()));
     }
-    postcard::from_bytes(payload).map_err(|e| bad(format!("corrupt checkpoint: {e}")))
+    decode(version, payload).map_err(|e| bad(format!("corrupt checkpoint: {e}")))
 }
 
 /// Writes `bytes` to `path` through a synced temporary file and a rename.
@@ -100,20 +146,29 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let result = (|| {
         let mut f = File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
-        fs::rename(&tmp, path)?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            // Persist the rename itself; not every platform can open a directory.
-            if let Ok(d) = File::open(dir) {
-                let _ = d.sync_all();
-            }
-        }
-        Ok(())
+        f.sync_all()
     })();
-    result.map_err(|e: std::io::Error| {
-        let _ = fs::remove_file(&tmp);
+    result
+        .map_err(|e: std::io::Error| {
+            let _ = fs::remove_file(&tmp);
+            Error::io(path, e)
+        })
+        .and_then(|()| commit(&tmp, path))
+}
+
+/// Renames the synced `tmp` over `path` and persists the rename.
+fn commit(tmp: &Path, path: &Path) -> Result<()> {
+    fs::rename(tmp, path).map_err(|e| {
+        let _ = fs::remove_file(tmp);
         Error::io(path, e)
-    })
+    })?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        // Persist the rename itself; not every platform can open a directory.
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

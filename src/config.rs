@@ -25,6 +25,8 @@ pub enum AgentKind {
     Linear,
     /// Q-learning with the FFNN 3-50-20-2 on the features (Burn).
     Ffnn,
+    /// Q-learning with the paper's CNN on 80 x 80 frames (Burn).
+    Cnn,
 }
 
 /// How a Q-network learns.
@@ -47,12 +49,18 @@ impl AgentKind {
             AgentKind::Qlearning => "qlearning",
             AgentKind::Linear => "linear",
             AgentKind::Ffnn => "ffnn",
+            AgentKind::Cnn => "cnn",
         }
     }
 
     /// A Q-network agent (Burn), not a tabular one.
     pub fn is_network(self) -> bool {
-        matches!(self, AgentKind::Linear | AgentKind::Ffnn)
+        matches!(self, AgentKind::Linear | AgentKind::Ffnn | AgentKind::Cnn)
+    }
+
+    /// A network that sees frames, not features.
+    pub fn sees_frames(self) -> bool {
+        self == AgentKind::Cnn
     }
 }
 
@@ -83,7 +91,8 @@ fn parse_discretization(s: &str) -> std::result::Result<Discretization, String> 
 /// Every hyperparameter of a training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Args)]
 pub struct TrainConfig {
-    /// Agent: random (baseline), sarsa, qlearning (tabular), linear or ffnn (Q-networks).
+    /// Agent: random (baseline), sarsa, qlearning (tabular), linear or ffnn (Q-networks on the
+    /// features), cnn (Q-network on 80 x 80 frames).
     #[arg(long, value_enum, default_value_t = AgentKind::Qlearning)]
     pub agent: AgentKind,
     /// Physics preset: ple (PyGame-Learning-Environment, the paper's game) or classic.
@@ -188,6 +197,29 @@ pub struct TrainConfig {
     /// Networks: clip the gradient norm at this (0: no clipping).
     #[arg(long, default_value_t = 10.0)]
     pub grad_clip: f32,
+    /// Networks: soft target updates, target += tau (online - target) after every update
+    /// (0: hard copies every --target-every updates).
+    #[arg(long, default_value_t = 0.0)]
+    #[serde(default)]
+    pub target_tau: f64,
+    /// CNN: frames per input, the k most recent (1 is the paper's input; 2 or 4 show velocity).
+    #[arg(long, default_value_t = 2)]
+    #[serde(default = "default_frames")]
+    pub frames: usize,
+    /// Also checkpoint at the first episode end after this many minutes (0: only every
+    /// --checkpoint-every episodes).
+    #[arg(long, default_value_t = 10.0)]
+    #[serde(default)]
+    pub checkpoint_minutes: f64,
+    /// Networks: leave the replay memory out of checkpoints (small files; a resume starts with
+    /// an empty memory, so it is no longer exact).
+    #[arg(long)]
+    #[serde(default)]
+    pub no_checkpoint_replay: bool,
+}
+
+fn default_frames() -> usize {
+    2
 }
 
 impl Default for TrainConfig {
@@ -232,6 +264,13 @@ impl TrainConfig {
                     self.grad_clip
                 )));
             }
+            unit("target-tau", self.target_tau)?;
+            if self.agent.sees_frames() && !(1..=8).contains(&self.frames) {
+                return Err(Error::invalid(format!(
+                    "--frames must be in 1..=8, not {}",
+                    self.frames
+                )));
+            }
             for (name, v) in [
                 ("batch-size", self.batch_size as u64),
                 ("replay-capacity", self.replay_capacity as u64),
@@ -259,6 +298,12 @@ impl TrainConfig {
         };
         positive("episodes", self.episodes)?;
         positive("checkpoint-every", self.checkpoint_every)?;
+        if !(self.checkpoint_minutes >= 0.0 && self.checkpoint_minutes.is_finite()) {
+            return Err(Error::invalid(format!(
+                "--checkpoint-minutes must be >= 0, not {}",
+                self.checkpoint_minutes
+            )));
+        }
         positive("eval-episodes", self.eval_episodes as u64)?;
         positive("eval-max-score", self.eval_max_score as u64)?;
         positive("train-max-score", self.train_max_score as u64)?;
@@ -388,8 +433,13 @@ impl TrainConfig {
     /// A one-line summary for logs and tables.
     pub fn describe(&self) -> String {
         if self.agent.is_network() {
+            let input = if self.agent.sees_frames() {
+                format!(" frames={}", self.frames)
+            } else {
+                String::new()
+            };
             return format!(
-                "{} mode={:?} backend={} adam-lr={} gamma={} batch={} epsilon {}->{} over {} steps physics={}",
+                "{}{input} mode={:?} backend={} adam-lr={} gamma={} batch={} epsilon {}->{} over {} steps physics={}",
                 self.agent.name(),
                 self.mode,
                 self.backend.name(),

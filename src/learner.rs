@@ -6,6 +6,7 @@
 
 use std::sync::Mutex;
 
+use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::nn::loss::{HuberLossConfig, MseLoss, Reduction};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
@@ -13,11 +14,21 @@ use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::model::{BackendKind, Ffnn, LinearQ, device};
+use crate::model::{BackendKind, Cnn, Ffnn, LinearQ, device};
+use crate::sim::{FRAME_LEN, FRAME_SIDE};
 
-/// A network from a batch of feature vectors `[batch, 3]` to Q-values `[batch, 2]`.
+/// A network from a batch of flat inputs `[batch, input_len]` (features, or stacked frames
+/// row-major) to Q-values `[batch, 2]`.
 pub trait QNet: Module + Clone + std::fmt::Debug {
     fn q(&self, x: Tensor<2>) -> Tensor<2>;
+}
+
+impl QNet for Cnn {
+    /// `[batch, k * 6400]` -> `[batch, k, 80, 80]` -> the CNN.
+    fn q(&self, x: Tensor<2>) -> Tensor<2> {
+        let [n, len] = x.dims();
+        self.forward(x.reshape([n, len / FRAME_LEN, FRAME_SIDE, FRAME_SIDE]))
+    }
 }
 
 impl QNet for LinearQ {
@@ -50,12 +61,12 @@ pub struct LearnerConfig {
 /// A minibatch of transitions, flat and row-major, ready to become tensors.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Batch {
-    /// `[n, 3]` normalized features of s.
+    /// `[n, input_len]` inputs of s.
     pub obs: Vec<f32>,
     /// Actions taken (0 = flap, 1 = idle).
     pub actions: Vec<i64>,
     pub rewards: Vec<f32>,
-    /// `[n, 3]` normalized features of s'.
+    /// `[n, input_len]` inputs of s'.
     pub next_obs: Vec<f32>,
     /// 0 where s' ended the episode by death (no bootstrap), 1 otherwise (truncation included).
     pub not_done: Vec<f32>,
@@ -81,15 +92,19 @@ pub struct Learner<M: QNet> {
     target: M,
     optim: ModuleOptimizer,
     config: LearnerConfig,
+    /// Elements of one input row.
+    input_len: usize,
     /// The backend's plain device (targets, acting) and its autodiff twin (training).
     plain: Device,
     ad: Device,
 }
 
 impl<M: QNet> Learner<M> {
-    /// A learner whose networks `init` builds, on `backend`, from `seed`.
+    /// A learner whose networks `init` builds, on `backend`, from `seed`, for inputs of
+    /// `input_len` elements.
     pub fn new(
         init: impl Fn(&Device) -> M,
+        input_len: usize,
         backend: BackendKind,
         config: LearnerConfig,
         seed: u64,
@@ -101,7 +116,7 @@ impl<M: QNet> Learner<M> {
             ad.seed(seed);
             let m = init(&ad);
             // Burn initializes parameters lazily, on first use: use them now, under the lock.
-            let _ = m.q(Tensor::zeros([1, 3], &ad)).into_data();
+            let _ = m.q(Tensor::zeros([1, input_len], &ad)).into_data();
             m
         };
         let target = online.valid();
@@ -110,6 +125,7 @@ impl<M: QNet> Learner<M> {
             target,
             optim: Self::optimizer(&config),
             config,
+            input_len,
             plain,
             ad,
         })
@@ -139,9 +155,13 @@ impl<M: QNet> Learner<M> {
         Tensor::from_data(TensorData::new(data.to_vec(), [rows, cols]), dev)
     }
 
-    /// Q-values of the online network for `n` observations (`[n, 3]` flat): `[n, 2]` flat.
+    fn inputs(&self, data: &[f32], rows: usize, dev: &Device) -> Tensor<2> {
+        self.tensor(data, rows, self.input_len, dev)
+    }
+
+    /// Q-values of the online network for `n` inputs (`[n, input_len]` flat): `[n, 2]` flat.
     pub fn q_values(&self, obs: &[f32], n: usize) -> Vec<f32> {
-        let x = self.tensor(obs, n, 3, &self.plain);
+        let x = self.inputs(obs, n, &self.plain);
         self.online
             .valid()
             .q(x)
@@ -152,7 +172,7 @@ impl<M: QNet> Learner<M> {
 
     /// Q-values of the target network (`[n, 2]` flat), for targets computed on the host (EBU).
     pub fn target_q_values(&self, obs: &[f32], n: usize) -> Vec<f32> {
-        let x = self.tensor(obs, n, 3, &self.plain);
+        let x = self.inputs(obs, n, &self.plain);
         self.target
             .q(x)
             .into_data()
@@ -164,7 +184,7 @@ impl<M: QNet> Learner<M> {
     /// target's (or, double DQN, the online network's) greedy action. Returns the loss.
     pub fn train_dqn(&mut self, b: &Batch) -> f32 {
         let n = b.len();
-        let next = self.tensor(&b.next_obs, n, 3, &self.plain);
+        let next = self.inputs(&b.next_obs, n, &self.plain);
         let q_next = self.target.q(next.clone());
         let best = if self.config.double {
             let pick = self.online.valid().q(next).argmax(1);
@@ -186,7 +206,7 @@ impl<M: QNet> Learner<M> {
 
     fn step(&mut self, obs: &[f32], actions: &[i64], y: Tensor<2>) -> f32 {
         let n = actions.len();
-        let s = self.tensor(obs, n, 3, &self.ad);
+        let s = self.inputs(obs, n, &self.ad);
         let a = Tensor::<2, Int>::from_data(TensorData::new(actions.to_vec(), [n, 1]), &self.ad);
         let q_sa = self.online.q(s).gather(1, a);
         let y = y.autodiff(); // a constant of the graph: no gradient flows into the target
@@ -207,6 +227,17 @@ impl<M: QNet> Learner<M> {
     /// Copies the online network into the target network (a hard update).
     pub fn sync_target(&mut self) {
         self.target = self.online.valid();
+    }
+
+    /// Moves the target network towards the online one: target += tau (online - target).
+    pub fn soft_update_target(&mut self, tau: f32) {
+        let mut online = Flatten(Vec::new());
+        self.online.valid().visit(&mut online);
+        let mut blend = Blend {
+            online: online.0.into_iter(),
+            tau,
+        };
+        self.target = self.target.clone().map(&mut blend);
     }
 
     /// The online network, target network and optimizer state as bytes (Burn's records).
@@ -244,6 +275,34 @@ impl<M: QNet> Learner<M> {
             .from_bytes(Bytes::from_bytes_vec(record.optim.clone()))
             .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e:?}")))?;
         Ok(())
+    }
+}
+
+/// Every float parameter of a module, flattened, in visiting order.
+struct Flatten(Vec<Tensor<1>>);
+
+impl ModuleVisitor for Flatten {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let n = t.shape().num_elements();
+        self.0.push(t.reshape([n]));
+    }
+}
+
+/// Blends each float parameter of the module it maps with the same parameter of another.
+struct Blend {
+    online: std::vec::IntoIter<Tensor<1>>,
+    tau: f32,
+}
+
+impl ModuleMapper for Blend {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let online = self.online.next().expect("the same module shapes");
+        let tau = self.tau;
+        param.map(|t| {
+            let dims: [usize; D] = t.dims();
+            t * (1.0 - tau) + online.reshape(dims) * tau
+        })
     }
 }
 

@@ -33,7 +33,7 @@ fn bandit(n: usize) -> Batch {
 }
 
 fn learns_the_bandit<M: flapai::learner::QNet>(init: impl Fn(&burn::prelude::Device) -> M) {
-    let mut l = Learner::new(init, BackendKind::Ndarray, config(), 7).unwrap();
+    let mut l = Learner::new(init, 3, BackendKind::Ndarray, config(), 7).unwrap();
     let b = bandit(32);
     let first = l.train_dqn(&b);
     let mut last = first;
@@ -59,11 +59,11 @@ fn the_linear_model_learns_a_task_with_a_known_answer() {
 #[test]
 fn same_seed_same_network_and_a_record_round_trip_continues_exactly() {
     let b = bandit(32);
-    let mut a = Learner::new(Ffnn::new, BackendKind::Ndarray, config(), 3).unwrap();
-    let mut c = Learner::new(Ffnn::new, BackendKind::Ndarray, config(), 3).unwrap();
+    let mut a = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 3).unwrap();
+    let mut c = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 3).unwrap();
     let obs = [0.3, -0.2, 0.5];
     assert_eq!(a.q_values(&obs, 1), c.q_values(&obs, 1));
-    let other = Learner::new(Ffnn::new, BackendKind::Ndarray, config(), 4).unwrap();
+    let other = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 4).unwrap();
     assert_ne!(a.q_values(&obs, 1), other.q_values(&obs, 1));
     for _ in 0..20 {
         a.train_dqn(&b);
@@ -71,7 +71,7 @@ fn same_seed_same_network_and_a_record_round_trip_continues_exactly() {
     }
     // Save a, restore into a fresh learner, and train both on: identical from here on.
     let record = a.to_record().unwrap();
-    let mut restored = Learner::new(Ffnn::new, BackendKind::Ndarray, config(), 99).unwrap();
+    let mut restored = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 99).unwrap();
     restored.load_record(&record).unwrap();
     assert_eq!(restored.q_values(&obs, 1), a.q_values(&obs, 1));
     for _ in 0..20 {

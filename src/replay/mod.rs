@@ -4,8 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-mod memory;
-pub use memory::ReplayMemory;
+mod episodes;
+pub use episodes::{Element, EpisodeReplay, Slot};
 
 /// The order in which an episode's transitions are replayed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]

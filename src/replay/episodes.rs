@@ -1,0 +1,364 @@
+//! The replay memory of the network agents: whole episodes, each observation stored once.
+//!
+//! An episode of `T` transitions keeps its `T + 1` observations `s_0 .. s_T` (a transition's
+//! next observation is the next transition's observation), its `T` actions and rewards, and
+//! whether `s_T` was a death. An observation is `obs_len` elements of `E`: three `f32`
+//! features, or one 80 x 80 `u8` frame. A network input is the stack of the `stack` most recent
+//! observations of the same episode (the first one repeated before the episode's start), built
+//! at sampling time, so k-frame stacks cost no memory.
+//!
+//! The memory is bounded in transitions: the oldest whole finished episodes are evicted first,
+//! and an episode longer than the whole memory loses its oldest steps. Only finished episodes
+//! are sampled, uniformly by transition (`dqn`) or whole (`ebu`).
+
+use std::collections::VecDeque;
+
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+/// An element of an observation, read as a network input.
+pub trait Element: Copy + Default + PartialEq + std::fmt::Debug {
+    fn to_input(self) -> f32;
+}
+
+/// Features are stored normalized, as the network reads them.
+impl Element for f32 {
+    fn to_input(self) -> f32 {
+        self
+    }
+}
+
+/// Pixels are stored as bytes and read as `[0, 1]`.
+impl Element for u8 {
+    fn to_input(self) -> f32 {
+        self as f32 * (1.0 / 255.0)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Episode<E> {
+    /// Unique in the memory's life; a new one when the episode loses its oldest steps.
+    id: u64,
+    /// `(steps + 1) * obs_len` elements: every observation of the episode once.
+    obs: Vec<E>,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    /// The last observation is a death (never bootstrapped from).
+    terminal: bool,
+    /// Still being played.
+    open: bool,
+}
+
+impl<E> Episode<E> {
+    fn steps(&self) -> usize {
+        self.actions.len()
+    }
+}
+
+/// A transition's place: (episode index, step within it).
+pub type Slot = (usize, usize);
+
+/// Whole episodes of play, at most `capacity` transitions of them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeReplay<E> {
+    obs_len: usize,
+    stack: usize,
+    capacity: usize,
+    episodes: VecDeque<Episode<E>>,
+    /// Transitions stored, open episodes included.
+    transitions: usize,
+    /// Transitions of finished episodes (the ones that can be sampled).
+    finished_transitions: usize,
+    next_id: u64,
+}
+
+impl<E: Element> EpisodeReplay<E> {
+    /// A memory of at most `capacity` transitions (at least one) of observations of `obs_len`
+    /// elements, read as stacks of `stack` (at least one).
+    pub fn new(capacity: usize, obs_len: usize, stack: usize) -> Self {
+        assert!(capacity > 0, "a replay memory needs room for one transition");
+        assert!(obs_len > 0 && stack > 0, "an observation has elements");
+        EpisodeReplay {
+            obs_len,
+            stack,
+            capacity,
+            episodes: VecDeque::new(),
+            transitions: 0,
+            finished_transitions: 0,
+            next_id: 0,
+        }
+    }
+
+    /// The most transitions it holds.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Elements of one observation.
+    pub fn obs_len(&self) -> usize {
+        self.obs_len
+    }
+
+    /// Observations per network input.
+    pub fn stack(&self) -> usize {
+        self.stack
+    }
+
+    /// Elements of one network input (`stack * obs_len`).
+    pub fn input_len(&self) -> usize {
+        self.stack * self.obs_len
+    }
+
+    /// Transitions stored (the episode being played included).
+    pub fn len(&self) -> usize {
+        self.transitions
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.transitions == 0
+    }
+
+    /// Episodes stored (the one being played included).
+    pub fn episodes(&self) -> usize {
+        self.episodes.len()
+    }
+
+    /// Bytes held by observations (what dominates the memory's size).
+    pub fn observation_bytes(&self) -> usize {
+        self.episodes
+            .iter()
+            .map(|e| e.obs.capacity() * std::mem::size_of::<E>())
+            .sum()
+    }
+
+    /// Starts an episode at observation `first`. An episode still open is closed first, as a
+    /// truncation at its last observation.
+    pub fn begin(&mut self, first: &[E]) {
+        assert_eq!(first.len(), self.obs_len, "an observation has obs_len elements");
+        if let Some(e) = self.episodes.back_mut().filter(|e| e.open) {
+            e.open = false;
+            self.finished_transitions += e.steps();
+        }
+        self.next_id += 1;
+        self.episodes.push_back(Episode {
+            id: self.next_id - 1,
+            obs: first.to_vec(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            terminal: false,
+            open: true,
+        });
+    }
+
+    /// Adds the step `(a, r, s')` to the episode being played; `terminal` says `s'` is a death,
+    /// `end` that the episode ends there (by death or truncation).
+    pub fn push(&mut self, action: u8, reward: f32, next: &[E], terminal: bool, end: bool) {
+        assert_eq!(next.len(), self.obs_len, "an observation has obs_len elements");
+        let e = self
+            .episodes
+            .back_mut()
+            .filter(|e| e.open)
+            .expect("push after begin");
+        e.obs.extend_from_slice(next);
+        e.actions.push(action);
+        e.rewards.push(reward);
+        e.terminal = terminal;
+        self.transitions += 1;
+        if end {
+            e.open = false;
+            self.finished_transitions += e.steps();
+        }
+        self.evict();
+    }
+
+    fn evict(&mut self) {
+        // Whole old episodes first, never the one being played.
+        while self.transitions > self.capacity && self.episodes.len() > 1 {
+            let e = self.episodes.pop_front().unwrap();
+            self.transitions -= e.steps();
+            if !e.open {
+                self.finished_transitions -= e.steps();
+            }
+        }
+        // A single episode longer than the memory loses its oldest steps.
+        if self.transitions > self.capacity {
+            let extra = self.transitions - self.capacity;
+            let e = self.episodes.front_mut().unwrap();
+            e.obs.drain(..extra * self.obs_len);
+            e.actions.drain(..extra);
+            e.rewards.drain(..extra);
+            e.id = self.next_id;
+            self.next_id += 1;
+            self.transitions -= extra;
+            if !e.open {
+                self.finished_transitions -= extra;
+            }
+        }
+    }
+
+    /// Finished episodes (those that can be sampled).
+    fn finished(&self) -> usize {
+        self.episodes.len() - usize::from(self.episodes.back().is_some_and(|e| e.open))
+    }
+
+    /// `n` transitions of finished episodes drawn uniformly with replacement; empty when no
+    /// episode has finished.
+    pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Vec<Slot> {
+        if self.finished_transitions == 0 {
+            return Vec::new();
+        }
+        (0..n)
+            .map(|_| {
+                let mut k = rng.random_range(0..self.finished_transitions);
+                for (i, e) in self.episodes.iter().enumerate() {
+                    if k < e.steps() {
+                        return (i, k);
+                    }
+                    k -= e.steps();
+                }
+                unreachable!("the index is below the finished transitions")
+            })
+            .collect()
+    }
+
+    /// A finished episode drawn uniformly; `None` until one has ended.
+    pub fn sample_episode(&self, rng: &mut impl Rng) -> Option<usize> {
+        let finished = self.finished();
+        (finished > 0).then(|| rng.random_range(0..finished))
+    }
+
+    /// Transitions of episode `ep`.
+    pub fn steps(&self, ep: usize) -> usize {
+        self.episodes[ep].steps()
+    }
+
+    /// The action and reward of a transition, and whether its next observation is a death.
+    pub fn transition(&self, (ep, t): Slot) -> (u8, f32, bool) {
+        let e = &self.episodes[ep];
+        let last = t + 1 == e.steps();
+        (e.actions[t], e.rewards[t], last && e.terminal)
+    }
+
+    /// Appends the network input of observation `t` of episode `ep` (`0 ..= steps`): the stack
+    /// of its `stack` most recent observations, oldest first.
+    pub fn write_input(&self, ep: usize, t: usize, out: &mut Vec<f32>) {
+        let e = &self.episodes[ep];
+        for j in 0..self.stack {
+            let i = (t + j + 1).saturating_sub(self.stack);
+            let o = &e.obs[i * self.obs_len..(i + 1) * self.obs_len];
+            out.extend(o.iter().map(|x| x.to_input()));
+        }
+    }
+
+    /// The network input of the newest observation of the episode being played.
+    pub fn write_latest_input(&self, out: &mut Vec<f32>) {
+        let ep = self.episodes.len() - 1;
+        let t = self.episodes[ep].steps();
+        self.write_input(ep, t, out);
+    }
+
+    /// The id of episode `ep`: it names the same steps for as long as they are stored.
+    pub fn episode_id(&self, ep: usize) -> u64 {
+        self.episodes[ep].id
+    }
+
+    /// The index of the episode with this id, if it is still stored whole.
+    pub fn find_episode(&self, id: u64) -> Option<usize> {
+        self.episodes.binary_search_by_key(&id, |e| e.id).ok()
+    }
+
+    /// The newest episode (being played, or just finished).
+    pub fn last_episode(&self) -> Option<usize> {
+        self.episodes.len().checked_sub(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_pcg::Pcg64Mcg;
+
+    /// Episodes whose observations are their step numbers plus `base`.
+    fn play(m: &mut EpisodeReplay<f32>, base: f32, steps: usize, terminal: bool) {
+        m.begin(&[base]);
+        for t in 1..=steps {
+            let end = t == steps;
+            m.push(t as u8, -(t as f32), &[base + t as f32], terminal && end, end);
+        }
+    }
+
+    fn input(m: &EpisodeReplay<f32>, ep: usize, t: usize) -> Vec<f32> {
+        let mut v = Vec::new();
+        m.write_input(ep, t, &mut v);
+        v
+    }
+
+    #[test]
+    fn stores_each_observation_once_and_stacks_at_read_time() {
+        let mut m = EpisodeReplay::new(100, 1, 3);
+        play(&mut m, 0.0, 4, true);
+        assert_eq!((m.len(), m.episodes()), (4, 1));
+        assert!(m.observation_bytes() >= 5 * 4);
+        // Before the episode's start the first observation repeats.
+        assert_eq!(input(&m, 0, 0), [0.0, 0.0, 0.0]);
+        assert_eq!(input(&m, 0, 1), [0.0, 0.0, 1.0]);
+        assert_eq!(input(&m, 0, 4), [2.0, 3.0, 4.0]);
+        assert_eq!(m.transition((0, 0)), (1, -1.0, false));
+        assert_eq!(m.transition((0, 3)), (4, -4.0, true));
+    }
+
+    #[test]
+    fn evicts_whole_old_episodes_and_samples_only_finished_ones() {
+        let mut m = EpisodeReplay::new(5, 1, 1);
+        play(&mut m, 0.0, 2, true);
+        play(&mut m, 10.0, 3, false);
+        assert_eq!((m.len(), m.episodes()), (5, 2));
+        m.begin(&[20.0]);
+        m.push(0, 0.0, &[21.0], false, false); // over capacity: the first episode goes
+        assert_eq!((m.len(), m.episodes()), (4, 2));
+        assert_eq!((m.find_episode(0), m.find_episode(1), m.find_episode(2)), (None, Some(0), Some(1)));
+        let mut rng = Pcg64Mcg::seed_from_u64(0);
+        for _ in 0..20 {
+            assert_eq!(m.sample_episode(&mut rng), Some(0));
+        }
+        let slots = m.sample(50, &mut rng);
+        assert_eq!(slots.len(), 50);
+        assert!(slots.iter().all(|&(ep, t)| ep == 0 && t < 3));
+        // A truncated episode's last next observation is not a death.
+        assert_eq!(m.transition((0, 2)), (3, -3.0, false));
+    }
+
+    #[test]
+    fn an_episode_longer_than_the_memory_keeps_its_newest_steps() {
+        let mut m = EpisodeReplay::new(3, 1, 2);
+        play(&mut m, 0.0, 10, true);
+        assert_eq!((m.len(), m.episodes(), m.steps(0)), (3, 1, 3));
+        assert_eq!(m.find_episode(0), None, "a trimmed episode is a new one");
+        assert_eq!(m.find_episode(m.episode_id(0)), Some(0));
+        assert_eq!(input(&m, 0, 0), [7.0, 7.0]);
+        assert_eq!(input(&m, 0, 3), [9.0, 10.0]);
+        let mut latest = Vec::new();
+        m.write_latest_input(&mut latest);
+        assert_eq!(latest, [9.0, 10.0]);
+    }
+
+    #[test]
+    fn frames_read_as_unit_pixels_and_round_trip_through_postcard() {
+        let mut m = EpisodeReplay::<u8>::new(10, 2, 1);
+        m.begin(&[0, 255]);
+        m.push(1, 0.5, &[51, 102], true, true);
+        let unit = |p: u8| p as f32 * (1.0 / 255.0);
+        assert_eq!(input_u8(&m, 0, 1), [unit(51), unit(102)]);
+        assert!((unit(51) - 0.2).abs() < 1e-6);
+        let bytes = postcard::to_stdvec(&m).unwrap();
+        let back: EpisodeReplay<u8> = postcard::from_bytes(&bytes).unwrap();
+        assert_eq!(back, m);
+    }
+
+    fn input_u8(m: &EpisodeReplay<u8>, ep: usize, t: usize) -> Vec<f32> {
+        let mut v = Vec::new();
+        m.write_input(ep, t, &mut v);
+        v
+    }
+}
