@@ -201,22 +201,59 @@ pub struct NetBench {
     pub per_s: f64,
 }
 
-/// The FFNN's DQN train step (batch 32: target forward on s' without autodiff, online forward,
-/// gather, Huber loss, backward, Adam; the loss read back, as the trainer does) and batch-1
-/// acting (forward, Q-values read back), through [`crate::learner::Learner`], on every compiled
-/// CPU backend. The batches are built beforehand (16, cycled), as in `ffnn_step.py`.
+/// The DQN train step (batch 32: target forward on s' without autodiff, online forward,
+/// gather, Huber loss, backward, Adam; the loss read back, as the trainer does) and acting
+/// (forward, Q-values read back) at batch 1 (and 32 for the CNN), of the FFNN and the CNN (2
+/// frames), through [`crate::learner::Learner`], on every compiled CPU backend. The batches are
+/// built beforehand (16, cycled), as in `ffnn_step.py` and `cnn_step.py`.
 pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
-    use crate::learner::{Batch, Learner, LearnerConfig};
-    use crate::model::{BackendKind, Ffnn};
+    use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn};
     let min = Duration::from_secs_f64(seconds);
+    let mut out = Vec::new();
+    for backend in BackendKind::compiled() {
+        if backend == BackendKind::Wgpu {
+            continue;
+        }
+        let mut push = |case, per_s| {
+            out.push(NetBench {
+                backend: backend.name(),
+                case,
+                per_s,
+            })
+        };
+        let (train, act1, _) = net_case(Ffnn::new, 3, backend, min, false)?;
+        push("ffnn_train_b32", train);
+        push("ffnn_act_b1", act1);
+        let shape = CnnConfig {
+            frames: 2,
+            side: crate::sim::FRAME_SIDE,
+        };
+        let cnn = move |d: &burn::prelude::Device| Cnn::new(shape, d);
+        let (train, act1, act32) = net_case(cnn, 2 * crate::sim::FRAME_LEN, backend, min, true)?;
+        push("cnn_train_b32", train);
+        push("cnn_act_b1", act1);
+        push("cnn_act_b32", act32.unwrap_or(0.0));
+    }
+    Ok(out)
+}
+
+/// Train steps/s at batch 32, acting forward passes/s at batch 1, and rows/s at batch 32.
+fn net_case<M: crate::learner::QNet>(
+    init: impl Fn(&burn::prelude::Device) -> M,
+    input_len: usize,
+    backend: crate::model::BackendKind,
+    min: Duration,
+    batched: bool,
+) -> crate::Result<(f64, f64, Option<f64>)> {
+    use crate::learner::{Batch, Learner, LearnerConfig};
     let mut rng = Pcg64Mcg::seed_from_u64(0);
     let mut uniform = move || (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
     let batches: Vec<Batch> = (0..16)
         .map(|_| Batch {
-            obs: (0..96).map(|_| uniform()).collect(),
+            obs: (0..32 * input_len).map(|_| uniform()).collect(),
             actions: (0..32).map(|_| (uniform() > 0.5) as i64).collect(),
             rewards: (0..32).map(|_| uniform()).collect(),
-            next_obs: (0..96).map(|_| uniform()).collect(),
+            next_obs: (0..32 * input_len).map(|_| uniform()).collect(),
             not_done: (0..32)
                 .map(|_| if uniform() > 0.1 { 1.0 } else { 0.0 })
                 .collect(),
@@ -229,32 +266,23 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
         grad_clip: None,
         double: false,
     };
-    let mut out = Vec::new();
-    for backend in BackendKind::compiled() {
-        if backend == BackendKind::Wgpu {
-            continue;
-        }
-        let mut learner = Learner::new(Ffnn::new, 3, backend, config, 0)?;
-        let mut k = 0usize;
-        let train = rate(min, 1, || {
-            black_box(learner.train_dqn(&batches[k % batches.len()]));
-            k += 1;
-        });
-        let act = rate(min, 1, || {
-            let q = learner.q_values(&batches[k % batches.len()].obs[..3], 1);
+    let mut learner = Learner::new(init, input_len, backend, config, 0)?;
+    let mut k = 0usize;
+    let train = rate(min, 1, || {
+        black_box(learner.train_dqn(&batches[k % batches.len()]));
+        k += 1;
+    });
+    let act = rate(min, 1, || {
+        let q = learner.q_values(&batches[k % batches.len()].obs[..input_len], 1);
+        black_box(q[0] > q[1]);
+        k += 1;
+    });
+    let act32 = batched.then(|| {
+        32.0 * rate(min, 1, || {
+            let q = learner.q_values(&batches[k % batches.len()].obs, 32);
             black_box(q[0] > q[1]);
             k += 1;
-        });
-        out.push(NetBench {
-            backend: backend.name(),
-            case: "ffnn_train_b32",
-            per_s: train,
-        });
-        out.push(NetBench {
-            backend: backend.name(),
-            case: "ffnn_act_b1",
-            per_s: act,
-        });
-    }
-    Ok(out)
+        })
+    });
+    Ok((train, act, act32))
 }

@@ -14,31 +14,43 @@ use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::model::{BackendKind, Cnn, Ffnn, LinearQ, device};
+use crate::model::{BackendKind, Cnn, Ffnn, LinearQ, device, im2col};
 use crate::sim::{FRAME_LEN, FRAME_SIDE};
 
 /// A network from a batch of flat inputs `[batch, input_len]` (features, or stacked frames
 /// row-major) to Q-values `[batch, 2]`.
 pub trait QNet: Module + Clone + std::fmt::Debug {
-    fn q(&self, x: Tensor<2>) -> Tensor<2>;
+    /// The tensor data of `n` inputs of `input_len` values each (by default, `[n, input_len]`).
+    fn rows(inputs: &[f32], n: usize, input_len: usize) -> TensorData {
+        TensorData::new(inputs.to_vec(), [n, input_len])
+    }
+
+    /// Q-values `[n, 2]` of `n` inputs given as [`QNet::rows`] made them.
+    fn q(&self, x: Tensor<2>, n: usize) -> Tensor<2>;
 }
 
 impl QNet for Cnn {
-    /// `[batch, k * 6400]` -> `[batch, k, 80, 80]` -> the CNN.
-    fn q(&self, x: Tensor<2>) -> Tensor<2> {
-        let [n, len] = x.dims();
-        self.forward(x.reshape([n, len / FRAME_LEN, FRAME_SIDE, FRAME_SIDE]))
+    /// `[n, k * 6400]` stacks become conv1's im2col patches `[n * 38 * 38, k * 25]`.
+    fn rows(inputs: &[f32], n: usize, input_len: usize) -> TensorData {
+        let k = input_len / FRAME_LEN;
+        let patches = im2col(inputs, n, k, FRAME_SIDE);
+        let len = patches.len();
+        TensorData::new(patches, [len / (25 * k), 25 * k])
+    }
+
+    fn q(&self, x: Tensor<2>, n: usize) -> Tensor<2> {
+        self.forward_patches(x, n)
     }
 }
 
 impl QNet for LinearQ {
-    fn q(&self, x: Tensor<2>) -> Tensor<2> {
+    fn q(&self, x: Tensor<2>, _n: usize) -> Tensor<2> {
         self.forward(x)
     }
 }
 
 impl QNet for Ffnn {
-    fn q(&self, x: Tensor<2>) -> Tensor<2> {
+    fn q(&self, x: Tensor<2>, _n: usize) -> Tensor<2> {
         self.forward(x)
     }
 }
@@ -116,7 +128,8 @@ impl<M: QNet> Learner<M> {
             ad.seed(seed);
             let m = init(&ad);
             // Burn initializes parameters lazily, on first use: use them now, under the lock.
-            let _ = m.q(Tensor::zeros([1, input_len], &ad)).into_data();
+            let zeros = M::rows(&vec![0.0; input_len], 1, input_len);
+            let _ = m.q(Tensor::from_data(zeros, &ad), 1).into_data();
             m
         };
         let target = online.valid();
@@ -155,8 +168,8 @@ impl<M: QNet> Learner<M> {
         Tensor::from_data(TensorData::new(data.to_vec(), [rows, cols]), dev)
     }
 
-    fn inputs(&self, data: &[f32], rows: usize, dev: &Device) -> Tensor<2> {
-        self.tensor(data, rows, self.input_len, dev)
+    fn inputs(&self, data: &[f32], n: usize, dev: &Device) -> Tensor<2> {
+        Tensor::from_data(M::rows(data, n, self.input_len), dev)
     }
 
     /// Q-values of the online network for `n` inputs (`[n, input_len]` flat): `[n, 2]` flat.
@@ -164,7 +177,7 @@ impl<M: QNet> Learner<M> {
         let x = self.inputs(obs, n, &self.plain);
         self.online
             .valid()
-            .q(x)
+            .q(x, n)
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 Q-values")
@@ -174,7 +187,7 @@ impl<M: QNet> Learner<M> {
     pub fn target_q_values(&self, obs: &[f32], n: usize) -> Vec<f32> {
         let x = self.inputs(obs, n, &self.plain);
         self.target
-            .q(x)
+            .q(x, n)
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 Q-values")
@@ -185,9 +198,9 @@ impl<M: QNet> Learner<M> {
     pub fn train_dqn(&mut self, b: &Batch) -> f32 {
         let n = b.len();
         let next = self.inputs(&b.next_obs, n, &self.plain);
-        let q_next = self.target.q(next.clone());
+        let q_next = self.target.q(next.clone(), n);
         let best = if self.config.double {
-            let pick = self.online.valid().q(next).argmax(1);
+            let pick = self.online.valid().q(next, n).argmax(1);
             q_next.gather(1, pick)
         } else {
             q_next.max_dim(1)
@@ -208,7 +221,7 @@ impl<M: QNet> Learner<M> {
         let n = actions.len();
         let s = self.inputs(obs, n, &self.ad);
         let a = Tensor::<2, Int>::from_data(TensorData::new(actions.to_vec(), [n, 1]), &self.ad);
-        let q_sa = self.online.q(s).gather(1, a);
+        let q_sa = self.online.q(s, n).gather(1, a);
         let y = y.autodiff(); // a constant of the graph: no gradient flows into the target
         let loss = if self.config.huber {
             HuberLossConfig::new(1.0)

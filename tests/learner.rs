@@ -86,3 +86,75 @@ fn same_seed_same_network_and_a_record_round_trip_continues_exactly() {
     a.sync_target();
     assert_eq!(a.target_q_values(&obs, 1), a.q_values(&obs, 1));
 }
+
+/// The bandit from pixels: a bright bar in the top half of a 2-frame stack pays action 0,
+/// in the bottom half action 1.
+fn pixel_bandit(n: usize) -> Batch {
+    let len = 2 * flapai::sim::FRAME_LEN;
+    let mut b = Batch::default();
+    for i in 0..n {
+        let top = i % 2 == 0;
+        let a = ((i / 2) % 2) as i64;
+        let mut x = vec![0.0f32; len];
+        let rows = if top { 10..20 } else { 60..70 };
+        for f in 0..2 {
+            for r in rows.clone() {
+                for c in 20..60 {
+                    x[f * flapai::sim::FRAME_LEN + r * 80 + c] = 1.0;
+                }
+            }
+        }
+        let good = (top && a == 0) || (!top && a == 1);
+        b.obs.extend(&x);
+        b.actions.push(a);
+        b.rewards.push(if good { 1.0 } else { 0.0 });
+        b.next_obs.extend(vec![0.0; len]);
+        b.not_done.push(0.0);
+    }
+    b
+}
+
+#[test]
+fn the_cnn_learns_a_task_with_a_known_answer_from_pixels() {
+    use flapai::model::{Cnn, CnnConfig};
+    let shape = CnnConfig {
+        frames: 2,
+        side: 80,
+    };
+    let len = 2 * flapai::sim::FRAME_LEN;
+    let config = LearnerConfig {
+        lr: 1e-3,
+        ..config()
+    };
+    let init = move |d: &burn::prelude::Device| Cnn::new(shape, d);
+    let mut l = Learner::new(init, len, BackendKind::Ndarray, config, 7).unwrap();
+    let b = pixel_bandit(8);
+    let first = l.train_dqn(&b);
+    let mut last = first;
+    for _ in 0..40 {
+        last = l.train_dqn(&b);
+    }
+    assert!(last < first * 0.2, "loss {first} -> {last}");
+    let q = l.q_values(&b.obs[..2 * len], 2);
+    assert!(q[0] > q[1], "bar on top: flap is right, got {q:?}");
+    assert!(q[3] > q[2], "bar below: idle is right, got {q:?}");
+}
+
+#[test]
+fn soft_target_updates_move_the_target_by_tau() {
+    let mut l = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 5).unwrap();
+    let obs = [0.3, -0.2, 0.1];
+    let before = l.target_q_values(&obs, 1);
+    for _ in 0..50 {
+        l.train_dqn(&bandit(8));
+    }
+    let online = l.q_values(&obs, 1);
+    assert_eq!(l.target_q_values(&obs, 1), before, "training leaves the target alone");
+    l.soft_update_target(0.0);
+    assert_eq!(l.target_q_values(&obs, 1), before, "tau 0 changes nothing");
+    l.soft_update_target(1.0);
+    let after = l.target_q_values(&obs, 1);
+    for (a, o) in after.iter().zip(&online) {
+        assert!((a - o).abs() < 1e-6, "tau 1 copies the online network: {after:?} vs {online:?}");
+    }
+}

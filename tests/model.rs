@@ -3,7 +3,7 @@
 #![allow(deprecated)] // Device::ndarray()
 
 use burn::prelude::*;
-use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, device};
+use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, device, im2col};
 
 fn input<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
     let n: usize = shape.iter().product();
@@ -26,6 +26,29 @@ fn every_network_maps_a_batch_to_two_q_values() {
         assert_eq!(config.flat(), 17 * 17 * 32);
         let q = Cnn::new(config, &dev).forward(input([2, frames, 80, 80], &dev));
         assert_eq!(q.dims(), [2, 2]);
+    }
+}
+
+#[test]
+fn the_cnn_on_im2col_patches_equals_the_cnn_on_frames() {
+    let dev = Device::ndarray();
+    for frames in [1, 2] {
+        let cnn = Cnn::new(CnnConfig { frames, side: 80 }, &dev);
+        let x = input([3, frames, 80, 80], &dev);
+        let pixels = x.clone().into_data().try_to_vec::<f32>().unwrap();
+        let patches = im2col(&pixels, 3, frames, 80);
+        assert_eq!(patches.len(), 3 * 38 * 38 * frames * 25);
+        let patches = Tensor::from_data(TensorData::new(patches, [3 * 38 * 38, frames * 25]), &dev);
+        let want = cnn.forward(x).into_data().try_to_vec::<f32>().unwrap();
+        let got = cnn
+            .forward_patches(patches, 3)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(got.len(), 6);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "{g} vs {w}");
+        }
     }
 }
 

@@ -121,3 +121,46 @@ fn a_checkpoint_of_another_agent_is_refused() {
         "{err}"
     );
 }
+
+/// The CNN from frames, in each mode, small: it trains, and a run stopped, resumed from its
+/// checkpoint (frame replay memory and EBU cursor included) equals one left alone.
+#[test]
+fn the_cnn_trains_from_frames_and_resumes_exactly() {
+    for mode in [LearnMode::Ebu, LearnMode::Dqn, LearnMode::Paper] {
+        let tmp = tempfile::tempdir().unwrap();
+        let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+        let config = TrainConfig {
+            batch_size: 4,
+            train_every: 8,
+            checkpoint_every: 2,
+            eval_episodes: 2,
+            eval_max_score: 1,
+            frames: 2,
+            learning_starts: 50,
+            ..small(AgentKind::Cnn, mode, 8)
+        };
+        // The paper's mode learns after each episode from every transition: keep it short.
+        let episodes = if mode == LearnMode::Paper { 4 } else { 6 };
+        let config = TrainConfig {
+            episodes,
+            ..config
+        };
+        train_new(&config, &whole, false).unwrap();
+        let r = rows(&whole);
+        assert!(r.iter().any(|row| row.8.is_some()), "{mode:?}: no update was made");
+        train_new(
+            &TrainConfig {
+                episodes: episodes - 1,
+                ..config.clone()
+            },
+            &split,
+            false,
+        )
+        .unwrap();
+        // Stopped after an odd episode: its final checkpoint goes, the one before it stays.
+        let stopped = format!("checkpoints/episode-{:08}.ckpt", episodes - 1);
+        std::fs::remove_file(split.join(stopped)).unwrap();
+        train_resume(&split, Some(episodes), false).unwrap();
+        assert_eq!(r, rows(&split), "{mode:?}");
+    }
+}

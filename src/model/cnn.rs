@@ -48,6 +48,27 @@ impl Cnn {
         }
     }
 
+    /// The same network on the im2col patches of `n` inputs (see [`im2col`]), the fast path
+    /// on CPU backends: conv1 becomes one matrix product, and its backward needs no input
+    /// gradient. `[n * 38 * 38, frames * 25]` -> conv1 as a matmul `[n * 38 * 38, 16]` ->
+    /// `[n, 16, 38, 38]` -> `[n, 32, 17, 17]` -> flatten `[n, 9248]` -> `[n, 2]`.
+    pub fn forward_patches(&self, patches: Tensor<2>, n: usize) -> Tensor<2> {
+        let [rows, taps] = patches.dims();
+        let [filters, ..] = self.conv1.weight.dims();
+        let o = ((rows / n) as f64).sqrt().round() as usize;
+        assert_eq!(n * o * o, rows, "patches of n square conv1 outputs");
+        let w = self.conv1.weight.val().reshape([filters, taps]).transpose();
+        let mut x = patches.matmul(w);
+        if let Some(b) = &self.conv1.bias {
+            x = x + b.val().reshape([1, filters]);
+        }
+        let x = x.reshape([n, o, o, filters]).permute([0, 3, 1, 2]);
+        let x = self.relu.forward(x);
+        let x = self.relu.forward(self.conv2.forward(x));
+        let x: Tensor<2> = x.flatten(1, 3);
+        self.fc.forward(x)
+    }
+
     /// `[batch, frames, 80, 80]` pixels in [0, 1] -> `[batch, 16, 38, 38]` ->
     /// `[batch, 32, 17, 17]` -> flatten `[batch, 9248]` -> `[batch, 2]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
@@ -56,4 +77,30 @@ impl Cnn {
         let x: Tensor<2> = x.flatten(1, 3);
         self.fc.forward(x)
     }
+}
+
+/// im2col of conv1's input: for each of `n` stacks of `frames` frames of `side` x `side`
+/// (row-major, `[n, frames, side, side]`), one row per conv1 output pixel (row-major over the
+/// `o x o` outputs, `o = (side - 5) / 2 + 1`) holding its 5 x 5 window of every frame, in the
+/// order of conv1's weight `[16, frames, 5, 5]`: `[n * o * o, frames * 25]`.
+pub fn im2col(stacks: &[f32], n: usize, frames: usize, side: usize) -> Vec<f32> {
+    let o = conv_out(side, 5, 2);
+    assert_eq!(stacks.len(), n * frames * side * side, "im2col: [n, frames, side, side] input");
+    let mut p = vec![0f32; n * o * o * frames * 25];
+    let mut i = 0;
+    for s in 0..n {
+        for oy in 0..o {
+            for ox in 0..o {
+                for f in 0..frames {
+                    let base = (s * frames + f) * side * side;
+                    for ky in 0..5 {
+                        let at = base + (2 * oy + ky) * side + 2 * ox;
+                        p[i..i + 5].copy_from_slice(&stacks[at..at + 5]);
+                        i += 5;
+                    }
+                }
+            }
+        }
+    }
+    p
 }

@@ -10,5 +10,5 @@ mod cnn;
 mod mlp;
 
 pub use backend::{BackendKind, device};
-pub use cnn::{Cnn, CnnConfig, conv_out};
+pub use cnn::{Cnn, CnnConfig, conv_out, im2col};
 pub use mlp::{FEATURE_SCALE, Ffnn, LinearQ, normalize_features};

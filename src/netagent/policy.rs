@@ -33,12 +33,14 @@ pub struct NetPolicy {
 impl NetPolicy {
     /// Q-values of `n` input rows (`[n, input_len]` flat): `[n, 2]` flat.
     pub fn q_values(&self, inputs: &[f32], n: usize) -> Vec<f32> {
-        let data = TensorData::new(inputs.to_vec(), [n, self.input.input_len()]);
-        let x = Tensor::<2>::from_data(data, &self.device);
+        fn run<M: QNet>(m: &M, inputs: &[f32], n: usize, len: usize, d: &Device) -> Tensor<2> {
+            m.q(Tensor::from_data(M::rows(inputs, n, len), d), n)
+        }
+        let (len, d) = (self.input.input_len(), &self.device);
         let q = match &self.model {
-            NetModel::Linear(m) => m.q(x),
-            NetModel::Ffnn(m) => m.q(x),
-            NetModel::Cnn(m) => m.q(x),
+            NetModel::Linear(m) => run(m, inputs, n, len, d),
+            NetModel::Ffnn(m) => run(m, inputs, n, len, d),
+            NetModel::Cnn(m) => run(m, inputs, n, len, d),
         };
         q.into_data().try_to_vec::<f32>().expect("f32 Q-values")
     }

@@ -1,0 +1,136 @@
+//! Where the CNN's time goes on a CPU backend: each layer's forward, and forward + backward.
+//! `cargo run --release --example convprobe [flex|ndarray] [batch]`
+#![allow(deprecated)]
+use std::time::Instant;
+
+use burn::nn::conv::Conv2dConfig;
+use burn::prelude::*;
+use burn::tensor::Distribution;
+
+fn time(label: &str, mut f: impl FnMut()) {
+    f();
+    let t = Instant::now();
+    let mut n = 0;
+    while t.elapsed().as_secs_f64() < 1.0 {
+        f();
+        n += 1;
+    }
+    println!("{label:<40} {:>8.2} ms", t.elapsed().as_secs_f64() * 1e3 / n as f64);
+}
+
+/// A 5x5 stride-2 valid convolution as im2col (25 strided slices) and one batched matmul.
+fn conv5s2(x: Tensor<4>, w: Tensor<4>, b: Tensor<1>) -> Tensor<4> {
+    let [n, c, h, _] = x.dims();
+    let o = (h - 5) / 2 + 1;
+    let mut cols = Vec::with_capacity(25);
+    for ky in 0..5 {
+        for kx in 0..5 {
+            cols.push(x.clone().slice(s![.., .., ky..ky + 2 * o - 1;2, kx..kx + 2 * o - 1;2]));
+        }
+    }
+    let p: Tensor<5> = Tensor::stack(cols, 2);
+    let p = p.reshape([n, c * 25, o * o]);
+    let f = w.dims()[0];
+    let y = w.reshape([1, f, c * 25]).matmul(p);
+    y.reshape([n, f, o, o]) + b.reshape([1, f, 1, 1])
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let dev = match args.get(1).map(String::as_str) {
+        Some("ndarray") => Device::ndarray(),
+        _ => Device::flex(),
+    };
+    let b: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(32);
+    let ad = dev.clone().autodiff();
+    for (name, cin, side, cout) in [("conv1 2->16 80", 2, 80, 16), ("conv2 16->32 38", 16, 38, 32)] {
+        let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&dev);
+        let x = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &dev);
+        time(&format!("{name} fwd"), || {
+            let _ = conv.forward(x.clone()).into_data();
+        });
+        let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&ad);
+        let xa = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad).require_grad();
+        time(&format!("{name} fwd+bwd (input grad too)"), || {
+            let y = conv.forward(xa.clone()).sum();
+            let g = y.backward();
+            let _ = xa.grad(&g).map(|t| t.into_data());
+        });
+        let xc = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad);
+        time(&format!("{name} fwd+bwd (weights only)"), || {
+            let y = conv.forward(xc.clone()).sum();
+            let _g = y.backward();
+        });
+    }
+    for (name, cin, side, cout) in [("im2col conv1", 2, 80, 16), ("im2col conv2", 16, 38, 32)] {
+        let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&dev);
+        let x = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &dev);
+        let w = conv.weight.val();
+        let bias = conv.bias.as_ref().unwrap().val();
+        let want = conv.forward(x.clone());
+        let got = conv5s2(x.clone(), w.clone(), bias.clone());
+        let err: f32 = (want - got.clone()).abs().max().into_scalar();
+        println!("{name}: max |diff| vs Conv2d {err:e}");
+        time(&format!("{name} fwd"), || {
+            let _ = conv5s2(x.clone(), w.clone(), bias.clone()).into_data();
+        });
+        let wa = Tensor::<4>::random([cout, cin, 5, 5], Distribution::Default, &ad).require_grad();
+        let ba = Tensor::<1>::random([cout], Distribution::Default, &ad).require_grad();
+        let xa = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad).require_grad();
+        time(&format!("{name} fwd+bwd (input grad too)"), || {
+            let y = conv5s2(xa.clone(), wa.clone(), ba.clone()).sum();
+            let g = y.backward();
+            let _ = xa.grad(&g).map(|t| t.into_data());
+        });
+        let xc = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad);
+        time(&format!("{name} fwd+bwd (weights only)"), || {
+            let y = conv5s2(xc.clone(), wa.clone(), ba.clone()).sum();
+            let g = y.backward();
+            let _ = wa.grad(&g).map(|t| t.into_data());
+        });
+    }
+    {
+        // conv1 as host im2col + one 2-D matmul.
+        let (c, o) = (2usize, 38usize);
+        let frames: Vec<f32> = (0..b * c * 6400).map(|i| (i % 251) as f32 / 251.0).collect();
+        let im2col = |frames: &[f32]| {
+            let mut p = vec![0f32; b * o * o * c * 25];
+            let mut i = 0;
+            for n in 0..b {
+                for oy in 0..o {
+                    for ox in 0..o {
+                        for ch in 0..c {
+                            let base = (n * c + ch) * 6400;
+                            for ky in 0..5 {
+                                let row = base + (2 * oy + ky) * 80 + 2 * ox;
+                                p[i..i + 5].copy_from_slice(&frames[row..row + 5]);
+                                i += 5;
+                            }
+                        }
+                    }
+                }
+            }
+            p
+        };
+        time("host im2col conv1 (b32)", || {
+            std::hint::black_box(im2col(&frames));
+        });
+        let w = Tensor::<2>::random([c * 25, 16], Distribution::Default, &ad).require_grad();
+        time("host im2col + matmul conv1 fwd+bwd + permute", || {
+            let p = Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &ad);
+            let y = p.matmul(w.clone()).reshape([b, o, o, 16]).permute([0, 3, 1, 2]);
+            let g = y.sum().backward();
+            let _ = w.grad(&g).map(|t| t.into_data());
+        });
+        let wp = Tensor::<2>::random([c * 25, 16], Distribution::Default, &dev);
+        time("host im2col + matmul conv1 fwd", || {
+            let p = Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &dev);
+            let _ = p.matmul(wp.clone()).reshape([b, o, o, 16]).permute([0, 3, 1, 2]).into_data();
+        });
+    }
+    let x = Tensor::<2>::random([b, 9248], Distribution::Default, &dev);
+    let w = Tensor::<2>::random([9248, 2], Distribution::Default, &dev);
+    time("fc 9248->2 fwd", || {
+        let _ = x.clone().matmul(w.clone()).into_data();
+    });
+}
