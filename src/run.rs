@@ -33,6 +33,23 @@ struct Manifest {
     config: TrainConfig,
 }
 
+fn is_empty_dir(path: &Path) -> Result<bool> {
+    Ok(fs::read_dir(path)
+        .map_err(|e| Error::io(path, e))?
+        .next()
+        .is_none())
+}
+
+/// A folder whose only entry is an empty `checkpoints/`: a run killed while it was created.
+fn only_holds_empty_checkpoints(path: &Path) -> Result<bool> {
+    let entries: Vec<_> = fs::read_dir(path)
+        .map_err(|e| Error::io(path, e))?
+        .collect::<std::io::Result<_>>()
+        .map_err(|e| Error::io(path, e))?;
+    let ck = path.join(CHECKPOINT_DIR);
+    Ok(entries.len() == 1 && entries[0].path() == ck && ck.is_dir() && is_empty_dir(&ck)?)
+}
+
 /// An existing or new run folder.
 #[derive(Clone, Debug)]
 pub struct RunDir {
@@ -44,10 +61,7 @@ impl RunDir {
     /// not empty is refused: nothing in it is touched.
     pub fn create(path: &Path, config: &TrainConfig) -> Result<RunDir> {
         if path.exists() {
-            let empty = fs::read_dir(path)
-                .map_err(|e| Error::io(path, e))?
-                .next()
-                .is_none();
+            let empty = is_empty_dir(path)? || only_holds_empty_checkpoints(path)?;
             if !empty {
                 return Err(Error::invalid(format!(
                     "{}: the folder exists; pick a new --run-dir, or continue it with --resume {}",
@@ -56,7 +70,9 @@ impl RunDir {
                 )));
             }
         }
-        fs::create_dir_all(path.join(CHECKPOINT_DIR)).map_err(|e| Error::io(path, e))?;
+        // The config first: a folder killed before it is written is empty (or holds only an
+        // empty checkpoints/), and a folder with it is a run that `--resume` continues.
+        fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
         let run = RunDir {
             path: path.to_owned(),
         };
@@ -67,6 +83,8 @@ impl RunDir {
         };
         let json = serde_json::to_vec_pretty(&manifest).expect("a config always serializes");
         write_atomic(&run.config_path(), &json)?;
+        let dir = path.join(CHECKPOINT_DIR);
+        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         Ok(run)
     }
 
@@ -139,6 +157,8 @@ impl RunDir {
         episode: u64,
         best: bool,
     ) -> Result<()> {
+        let dir = self.path.join(CHECKPOINT_DIR);
+        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         if best {
             return crate::checkpoint::save(&self.best_checkpoint_path(), kind, value);
         }
@@ -178,6 +198,24 @@ impl RunDir {
     /// The newest checkpoint, if any.
     pub fn latest_checkpoint(&self) -> Result<Option<(u64, PathBuf)>> {
         Ok(self.checkpoints()?.pop())
+    }
+
+    /// Deletes the temporary files of checkpoints whose writing was interrupted (a crash or a
+    /// kill while saving); the finished checkpoints are untouched.
+    pub fn remove_interrupted_writes(&self) -> Result<usize> {
+        let dir = self.path.join(CHECKPOINT_DIR);
+        let Ok(entries) = fs::read_dir(&dir) else {
+            return Ok(0);
+        };
+        let mut removed = 0;
+        for entry in entries {
+            let p = entry.map_err(|e| Error::io(&dir, e))?.path();
+            if p.extension().is_some_and(|x| x == "tmp") {
+                fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
+                removed += 1;
+            }
+        }
+        Ok(removed)
     }
 
     /// Deletes all but the newest few checkpoints.

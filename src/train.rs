@@ -235,6 +235,7 @@ pub fn train_resume(
         config.episodes = n;
         config.validate()?;
     }
+    run.remove_interrupted_writes()?;
     let latest = run.latest_checkpoint()?;
     let (episode, state) = if config.agent.is_network() {
         (latest.as_ref().map_or(0, |c| c.0), None)
