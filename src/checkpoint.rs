@@ -52,8 +52,12 @@ pub fn save<T: Serialize>(path: &Path, kind: Kind, value: &T) -> Result<()> {
             inner: f,
             crc: crc32fast::Hasher::new(),
             len: 0,
+            error: None,
         };
-        postcard::to_io(value, &mut body).map_err(std::io::Error::other)?;
+        if let Err(e) = postcard::to_io(value, &mut body) {
+            // postcard reports any write failure as a full buffer: give the real one.
+            return Err(body.error.take().unwrap_or_else(|| std::io::Error::other(e)));
+        }
         let (len, crc) = (body.len, body.crc.finalize());
         let mut f = body.inner.into_inner().map_err(|e| e.into_error())?;
         f.seek(SeekFrom::Start(16))?;
@@ -74,17 +78,28 @@ struct Checksummed<W> {
     inner: W,
     crc: crc32fast::Hasher,
     len: u64,
+    /// The first write error (postcard hides it behind its own).
+    error: Option<std::io::Error>,
 }
 
 impl<W: Write> Write for Checksummed<W> {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
+        let n = self.inner.write(buf).map_err(|e| self.keep(e))?;
         self.crc.update(&buf[..n]);
         self.len += n as u64;
         Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
+        self.inner.flush().map_err(|e| self.keep(e))
+    }
+}
+
+impl<W> Checksummed<W> {
+    /// Keeps the first error and gives back a copy of it.
+    fn keep(&mut self, e: std::io::Error) -> std::io::Error {
+        let copy = std::io::Error::new(e.kind(), e.to_string());
+        self.error.get_or_insert(e);
+        copy
     }
 }
 

@@ -63,6 +63,8 @@ pub(crate) struct EpisodeLog {
     pub(crate) recent: Recent,
     /// The best periodic evaluation's mean so far (its model is `checkpoints/best.ckpt`).
     best_mean: Option<f64>,
+    /// When the last checkpoint of this session was written (for `--checkpoint-minutes`).
+    last_save: Instant,
 }
 
 impl EpisodeLog {
@@ -76,12 +78,14 @@ impl EpisodeLog {
                 .iter()
                 .map(|r| r.mean)
                 .reduce(f64::max),
+            last_save: Instant::now(),
         })
     }
 
     /// Records a finished episode, then evaluates (every `--eval-every`, not at the end: the
     /// final evaluation is [`EpisodeLog::finish`]'s) and checkpoints (every
-    /// `--checkpoint-every` and at the end) when due; the metrics reach the disk before the
+    /// `--checkpoint-every`, at the first episode end `--checkpoint-minutes` after the last
+    /// checkpoint, and at the end) when due; the metrics reach the disk before the
     /// checkpoint that covers them.
     pub(crate) fn episode(
         &mut self,
@@ -103,9 +107,12 @@ impl EpisodeLog {
                 save(true)?;
             }
         }
-        if episode % config.checkpoint_every == 0 || done {
+        let minutes = config.checkpoint_minutes;
+        let timed = minutes > 0.0 && self.last_save.elapsed().as_secs_f64() >= 60.0 * minutes;
+        if episode % config.checkpoint_every == 0 || done || timed {
             self.metrics.sync()?;
             save(false)?;
+            self.last_save = Instant::now();
         }
         Ok(())
     }
@@ -246,6 +253,15 @@ pub fn train_resume(
     // Metrics written after the checkpoint belong to episodes that will be played again.
     let keep = |p: &Path, n: u64| -> Result<()> {
         let rows: Vec<EpisodeRow> = read_rows(p)?;
+        // Metrics reach the disk before the checkpoint that covers them: fewer is damage.
+        let before = rows.iter().filter(|r| r.episode <= n).count() as u64;
+        if before < n {
+            return Err(Error::invalid(format!(
+                "{}: {before} rows for the {n} episodes of the newest checkpoint: the metrics \
+                 file was deleted, truncated or replaced; restore it, or start a new run",
+                p.display()
+            )));
+        }
         if rows.iter().any(|r| r.episode > n) || rows.len() as u64 != n {
             let kept: Vec<EpisodeRow> = rows.into_iter().filter(|r| r.episode <= n).collect();
             rewrite_rows(p, &kept)?;
