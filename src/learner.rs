@@ -281,12 +281,18 @@ impl<M: QNet> Learner<M> {
         };
         let online = module(&record.online, "online network")?;
         let target = module(&record.target, "target network")?;
-        self.online = self.online.clone().load_record(online);
-        self.target = self.target.clone().load_record(target);
+        let apply = |m: &M, r, what: &str| {
+            m.clone().try_load_record(r).map_err(|e| {
+                Error::invalid(format!("the {what} record does not fit this network: {e:?}"))
+            })
+        };
+        self.online = apply(&self.online, online, "online network")?;
+        self.target = apply(&self.target, target, "target network")?;
         let optim = Self::optimizer(&self.config);
-        self.optim = optim
-            .from_bytes(Bytes::from_bytes_vec(record.optim.clone()))
-            .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e:?}")))?;
+        let bytes = Bytes::from_bytes_vec(record.optim.clone());
+        self.optim = without_panics(|| optim.from_bytes(bytes))
+            .and_then(|r| r.map_err(|e| format!("{e:?}")))
+            .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e}")))?;
         Ok(())
     }
 }
@@ -317,6 +323,24 @@ impl ModuleMapper for Blend {
             t * (1.0 - tau) + online.reshape(dims) * tau
         })
     }
+}
+
+/// Runs `f`, turning a panic into an error: Burn 0.22's optimizer record decoder panics on
+/// some malformed records (`expect` on a missing parameter id) instead of returning an error.
+/// The panic message is not printed (the caller reports the error).
+fn without_panics<T>(f: impl FnOnce() -> T) -> std::result::Result<T, String> {
+    static HOOK: Mutex<()> = Mutex::new(());
+    let _guard = HOOK.lock().unwrap_or_else(|p| p.into_inner());
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    std::panic::set_hook(hook);
+    result.map_err(|p| {
+        p.downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "a malformed record".into())
+    })
 }
 
 /// A learner's state, for checkpoints.
