@@ -17,7 +17,8 @@ use crate::error::{Error, Result};
 const MAGIC: &[u8; 8] = b"FLAPAICK";
 /// The newest format this build writes and reads.
 /// 2: network checkpoints store the replay memory as episodes of observations stored once.
-pub const FORMAT_VERSION: u32 = 2;
+/// 3: network checkpoints hold the games in progress of every env.
+pub const FORMAT_VERSION: u32 = 3;
 const HEADER: usize = 8 + 4 + 4 + 8 + 4;
 
 /// Which agent family a checkpoint belongs to.

@@ -202,6 +202,10 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 0.0)]
     #[serde(default)]
     pub target_tau: f64,
+    /// Networks: games played side by side, one batched forward pass per step (1 to 4096).
+    #[arg(long, default_value_t = 1)]
+    #[serde(default = "default_envs")]
+    pub envs: usize,
     /// CNN: frames per input, the k most recent (1 is the paper's input; 2 or 4 show velocity).
     #[arg(long, default_value_t = 2)]
     #[serde(default = "default_frames")]
@@ -220,6 +224,10 @@ pub struct TrainConfig {
 
 fn default_frames() -> usize {
     2
+}
+
+fn default_envs() -> usize {
+    1
 }
 
 impl Default for TrainConfig {
@@ -265,6 +273,12 @@ impl TrainConfig {
                 )));
             }
             unit("target-tau", self.target_tau)?;
+            if !(1..=4096).contains(&self.envs) {
+                return Err(Error::invalid(format!(
+                    "--envs must be in 1..=4096, not {}",
+                    self.envs
+                )));
+            }
             if self.agent.sees_frames() && !(1..=8).contains(&self.frames) {
                 return Err(Error::invalid(format!(
                     "--frames must be in 1..=8, not {}",

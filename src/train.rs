@@ -94,12 +94,32 @@ impl EpisodeLog {
         evaluate: impl FnOnce() -> EvalReport,
         save: impl Fn(bool) -> Result<()>,
     ) -> Result<()> {
+        self.record(row)?;
+        self.after(row.episode - 1, row.episode, config, evaluate, save)
+    }
+
+    /// Writes a finished episode's row.
+    pub(crate) fn record(&mut self, row: &EpisodeRow) -> Result<()> {
         self.metrics.write(row)?;
         self.recent.push(row.score);
-        let (episode, done) = (row.episode, row.episode == config.episodes);
-        if config.eval_every > 0 && episode % config.eval_every == 0 && !done {
+        Ok(())
+    }
+
+    /// After the rows of episodes `from + 1 ..= to` were recorded: evaluates and checkpoints
+    /// when an interval was crossed (or at the end, or on time).
+    pub(crate) fn after(
+        &mut self,
+        from: u64,
+        to: u64,
+        config: &TrainConfig,
+        evaluate: impl FnOnce() -> EvalReport,
+        save: impl Fn(bool) -> Result<()>,
+    ) -> Result<()> {
+        let crossed = |every: u64| to / every > from / every;
+        let done = to == config.episodes;
+        if config.eval_every > 0 && crossed(config.eval_every) && !done {
             let report = evaluate();
-            self.evals.write(&report.row(episode))?;
+            self.evals.write(&report.row(to))?;
             self.evals.sync()?;
             if self.best_mean.is_none_or(|b| report.mean > b) {
                 self.best_mean = Some(report.mean);
@@ -109,7 +129,7 @@ impl EpisodeLog {
         }
         let minutes = config.checkpoint_minutes;
         let timed = minutes > 0.0 && self.last_save.elapsed().as_secs_f64() >= 60.0 * minutes;
-        if episode % config.checkpoint_every == 0 || done || timed {
+        if crossed(config.checkpoint_every) || done || timed {
             self.metrics.sync()?;
             save(false)?;
             self.last_save = Instant::now();

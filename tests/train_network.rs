@@ -164,3 +164,52 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
         assert_eq!(r, rows(&split), "{mode:?}");
     }
 }
+
+/// Several envs side by side: a run stopped mid-game (episodes that ended past the target wait
+/// in the checkpoint) and resumed, from its last checkpoint or the one before, equals one left
+/// alone.
+#[test]
+fn vectorized_runs_resume_exactly_mid_game() {
+    for (agent, mode) in [
+        (AgentKind::Ffnn, LearnMode::Ebu),
+        (AgentKind::Ffnn, LearnMode::Dqn),
+        (AgentKind::Linear, LearnMode::Paper),
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let config = TrainConfig {
+            envs: 4,
+            ..small(agent, mode, 40)
+        };
+        let whole = tmp.path().join("whole");
+        train_new(&config, &whole, false).unwrap();
+        let r = rows(&whole);
+        assert_eq!(r.len(), 40);
+        assert!(r.iter().any(|row| row.8.is_some()), "{agent:?} {mode:?}: no update");
+        for drop_last in [false, true] {
+            let split = tmp.path().join(format!("split-{drop_last}"));
+            let stop = TrainConfig {
+                episodes: 25,
+                ..config.clone()
+            };
+            train_new(&stop, &split, false).unwrap();
+            if drop_last {
+                let run = flapai::run::RunDir::open(&split).unwrap().0;
+                let (_, last) = run.latest_checkpoint().unwrap().unwrap();
+                std::fs::remove_file(last).unwrap();
+            }
+            train_resume(&split, Some(40), false).unwrap();
+            assert_eq!(r, rows(&split), "{agent:?} {mode:?} drop_last={drop_last}");
+        }
+    }
+}
+
+#[test]
+fn envs_play_their_own_courses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let one = tmp.path().join("one");
+    let four = tmp.path().join("four");
+    let base = small(AgentKind::Ffnn, LearnMode::Ebu, 12);
+    train_new(&base, &one, false).unwrap();
+    train_new(&TrainConfig { envs: 4, ..base }, &four, false).unwrap();
+    assert_ne!(rows(&one), rows(&four), "four envs are not one env four times");
+}

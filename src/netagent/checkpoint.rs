@@ -1,5 +1,5 @@
-//! The checkpoint of a network run, and the reading of format-1 checkpoints (whose replay
-//! memory stored every transition with both of its observations).
+//! The checkpoint of a network run, and the reading of older formats: 1 (a replay memory of
+//! transitions with both observations, one env) and 2 (one env, its course).
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::input::{Input, Replay};
 use super::learn::EbuCursor;
+use super::{Ended, Player};
 use crate::checkpoint::{self, Kind};
 use crate::config::{AgentKind, LearnMode};
 use crate::error::Result;
@@ -16,7 +17,7 @@ use crate::learner::LearnerRecord;
 use crate::replay::Transition;
 use crate::sim::Course;
 
-/// Everything a network run needs to continue exactly where it stopped.
+/// Everything a network run needs to continue exactly where it stopped (format 3).
 #[derive(Debug, Deserialize)]
 pub struct NetCheckpoint {
     pub agent: AgentKind,
@@ -28,9 +29,31 @@ pub struct NetCheckpoint {
     pub wall_s: f64,
     pub learner: LearnerRecord,
     pub rng: Pcg64Mcg,
-    pub course: Course,
     pub replay: Replay,
     pub ebu: EbuCursor,
+    /// The games in progress (empty in older formats).
+    pub players: Vec<Player>,
+    pub pending: Vec<Ended>,
+    /// Older formats: the one env's course, before its next episode.
+    #[serde(skip)]
+    pub legacy_course: Option<Course>,
+}
+
+/// Format 2: one env, checkpointed at an episode's end.
+#[derive(Deserialize)]
+struct NetCheckpointV2 {
+    agent: AgentKind,
+    mode: LearnMode,
+    input: Input,
+    episode: u64,
+    total_steps: u64,
+    updates: u64,
+    wall_s: f64,
+    learner: LearnerRecord,
+    rng: Pcg64Mcg,
+    course: Course,
+    replay: Replay,
+    ebu: EbuCursor,
 }
 
 /// A [`NetCheckpoint`] written from borrowed parts (the replay memory is not copied); the
@@ -46,9 +69,10 @@ pub struct NetCheckpointRef<'a> {
     pub wall_s: f64,
     pub learner: LearnerRecord,
     pub rng: &'a Pcg64Mcg,
-    pub course: &'a Course,
     pub replay: &'a Replay,
     pub ebu: &'a EbuCursor,
+    pub players: &'a [Player],
+    pub pending: &'a [Ended],
 }
 
 /// Format 1: features only, transitions with both observations.
@@ -95,39 +119,60 @@ impl ReplayV1 {
         let n_episodes = self.episodes.len();
         for (k, &len) in self.episodes.iter().enumerate() {
             let open = self.open && k + 1 == n_episodes;
+            let mut id = 0;
             for i in 0..len {
                 let t = rest.next().expect("episode lengths sum to the transitions");
                 if i == 0 {
-                    m.begin(&t.state);
+                    id = m.begin(&t.state);
                 }
                 let end = i + 1 == len && !open;
-                m.push(t.action, t.reward, &t.next_state, t.terminal, end);
+                m.push(id, t.action, t.reward, &t.next_state, t.terminal, end);
             }
         }
         replay
     }
 }
 
-/// Reads a network checkpoint of this or the previous format.
+/// Reads a network checkpoint of this or an older format.
 pub fn load(path: &Path) -> Result<NetCheckpoint> {
     checkpoint::load_with(path, Kind::Network, |version, payload| {
-        if version >= 2 {
+        if version >= 3 {
             return postcard::from_bytes(payload);
         }
-        let old: NetCheckpointV1 = postcard::from_bytes(payload)?;
+        let old = if version == 2 {
+            postcard::from_bytes::<NetCheckpointV2>(payload)?
+        } else {
+            let v1: NetCheckpointV1 = postcard::from_bytes(payload)?;
+            NetCheckpointV2 {
+                agent: v1.agent,
+                mode: v1.mode,
+                input: Input::Features,
+                episode: v1.episode,
+                total_steps: v1.total_steps,
+                updates: v1.updates,
+                wall_s: v1.wall_s,
+                learner: v1.learner,
+                rng: v1.rng,
+                course: v1.course,
+                replay: v1.replay.upgrade(),
+                ebu: EbuCursor::default(),
+            }
+        };
         Ok(NetCheckpoint {
             agent: old.agent,
             mode: old.mode,
-            input: Input::Features,
+            input: old.input,
             episode: old.episode,
             total_steps: old.total_steps,
             updates: old.updates,
             wall_s: old.wall_s,
             learner: old.learner,
             rng: old.rng,
-            course: old.course,
-            replay: old.replay.upgrade(),
-            ebu: EbuCursor::default(),
+            replay: old.replay,
+            ebu: old.ebu,
+            players: Vec::new(),
+            pending: Vec::new(),
+            legacy_course: Some(old.course),
         })
     })
 }

@@ -151,29 +151,36 @@ impl Replay {
         }
     }
 
-    /// Starts an episode at the game's observation.
-    pub fn begin(&mut self, game: &Game) {
+    /// Starts an episode at the game's observation; the id of the episode.
+    pub fn begin(&mut self, game: &Game) -> u64 {
         match self {
             Replay::Features(m) => m.begin(&normalize_features(game.features())),
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);
-                m.begin(&px);
+                m.begin(&px)
             }
         }
     }
 
-    /// Records a step that led to the game's current observation.
-    pub fn push(&mut self, game: &Game, action: Action, reward: f32, terminal: bool, end: bool) {
-        let a = action.index() as u8;
+    /// Records a step of episode `id` that led to the game's current observation.
+    pub fn push(
+        &mut self,
+        id: u64,
+        game: &Game,
+        step: (Action, f32),
+        terminal: bool,
+        end: bool,
+    ) {
+        let (a, reward) = (step.0.index() as u8, step.1);
         match self {
             Replay::Features(m) => {
-                m.push(a, reward, &normalize_features(game.features()), terminal, end)
+                m.push(id, a, reward, &normalize_features(game.features()), terminal, end)
             }
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);
-                m.push(a, reward, &px, terminal, end);
+                m.push(id, a, reward, &px, terminal, end);
             }
         }
     }
@@ -214,12 +221,12 @@ impl Replay {
         each!(self, m => m.write_input(ep, t, out))
     }
 
-    pub fn write_latest_input(&self, out: &mut Vec<f32>) {
-        each!(self, m => m.write_latest_input(out))
+    pub fn write_latest_input(&self, id: u64, out: &mut Vec<f32>) {
+        each!(self, m => m.write_latest_input(id, out))
     }
 
-    pub fn last_episode(&self) -> Option<usize> {
-        each!(self, m => m.last_episode())
+    pub fn index_of(&self, id: u64) -> Option<usize> {
+        each!(self, m => m.index_of(id))
     }
 
     pub fn episode_id(&self, ep: usize) -> u64 {

@@ -7,9 +7,11 @@
 //! observations of the same episode (the first one repeated before the episode's start), built
 //! at sampling time, so k-frame stacks cost no memory.
 //!
-//! The memory is bounded in transitions: the oldest whole finished episodes are evicted first,
-//! and an episode longer than the whole memory loses its oldest steps. Only finished episodes
-//! are sampled, uniformly by transition (`dqn`) or whole (`ebu`).
+//! Several episodes may be open at once (one per env of a vectorized trainer), each named by the
+//! id [`EpisodeReplay::begin`] returns. The memory is bounded in transitions: the oldest
+//! finished episodes are evicted first, and when only open ones are left the oldest loses its
+//! oldest steps. Only finished episodes are sampled, uniformly by transition (`dqn`) or whole
+//! (`ebu`).
 
 use std::collections::VecDeque;
 
@@ -37,7 +39,7 @@ impl Element for u8 {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct Episode<E> {
-    /// Unique in the memory's life; a new one when the episode loses its oldest steps.
+    /// Unique in the memory's life; a new one when a finished episode loses its oldest steps.
     id: u64,
     /// `(steps + 1) * obs_len` elements: every observation of the episode once.
     obs: Vec<E>,
@@ -131,14 +133,9 @@ impl<E: Element> EpisodeReplay<E> {
             .sum()
     }
 
-    /// Starts an episode at observation `first`. An episode still open is closed first, as a
-    /// truncation at its last observation.
-    pub fn begin(&mut self, first: &[E]) {
+    /// Starts an episode at observation `first`; its id names it in [`EpisodeReplay::push`].
+    pub fn begin(&mut self, first: &[E]) -> u64 {
         assert_eq!(first.len(), self.obs_len, "an observation has obs_len elements");
-        if let Some(e) = self.episodes.back_mut().filter(|e| e.open) {
-            e.open = false;
-            self.finished_transitions += e.steps();
-        }
         self.next_id += 1;
         self.episodes.push_back(Episode {
             id: self.next_id - 1,
@@ -148,17 +145,15 @@ impl<E: Element> EpisodeReplay<E> {
             terminal: false,
             open: true,
         });
+        self.next_id - 1
     }
 
-    /// Adds the step `(a, r, s')` to the episode being played; `terminal` says `s'` is a death,
+    /// Adds the step `(a, r, s')` to the open episode `id`; `terminal` says `s'` is a death,
     /// `end` that the episode ends there (by death or truncation).
-    pub fn push(&mut self, action: u8, reward: f32, next: &[E], terminal: bool, end: bool) {
+    pub fn push(&mut self, id: u64, action: u8, reward: f32, next: &[E], terminal: bool, end: bool) {
         assert_eq!(next.len(), self.obs_len, "an observation has obs_len elements");
-        let e = self
-            .episodes
-            .back_mut()
-            .filter(|e| e.open)
-            .expect("push after begin");
+        let ep = self.find_open(id);
+        let e = &mut self.episodes[ep];
         e.obs.extend_from_slice(next);
         e.actions.push(action);
         e.rewards.push(reward);
@@ -171,34 +166,48 @@ impl<E: Element> EpisodeReplay<E> {
         self.evict();
     }
 
+    /// The index of open episode `id` (open episodes are the newest: searched from the back).
+    fn find_open(&self, id: u64) -> usize {
+        let ep = (0..self.episodes.len())
+            .rev()
+            .find(|&i| self.episodes[i].id <= id)
+            .filter(|&i| self.episodes[i].id == id && self.episodes[i].open);
+        ep.unwrap_or_else(|| panic!("episode {id} is not open"))
+    }
+
     fn evict(&mut self) {
-        // Whole old episodes first, never the one being played.
-        while self.transitions > self.capacity && self.episodes.len() > 1 {
-            let e = self.episodes.pop_front().unwrap();
-            self.transitions -= e.steps();
-            if !e.open {
-                self.finished_transitions -= e.steps();
+        while self.transitions > self.capacity {
+            // The oldest finished episode goes first (never one being played) ...
+            if let Some(i) = self.episodes.iter().position(|e| !e.open) {
+                if self.episodes.len() > 1 {
+                    let e = self.episodes.remove(i).unwrap();
+                    self.transitions -= e.steps();
+                    self.finished_transitions -= e.steps();
+                    continue;
+                }
             }
-        }
-        // A single episode longer than the memory loses its oldest steps.
-        if self.transitions > self.capacity {
+            // ... then, when one episode is longer than the memory (or only episodes being
+            // played are left), the oldest loses its oldest steps.
             let extra = self.transitions - self.capacity;
             let e = self.episodes.front_mut().unwrap();
-            e.obs.drain(..extra * self.obs_len);
-            e.actions.drain(..extra);
-            e.rewards.drain(..extra);
-            e.id = self.next_id;
-            self.next_id += 1;
-            self.transitions -= extra;
+            let cut = extra.min(e.steps());
+            e.obs.drain(..cut * self.obs_len);
+            e.actions.drain(..cut);
+            e.rewards.drain(..cut);
+            self.transitions -= cut;
             if !e.open {
-                self.finished_transitions -= extra;
+                // A finished episode that changed is a new one for whoever sampled it (it is
+                // alone here, so the ids stay in order); an open one keeps the id its env holds.
+                e.id = self.next_id;
+                self.next_id += 1;
+                self.finished_transitions -= cut;
             }
         }
     }
 
     /// Finished episodes (those that can be sampled).
     fn finished(&self) -> usize {
-        self.episodes.len() - usize::from(self.episodes.back().is_some_and(|e| e.open))
+        self.episodes.iter().filter(|e| !e.open).count()
     }
 
     /// `n` transitions of finished episodes drawn uniformly with replacement; empty when no
@@ -210,7 +219,7 @@ impl<E: Element> EpisodeReplay<E> {
         (0..n)
             .map(|_| {
                 let mut k = rng.random_range(0..self.finished_transitions);
-                for (i, e) in self.episodes.iter().enumerate() {
+                for (i, e) in self.episodes.iter().enumerate().filter(|(_, e)| !e.open) {
                     if k < e.steps() {
                         return (i, k);
                     }
@@ -224,7 +233,16 @@ impl<E: Element> EpisodeReplay<E> {
     /// A finished episode drawn uniformly; `None` until one has ended.
     pub fn sample_episode(&self, rng: &mut impl Rng) -> Option<usize> {
         let finished = self.finished();
-        (finished > 0).then(|| rng.random_range(0..finished))
+        if finished == 0 {
+            return None;
+        }
+        let k = rng.random_range(0..finished);
+        self.episodes
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| !e.open)
+            .nth(k)
+            .map(|(i, _)| i)
     }
 
     /// Transitions of episode `ep`.
@@ -250,11 +268,16 @@ impl<E: Element> EpisodeReplay<E> {
         }
     }
 
-    /// The network input of the newest observation of the episode being played.
-    pub fn write_latest_input(&self, out: &mut Vec<f32>) {
-        let ep = self.episodes.len() - 1;
+    /// The network input of the newest observation of open episode `id`.
+    pub fn write_latest_input(&self, id: u64, out: &mut Vec<f32>) {
+        let ep = self.find_open(id);
         let t = self.episodes[ep].steps();
         self.write_input(ep, t, out);
+    }
+
+    /// The index of episode `id`, open or finished, if it is still stored whole.
+    pub fn index_of(&self, id: u64) -> Option<usize> {
+        self.find_episode(id)
     }
 
     /// The id of episode `ep`: it names the same steps for as long as they are stored.
@@ -266,11 +289,6 @@ impl<E: Element> EpisodeReplay<E> {
     pub fn find_episode(&self, id: u64) -> Option<usize> {
         self.episodes.binary_search_by_key(&id, |e| e.id).ok()
     }
-
-    /// The newest episode (being played, or just finished).
-    pub fn last_episode(&self) -> Option<usize> {
-        self.episodes.len().checked_sub(1)
-    }
 }
 
 #[cfg(test)]
@@ -281,10 +299,10 @@ mod tests {
 
     /// Episodes whose observations are their step numbers plus `base`.
     fn play(m: &mut EpisodeReplay<f32>, base: f32, steps: usize, terminal: bool) {
-        m.begin(&[base]);
+        let id = m.begin(&[base]);
         for t in 1..=steps {
             let end = t == steps;
-            m.push(t as u8, -(t as f32), &[base + t as f32], terminal && end, end);
+            m.push(id, t as u8, -(t as f32), &[base + t as f32], terminal && end, end);
         }
     }
 
@@ -314,8 +332,8 @@ mod tests {
         play(&mut m, 0.0, 2, true);
         play(&mut m, 10.0, 3, false);
         assert_eq!((m.len(), m.episodes()), (5, 2));
-        m.begin(&[20.0]);
-        m.push(0, 0.0, &[21.0], false, false); // over capacity: the first episode goes
+        let id = m.begin(&[20.0]);
+        m.push(id, 0, 0.0, &[21.0], false, false); // over capacity: the first episode goes
         assert_eq!((m.len(), m.episodes()), (4, 2));
         assert_eq!((m.find_episode(0), m.find_episode(1), m.find_episode(2)), (None, Some(0), Some(1)));
         let mut rng = Pcg64Mcg::seed_from_u64(0);
@@ -338,22 +356,51 @@ mod tests {
         assert_eq!(m.find_episode(m.episode_id(0)), Some(0));
         assert_eq!(input(&m, 0, 0), [7.0, 7.0]);
         assert_eq!(input(&m, 0, 3), [9.0, 10.0]);
+        let id = m.begin(&[11.0]);
         let mut latest = Vec::new();
-        m.write_latest_input(&mut latest);
-        assert_eq!(latest, [9.0, 10.0]);
+        m.write_latest_input(id, &mut latest);
+        assert_eq!(latest, [11.0, 11.0]);
     }
 
     #[test]
     fn frames_read_as_unit_pixels_and_round_trip_through_postcard() {
         let mut m = EpisodeReplay::<u8>::new(10, 2, 1);
-        m.begin(&[0, 255]);
-        m.push(1, 0.5, &[51, 102], true, true);
+        let id = m.begin(&[0, 255]);
+        m.push(id, 1, 0.5, &[51, 102], true, true);
         let unit = |p: u8| p as f32 * (1.0 / 255.0);
         assert_eq!(input_u8(&m, 0, 1), [unit(51), unit(102)]);
         assert!((unit(51) - 0.2).abs() < 1e-6);
         let bytes = postcard::to_stdvec(&m).unwrap();
         let back: EpisodeReplay<u8> = postcard::from_bytes(&bytes).unwrap();
         assert_eq!(back, m);
+    }
+
+    #[test]
+    fn episodes_played_side_by_side_are_kept_apart() {
+        let mut m = EpisodeReplay::new(6, 1, 1);
+        let (a, b) = (m.begin(&[0.0]), m.begin(&[100.0]));
+        m.push(a, 0, 0.0, &[1.0], false, false);
+        m.push(b, 1, 0.0, &[101.0], false, false);
+        m.push(a, 0, 0.0, &[2.0], true, true); // a ends while b plays on
+        let mut rng = Pcg64Mcg::seed_from_u64(3);
+        assert_eq!(m.sample_episode(&mut rng), Some(0));
+        assert!(m.sample(20, &mut rng).iter().all(|&(ep, _)| ep == 0));
+        let mut latest = Vec::new();
+        m.write_latest_input(b, &mut latest);
+        assert_eq!(latest, [101.0]);
+        // Over capacity, the finished episode goes, not the one being played.
+        for k in 2..=5 {
+            m.push(b, 1, 0.0, &[100.0 + k as f32], false, false);
+        }
+        assert_eq!((m.len(), m.episodes()), (5, 1));
+        assert_eq!(m.sample_episode(&mut rng), None);
+        // Only b is left, open and longer than the memory: it loses its oldest steps.
+        m.push(b, 1, 0.0, &[106.0], false, false);
+        m.push(b, 1, 0.0, &[107.0], false, false);
+        assert_eq!(m.len(), 6);
+        m.push(b, 1, 0.0, &[108.0], false, true);
+        assert_eq!((m.len(), m.steps(0)), (6, 6));
+        assert_eq!(input(&m, 0, 6), [108.0]);
     }
 
     fn input_u8(m: &EpisodeReplay<u8>, ep: usize, t: usize) -> Vec<f32> {

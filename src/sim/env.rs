@@ -94,8 +94,8 @@ pub struct Step {
     pub score: u32,
 }
 
-/// One Flappy Bird game.
-#[derive(Clone, Debug)]
+/// One Flappy Bird game (serializable: a trainer checkpoints games in progress).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Env {
     config: EnvConfig,
     game: Game,
