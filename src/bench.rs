@@ -203,8 +203,8 @@ pub struct NetBench {
 
 /// The DQN train step (batch 32: target forward on s' without autodiff, online forward,
 /// gather, Huber loss, backward, Adam; the loss read back, as the trainer does) and acting
-/// (forward, Q-values read back) at batch 1 (and 32 for the CNN), of the FFNN and the CNN (2
-/// frames), through [`crate::learner::Learner`], on every compiled CPU backend. The batches are
+/// (forward, Q-values read back) at batch 1 (and 32 for the CNN, in rows/s), of the FFNN and
+/// the CNN (1 frame, as `cnn_step.py`, and 2 frames), through [`crate::learner::Learner`], on every compiled CPU backend. The batches are
 /// built beforehand (16, cycled), as in `ffnn_step.py` and `cnn_step.py`.
 pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
     use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn};
@@ -224,15 +224,21 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
         let (train, act1, _) = net_case(Ffnn::new, 3, backend, min, false)?;
         push("ffnn_train_b32", train);
         push("ffnn_act_b1", act1);
-        let shape = CnnConfig {
-            frames: 2,
-            side: crate::sim::FRAME_SIDE,
-        };
-        let cnn = move |d: &burn::prelude::Device| Cnn::new(shape, d);
-        let (train, act1, act32) = net_case(cnn, 2 * crate::sim::FRAME_LEN, backend, min, true)?;
-        push("cnn_train_b32", train);
-        push("cnn_act_b1", act1);
-        push("cnn_act_b32", act32.unwrap_or(0.0));
+        for (frames, names) in [
+            (1, ["cnn_train_b32", "cnn_act_b1", "cnn_act_b32_rows"]),
+            (2, ["cnn2_train_b32", "cnn2_act_b1", "cnn2_act_b32_rows"]),
+        ] {
+            let shape = CnnConfig {
+                frames,
+                side: crate::sim::FRAME_SIDE,
+            };
+            let cnn = move |d: &burn::prelude::Device| Cnn::new(shape, d);
+            let len = frames * crate::sim::FRAME_LEN;
+            let (train, act1, act32) = net_case(cnn, len, backend, min, true)?;
+            push(names[0], train);
+            push(names[1], act1);
+            push(names[2], act32.unwrap_or(0.0));
+        }
     }
     Ok(out)
 }

@@ -4,7 +4,7 @@
 //! may run ahead of it by at most one checkpoint interval, and when the run finally ends its
 //! metrics must equal, row for row, those of a run never interrupted.
 //!
-//! `FLAPAI_KILLS=N` sets the kills per agent (default 100 tabular, 40 FFNN); the counts are
+//! `FLAPAI_KILLS=N` sets the kills per agent (default 150 tabular, 60 FFNN); the counts are
 //! printed (`cargo test --release --test kill -- --nocapture`).
 
 use std::path::Path;
@@ -151,7 +151,7 @@ fn kills(default: usize) -> usize {
 
 #[test]
 fn a_tabular_run_survives_sigkill_at_any_instant() {
-    let n = kills(100);
+    let n = kills(150);
     let t = survive(&["--agent", "qlearning"], 20_000, 1_000, n, 120);
     println!("tabular: {t:?}");
     assert_eq!(t.kills, n, "the run ended before every kill was made: make it longer");
@@ -159,7 +159,7 @@ fn a_tabular_run_survives_sigkill_at_any_instant() {
 
 #[test]
 fn a_network_run_survives_sigkill_at_any_instant() {
-    let n = kills(40);
+    let n = kills(60);
     let args = [
         "--agent",
         "ffnn",
