@@ -69,11 +69,17 @@ pub(crate) struct EpisodeLog {
 
 impl EpisodeLog {
     pub(crate) fn open(run: &RunDir) -> Result<EpisodeLog> {
+        // A resumed run's recent figures go on from the episodes already recorded.
+        let mut recent = Recent::new(100);
+        let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
+        for r in rows.iter().rev().take(100).rev() {
+            recent.push(r.score);
+        }
         Ok(EpisodeLog {
             metrics: CsvLog::append(&run.metrics_path())?,
             evals: CsvLog::append(&run.eval_path())?,
             eval_path: run.eval_path(),
-            recent: Recent::new(100),
+            recent,
             best_mean: read_rows::<EvalRow>(&run.eval_path())?
                 .iter()
                 .map(|r| r.mean)
