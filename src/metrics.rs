@@ -53,9 +53,19 @@ pub struct EpisodeRow {
     pub sps: f64,
 }
 
+/// An episode row's columns that a seeded run reproduces exactly (all but the clock), floats as
+/// their bits: episode, steps, score, return, epsilon, lr, table states, truncated, loss, updates.
+pub type DeterministicRow = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64);
+
+/// The deterministic columns of every whole row of a run folder's `metrics.csv`.
+pub fn deterministic_rows(run: &Path) -> Result<Vec<DeterministicRow>> {
+    let rows: Vec<EpisodeRow> = read_rows(&run.join(crate::run::METRICS_FILE))?;
+    Ok(rows.iter().map(EpisodeRow::deterministic).collect())
+}
+
 impl EpisodeRow {
     /// The columns that a seeded run reproduces exactly (all but the clock).
-    pub fn deterministic(&self) -> (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64) {
+    pub fn deterministic(&self) -> DeterministicRow {
         (
             self.episode,
             self.steps,

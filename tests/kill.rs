@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use flapai::metrics::{EpisodeRow, read_rows};
+use flapai::metrics::{DeterministicRow, deterministic_rows};
 use flapai::run::RunDir;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -20,14 +20,8 @@ fn flapai() -> Command {
     Command::new(assert_cmd::cargo::cargo_bin("flapai"))
 }
 
-type Row = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64);
-
-fn rows(dir: &Path) -> Vec<Row> {
-    read_rows::<EpisodeRow>(&dir.join("metrics.csv"))
-        .unwrap()
-        .iter()
-        .map(EpisodeRow::deterministic)
-        .collect()
+fn rows(dir: &Path) -> Vec<DeterministicRow> {
+    deterministic_rows(dir).unwrap()
 }
 
 #[derive(Default, Debug)]

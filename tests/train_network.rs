@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use flapai::config::{AgentKind, LearnMode, TrainConfig};
-use flapai::metrics::{EpisodeRow, read_rows};
+use flapai::metrics::{DeterministicRow, deterministic_rows};
 use flapai::model::BackendKind;
 use flapai::train::{train_new, train_resume};
 
@@ -26,14 +26,8 @@ fn small(agent: AgentKind, mode: LearnMode, episodes: u64) -> TrainConfig {
     }
 }
 
-type Row = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64);
-
-fn rows(dir: &Path) -> Vec<Row> {
-    read_rows::<EpisodeRow>(&dir.join("metrics.csv"))
-        .unwrap()
-        .iter()
-        .map(EpisodeRow::deterministic)
-        .collect()
+fn rows(dir: &Path) -> Vec<DeterministicRow> {
+    deterministic_rows(dir).unwrap()
 }
 
 #[test]

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use flapai::config::{AgentKind, TrainConfig};
-use flapai::metrics::{EpisodeRow, read_rows};
+use flapai::metrics::read_rows;
 use flapai::train::{load_agent, train_new, train_resume};
 
 fn small(agent: AgentKind, episodes: u64) -> TrainConfig {
@@ -18,14 +18,8 @@ fn small(agent: AgentKind, episodes: u64) -> TrainConfig {
     }
 }
 
-fn rows(dir: &Path) -> Vec<EpisodeRow> {
-    read_rows(&dir.join("metrics.csv")).unwrap()
-}
-
-type Row = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64>, u64);
-
-fn deterministic(dir: &Path) -> Vec<Row> {
-    rows(dir).iter().map(EpisodeRow::deterministic).collect()
+fn deterministic(dir: &Path) -> Vec<flapai::metrics::DeterministicRow> {
+    flapai::metrics::deterministic_rows(dir).unwrap()
 }
 
 fn table(dir: &Path) -> Vec<(u64, [f64; 2])> {

@@ -101,7 +101,7 @@ impl NetLearner {
     pub fn update_target(&mut self, updates: u64, tau: f64, every: u64) {
         if tau > 0.0 {
             each!(self, l => l.soft_update_target(tau as f32))
-        } else if updates % every == 0 {
+        } else if updates.is_multiple_of(every) {
             each!(self, l => l.sync_target())
         }
     }

@@ -224,7 +224,7 @@ impl State {
     /// One gradient step of the learning mode, when one is due after this env step; its loss.
     fn learn_step(&mut self, config: &TrainConfig) -> Option<f32> {
         let due = self.total_steps >= config.learning_starts
-            && self.total_steps % config.train_every == 0;
+            && self.total_steps.is_multiple_of(config.train_every);
         if !due {
             return None;
         }
