@@ -62,6 +62,28 @@ fn main() {
             let _g = y.backward();
         });
     }
+    {
+        // conv2 as a stride-1 3x3 convolution of the space-to-depth input (64 channels, 19 x 19).
+        let name = "s2d conv2 64->32 3x3 s1 19";
+        let conv = Conv2dConfig::new([64, 32], [3, 3]).init(&dev);
+        let x = Tensor::<4>::random([b, 64, 19, 19], Distribution::Default, &dev);
+        time(&format!("{name} fwd"), || {
+            let _ = conv.forward(x.clone()).into_data();
+        });
+        let conv = Conv2dConfig::new([64, 32], [3, 3]).init(&ad);
+        let xa = Tensor::<4>::random([b, 64, 19, 19], Distribution::Default, &ad).require_grad();
+        time(&format!("{name} fwd+bwd (input grad too)"), || {
+            let y = conv.forward(xa.clone()).sum();
+            let g = y.backward();
+            let _ = xa.grad(&g).map(|t| t.into_data());
+        });
+        let x16 = Tensor::<4>::random([b, 16, 38, 38], Distribution::Default, &ad).require_grad();
+        time("s2d permute of [b,16,38,38] fwd+bwd", || {
+            let y = x16.clone().reshape([b, 16, 19, 2, 19, 2]).permute([0, 1, 3, 5, 2, 4]).reshape([b, 64, 19, 19]);
+            let g = (y * 1.0).sum().backward();
+            let _ = x16.grad(&g).map(|t| t.into_data());
+        });
+    }
     for (name, cin, side, cout) in [("im2col conv1", 2, 80, 16), ("im2col conv2", 16, 38, 32)] {
         let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&dev);
         let x = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &dev);
