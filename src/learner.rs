@@ -279,20 +279,28 @@ impl<M: QNet> Learner<M> {
             burn::store::ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
                 .map_err(|e| Error::invalid(format!("the {what} record is unreadable: {e:?}")))
         };
-        let online = module(&record.online, "online network")?;
-        let target = module(&record.target, "target network")?;
         let apply = |m: &M, r, what: &str| {
             m.clone().try_load_record(r).map_err(|e| {
                 Error::invalid(format!("the {what} record does not fit this network: {e:?}"))
             })
         };
-        self.online = apply(&self.online, online, "online network")?;
-        self.target = apply(&self.target, target, "target network")?;
+        self.online = apply(&self.online, module(&record.online, "online network")?, "online network")?;
+        // A record without a target network or optimizer state (an exported policy) starts
+        // them afresh: the target as a copy of the online network, Adam with no moments.
+        self.target = if record.target.is_empty() {
+            self.online.valid()
+        } else {
+            apply(&self.target, module(&record.target, "target network")?, "target network")?
+        };
         let optim = Self::optimizer(&self.config);
-        let bytes = Bytes::from_bytes_vec(record.optim.clone());
-        self.optim = without_panics(|| optim.from_bytes(bytes))
-            .and_then(|r| r.map_err(|e| format!("{e:?}")))
-            .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e}")))?;
+        self.optim = if record.optim.is_empty() {
+            optim
+        } else {
+            let bytes = Bytes::from_bytes_vec(record.optim.clone());
+            without_panics(|| optim.from_bytes(bytes))
+                .and_then(|r| r.map_err(|e| format!("{e:?}")))
+                .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e}")))?
+        };
         Ok(())
     }
 }
@@ -343,10 +351,21 @@ fn without_panics<T>(f: impl FnOnce() -> T) -> std::result::Result<T, String> {
     })
 }
 
-/// A learner's state, for checkpoints.
+/// A learner's state, for checkpoints. An exported policy leaves `target` and `optim` empty.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LearnerRecord {
     pub online: Vec<u8>,
     pub target: Vec<u8>,
     pub optim: Vec<u8>,
+}
+
+impl LearnerRecord {
+    /// The online network alone (what evaluating and playing need).
+    pub fn policy_only(self) -> LearnerRecord {
+        LearnerRecord {
+            online: self.online,
+            target: Vec::new(),
+            optim: Vec::new(),
+        }
+    }
 }

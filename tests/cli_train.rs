@@ -229,3 +229,54 @@ fn the_shipped_ffnn_plays_right_after_cloning() {
         .clone();
     assert!(String::from_utf8_lossy(&err).contains("the folder exists"));
 }
+
+/// The CNN through the command line, as a user runs it: train (with 2 envs), eval, watch, plot,
+/// export.
+#[test]
+fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("cnn");
+    let run_s = run.to_str().unwrap();
+    flapai()
+        .args(["train", "--quiet", "--agent", "cnn", "--backend", "ndarray", "--envs", "2"])
+        .args(["--episodes", "4", "--learning-starts", "60", "--train-every", "16"])
+        .args(["--batch-size", "4", "--eval-episodes", "2", "--eval-max-score", "2"])
+        .args(["--run-dir", run_s])
+        .assert()
+        .success();
+    let out = flapai()
+        .args(["eval", run_s, "--json", "--episodes", "3", "--max-score", "2"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let report: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(report["scores"].as_array().unwrap().len(), 3, "{report}");
+    let gif = tmp.path().join("cnn.gif");
+    flapai()
+        .args(["watch", run_s, "--max-score", "2", "--gif"])
+        .arg(&gif)
+        .assert()
+        .success();
+    assert!(std::fs::metadata(&gif).unwrap().len() > 1000);
+    flapai().args(["plot", run_s]).assert().success();
+    assert!(run.join("training.png").exists());
+    let small = tmp.path().join("small");
+    flapai()
+        .args(["export", run_s, "--out"])
+        .arg(&small)
+        .assert()
+        .success();
+    let ckpt = std::fs::read_dir(small.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "ckpt"))
+        .unwrap();
+    // The online network alone: 31,746 parameters (127 KB), no frames, target or optimizer.
+    assert!(std::fs::metadata(&ckpt).unwrap().len() < 200_000);
+    flapai()
+        .args(["eval", small.to_str().unwrap(), "--episodes", "2", "--max-score", "2"])
+        .assert()
+        .success();
+}

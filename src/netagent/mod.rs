@@ -432,8 +432,10 @@ pub fn run(
     )
 }
 
-/// Rewrites the network checkpoint `src` as `dst` without its replay memory: a few KB that
-/// evaluate, watch and resume (with an empty memory) like the original.
+/// Rewrites the network checkpoint `src` as `dst` with its online network only: no replay
+/// memory, target network or optimizer state (a few KB for the FFNN, ~130 KB for the CNN).
+/// It evaluates and plays like the original; a resume from it starts with an empty memory, the
+/// target as a copy of the online network, and fresh Adam moments.
 pub fn write_without_replay(src: &Path, dst: &Path) -> Result<()> {
     let ck = checkpoint::load(src)?;
     let (replay, ebu) = (ck.replay.emptied(), EbuCursor::default());
@@ -445,7 +447,7 @@ pub fn write_without_replay(src: &Path, dst: &Path) -> Result<()> {
         total_steps: ck.total_steps,
         updates: ck.updates,
         wall_s: ck.wall_s,
-        learner: ck.learner,
+        learner: ck.learner.policy_only(),
         rng: &ck.rng,
         replay: &replay,
         ebu: &ebu,
