@@ -26,6 +26,8 @@ fn rows(dir: &Path) -> Vec<DeterministicRow> {
 
 #[derive(Default, Debug)]
 struct Tally {
+    /// Runs trained to their end through the kills.
+    runs: usize,
     kills: usize,
     /// Kills that left a `.tmp` checkpoint behind: they landed while one was being written
     /// (the resume deletes it).
@@ -35,10 +37,34 @@ struct Tally {
     max_lost: u64,
 }
 
-/// Trains `args` in a fresh folder, killing it `kills` times at random moments in
-/// `0..max_delay_ms`, resuming after each, then lets it finish and compares with a run never
-/// interrupted.
+/// Kills runs of `args` until `kills` kills were made: a run that ends first (a fast machine)
+/// is checked, and the next one is trained with the next seed.
 fn survive(args: &[&str], episodes: u64, every: u64, kills: usize, max_delay_ms: u64) -> Tally {
+    let mut tally = Tally::default();
+    for seed in 0.. {
+        if tally.kills >= kills {
+            break;
+        }
+        let mut args = args.to_vec();
+        let seed = seed.to_string();
+        args.extend(["--seed", &seed]);
+        survive_one(&args, episodes, every, kills, max_delay_ms, &mut tally);
+        tally.runs += 1;
+    }
+    tally
+}
+
+/// Trains `args` in a fresh folder, killing it at random moments in `0..max_delay_ms` until
+/// `tally` counts `kills` (or the run ends), resuming after each, then lets it finish and
+/// compares it with a run never interrupted.
+fn survive_one(
+    args: &[&str],
+    episodes: u64,
+    every: u64,
+    kills: usize,
+    max_delay_ms: u64,
+    tally: &mut Tally,
+) {
     let tmp = tempfile::tempdir().unwrap();
     let (reference, dir) = (tmp.path().join("reference"), tmp.path().join("killed"));
     let new_run = |dir: &Path| {
@@ -58,8 +84,7 @@ fn survive(args: &[&str], episodes: u64, every: u64, kills: usize, max_delay_ms:
     let want = rows(&reference);
     assert_eq!(want.len() as u64, episodes);
 
-    let mut rng = Pcg64Mcg::seed_from_u64(kills as u64);
-    let mut tally = Tally::default();
+    let mut rng = Pcg64Mcg::seed_from_u64((kills + 1000 * tally.runs) as u64);
     let start = |tally: &mut Tally| {
         let mut c = if dir.join("config.json").exists() {
             let mut c = flapai();
@@ -76,7 +101,7 @@ fn survive(args: &[&str], episodes: u64, every: u64, kills: usize, max_delay_ms:
     };
     while tally.kills < kills {
         let had_tmp = has_tmp(&dir);
-        let mut child = start(&mut tally);
+        let mut child = start(tally);
         let delay = Duration::from_millis(rng.random_range(0..max_delay_ms));
         if rng.random::<bool>() {
             // Aim at a checkpoint being written: kill as soon as its temporary file appears.
@@ -118,7 +143,7 @@ fn survive(args: &[&str], episodes: u64, every: u64, kills: usize, max_delay_ms:
     }
     // Let it finish.
     loop {
-        let out = start(&mut tally).wait_with_output().unwrap();
+        let out = start(tally).wait_with_output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         if rows(&dir).len() as u64 == episodes {
             break;
@@ -126,7 +151,6 @@ fn survive(args: &[&str], episodes: u64, every: u64, kills: usize, max_delay_ms:
     }
     assert_eq!(rows(&dir), want, "the killed run's metrics equal the uninterrupted run's");
     assert!(!has_tmp(&dir), "the interrupted checkpoint writes were cleaned up");
-    tally
 }
 
 /// A checkpoint's temporary file exists: one is being written (or a kill interrupted it).
@@ -148,7 +172,7 @@ fn a_tabular_run_survives_sigkill_at_any_instant() {
     let n = kills(150);
     let t = survive(&["--agent", "qlearning"], 20_000, 1_000, n, 120);
     println!("tabular: {t:?}");
-    assert_eq!(t.kills, n, "the run ended before every kill was made: make it longer");
+    assert_eq!(t.kills, n);
 }
 
 #[test]
@@ -166,5 +190,5 @@ fn a_network_run_survives_sigkill_at_any_instant() {
     ];
     let t = survive(&args, 600, 10, n, 250);
     println!("ffnn: {t:?}");
-    assert_eq!(t.kills, n, "the run ended before every kill was made: make it longer");
+    assert_eq!(t.kills, n);
 }
