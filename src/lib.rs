@@ -5,9 +5,16 @@
 //!
 //! - [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
 //!   (the paper's features, 80 x 80 frames), pictures and vectorized envs;
+//! - [`baseline`]: the tabular agents (random, SARSA, Q-learning); [`train`]: their trainer,
+//!   run folders and resume, shared with the networks;
+//! - [`model`]: the Q-networks on Burn (linear, FFNN, CNN) and backends; [`learner`]: online and
+//!   target networks, optimizer, one gradient step; [`netagent`]: what the networks see, their
+//!   policy, and the training loop of the paper, DQN and EBU modes over `--envs` games;
+//! - [`replay`]: the episode memory and the replay memory of whole episodes;
+//! - [`checkpoint`], [`run`], [`metrics`], [`eval`]: files, folders, rows and the evaluation
+//!   protocol; [`plot`], [`watch`], [`experiment`]: curves, GIFs, the paper's Table 1;
 //! - [`trace`]: step-by-step JSON traces for comparing the simulator with other implementations;
-//! - [`bench`]: throughput measurements of the simulator;
-//! - [`demo`]: a hand-written controller that shows the simulator at work.
+//! - [`bench`]: throughput measurements; [`demo`]: a hand-written controller.
 
 pub mod agent;
 pub mod baseline;
