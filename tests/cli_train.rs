@@ -280,3 +280,25 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
         .assert()
         .success();
 }
+
+/// The shipped CNN (training in progress) evaluates and plays right after cloning, from pixels.
+#[test]
+fn the_shipped_cnn_plays_right_after_cloning() {
+    let run = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/pretrained/cnn");
+    let out = flapai()
+        .args(["eval", run, "--json", "--episodes", "10", "--max-score", "10"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    // A random policy scores about 0; this network passes pipes on most of these courses.
+    assert!(v["mean"].as_f64().unwrap() >= 5.0, "{v}");
+    let tmp = tempfile::tempdir().unwrap();
+    let gif = tmp.path().join("cnn.gif");
+    flapai()
+        .args(["watch", run, "--max-score", "2", "--gif", gif.to_str().unwrap()])
+        .assert()
+        .success();
+}
