@@ -15,7 +15,10 @@ fn time(label: &str, mut f: impl FnMut()) {
         f();
         n += 1;
     }
-    println!("{label:<40} {:>8.2} ms", t.elapsed().as_secs_f64() * 1e3 / n as f64);
+    println!(
+        "{label:<40} {:>8.2} ms",
+        t.elapsed().as_secs_f64() * 1e3 / n as f64
+    );
 }
 
 /// A 5x5 stride-2 valid convolution as im2col (25 strided slices) and one batched matmul.
@@ -25,7 +28,10 @@ fn conv5s2(x: Tensor<4>, w: Tensor<4>, b: Tensor<1>) -> Tensor<4> {
     let mut cols = Vec::with_capacity(25);
     for ky in 0..5 {
         for kx in 0..5 {
-            cols.push(x.clone().slice(s![.., .., ky..ky + 2 * o - 1;2, kx..kx + 2 * o - 1;2]));
+            cols.push(
+                x.clone()
+                    .slice(s![.., .., ky..ky + 2 * o - 1;2, kx..kx + 2 * o - 1;2]),
+            );
         }
     }
     let p: Tensor<5> = Tensor::stack(cols, 2);
@@ -43,14 +49,22 @@ fn main() {
     };
     let b: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(32);
     let ad = dev.clone().autodiff();
-    for (name, cin, side, cout) in [("conv1 2->16 80", 2, 80, 16), ("conv2 16->32 38", 16, 38, 32)] {
-        let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&dev);
+    for (name, cin, side, cout) in [
+        ("conv1 2->16 80", 2, 80, 16),
+        ("conv2 16->32 38", 16, 38, 32),
+    ] {
+        let conv = Conv2dConfig::new([cin, cout], [5, 5])
+            .with_stride([2, 2])
+            .init(&dev);
         let x = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &dev);
         time(&format!("{name} fwd"), || {
             let _ = conv.forward(x.clone()).into_data();
         });
-        let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&ad);
-        let xa = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad).require_grad();
+        let conv = Conv2dConfig::new([cin, cout], [5, 5])
+            .with_stride([2, 2])
+            .init(&ad);
+        let xa =
+            Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad).require_grad();
         time(&format!("{name} fwd+bwd (input grad too)"), || {
             let y = conv.forward(xa.clone()).sum();
             let g = y.backward();
@@ -79,13 +93,19 @@ fn main() {
         });
         let x16 = Tensor::<4>::random([b, 16, 38, 38], Distribution::Default, &ad).require_grad();
         time("s2d permute of [b,16,38,38] fwd+bwd", || {
-            let y = x16.clone().reshape([b, 16, 19, 2, 19, 2]).permute([0, 1, 3, 5, 2, 4]).reshape([b, 64, 19, 19]);
+            let y = x16
+                .clone()
+                .reshape([b, 16, 19, 2, 19, 2])
+                .permute([0, 1, 3, 5, 2, 4])
+                .reshape([b, 64, 19, 19]);
             let g = (y * 1.0).sum().backward();
             let _ = x16.grad(&g).map(|t| t.into_data());
         });
     }
     for (name, cin, side, cout) in [("im2col conv1", 2, 80, 16), ("im2col conv2", 16, 38, 32)] {
-        let conv = Conv2dConfig::new([cin, cout], [5, 5]).with_stride([2, 2]).init(&dev);
+        let conv = Conv2dConfig::new([cin, cout], [5, 5])
+            .with_stride([2, 2])
+            .init(&dev);
         let x = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &dev);
         let w = conv.weight.val();
         let bias = conv.bias.as_ref().unwrap().val();
@@ -98,7 +118,8 @@ fn main() {
         });
         let wa = Tensor::<4>::random([cout, cin, 5, 5], Distribution::Default, &ad).require_grad();
         let ba = Tensor::<1>::random([cout], Distribution::Default, &ad).require_grad();
-        let xa = Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad).require_grad();
+        let xa =
+            Tensor::<4>::random([b, cin, side, side], Distribution::Default, &ad).require_grad();
         time(&format!("{name} fwd+bwd (input grad too)"), || {
             let y = conv5s2(xa.clone(), wa.clone(), ba.clone()).sum();
             let g = y.backward();
@@ -114,7 +135,9 @@ fn main() {
     {
         // conv1 as host im2col + one 2-D matmul.
         let (c, o) = (2usize, 38usize);
-        let frames: Vec<f32> = (0..b * c * 6400).map(|i| (i % 251) as f32 / 251.0).collect();
+        let frames: Vec<f32> = (0..b * c * 6400)
+            .map(|i| (i % 251) as f32 / 251.0)
+            .collect();
         let im2col = |frames: &[f32]| {
             let mut p = vec![0f32; b * o * o * c * 25];
             let mut i = 0;
@@ -139,15 +162,24 @@ fn main() {
         });
         let w = Tensor::<2>::random([c * 25, 16], Distribution::Default, &ad).require_grad();
         time("host im2col + matmul conv1 fwd+bwd + permute", || {
-            let p = Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &ad);
-            let y = p.matmul(w.clone()).reshape([b, o, o, 16]).permute([0, 3, 1, 2]);
+            let p =
+                Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &ad);
+            let y = p
+                .matmul(w.clone())
+                .reshape([b, o, o, 16])
+                .permute([0, 3, 1, 2]);
             let g = y.sum().backward();
             let _ = w.grad(&g).map(|t| t.into_data());
         });
         let wp = Tensor::<2>::random([c * 25, 16], Distribution::Default, &dev);
         time("host im2col + matmul conv1 fwd", || {
-            let p = Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &dev);
-            let _ = p.matmul(wp.clone()).reshape([b, o, o, 16]).permute([0, 3, 1, 2]).into_data();
+            let p =
+                Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &dev);
+            let _ = p
+                .matmul(wp.clone())
+                .reshape([b, o, o, 16])
+                .permute([0, 3, 1, 2])
+                .into_data();
         });
     }
     let x = Tensor::<2>::random([b, 9248], Distribution::Default, &dev);

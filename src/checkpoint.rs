@@ -57,7 +57,10 @@ pub fn save<T: Serialize>(path: &Path, kind: Kind, value: &T) -> Result<()> {
         };
         if let Err(e) = postcard::to_io(value, &mut body) {
             // postcard reports any write failure as a full buffer: give the real one.
-            return Err(body.error.take().unwrap_or_else(|| std::io::Error::other(e)));
+            return Err(body
+                .error
+                .take()
+                .unwrap_or_else(|| std::io::Error::other(e)));
         }
         let (len, crc) = (body.len, body.crc.finalize());
         let mut f = body.inner.into_inner().map_err(|e| e.into_error())?;

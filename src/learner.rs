@@ -281,16 +281,26 @@ impl<M: QNet> Learner<M> {
         };
         let apply = |m: &M, r, what: &str| {
             m.clone().try_load_record(r).map_err(|e| {
-                Error::invalid(format!("the {what} record does not fit this network: {e:?}"))
+                Error::invalid(format!(
+                    "the {what} record does not fit this network: {e:?}"
+                ))
             })
         };
-        self.online = apply(&self.online, module(&record.online, "online network")?, "online network")?;
+        self.online = apply(
+            &self.online,
+            module(&record.online, "online network")?,
+            "online network",
+        )?;
         // A record without a target network or optimizer state (an exported policy) starts
         // them afresh: the target as a copy of the online network, Adam with no moments.
         self.target = if record.target.is_empty() {
             self.online.valid()
         } else {
-            apply(&self.target, module(&record.target, "target network")?, "target network")?
+            apply(
+                &self.target,
+                module(&record.target, "target network")?,
+                "target network",
+            )?
         };
         let optim = Self::optimizer(&self.config);
         self.optim = if record.optim.is_empty() {

@@ -37,18 +37,37 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 fn train(dir: &Path, args: &[&str]) {
     let out = flapai()
-        .args(["train", "--quiet", "--eval-episodes", "2", "--eval-max-score", "5"])
+        .args([
+            "train",
+            "--quiet",
+            "--eval-episodes",
+            "2",
+            "--eval-max-score",
+            "5",
+        ])
         .args(args)
         .arg("--run-dir")
         .arg(dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 const FFNN: &[&str] = &[
-    "--agent", "ffnn", "--backend", "ndarray", "--episodes", "10", "--checkpoint-every", "5",
-    "--learning-starts", "50",
+    "--agent",
+    "ffnn",
+    "--backend",
+    "ndarray",
+    "--episodes",
+    "10",
+    "--checkpoint-every",
+    "5",
+    "--learning-starts",
+    "50",
 ];
 
 /// The one `error:` line of a failure, which must name `what`.
@@ -121,7 +140,11 @@ fn damaged_checkpoints_are_named_errors_that_touch_nothing() {
         .args(["--episodes", "12"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -130,17 +153,34 @@ fn a_checkpoint_of_other_network_shapes_is_refused() {
     let (two, one) = (tmp.path().join("two"), tmp.path().join("one"));
     let cnn = |frames: &'static str| {
         vec![
-            "--agent", "cnn", "--frames", frames, "--backend", "ndarray", "--episodes", "2",
-            "--checkpoint-every", "2", "--learning-starts", "100000",
+            "--agent",
+            "cnn",
+            "--frames",
+            frames,
+            "--backend",
+            "ndarray",
+            "--episodes",
+            "2",
+            "--checkpoint-every",
+            "2",
+            "--learning-starts",
+            "100000",
         ]
     };
     train(&two, &cnn("2"));
     train(&one, &cnn("1"));
     let name = "episode-00000002.ckpt";
-    std::fs::copy(one.join("checkpoints").join(name), two.join("checkpoints").join(name)).unwrap();
+    std::fs::copy(
+        one.join("checkpoints").join(name),
+        two.join("checkpoints").join(name),
+    )
+    .unwrap();
     let before = snapshot(&two);
     let line = one_error_line(&fails(&["eval", two.to_str().unwrap()]), name);
-    assert!(line.contains("Frames(1)") && line.contains("Frames(2)"), "{line}");
+    assert!(
+        line.contains("Frames(1)") && line.contains("Frames(2)"),
+        "{line}"
+    );
     assert_eq!(snapshot(&two), before);
 }
 
@@ -153,7 +193,10 @@ fn missing_files_of_a_run_are_named() {
 
     std::fs::rename(run.join("metrics.csv"), tmp.path().join("m.csv")).unwrap();
     let before = snapshot(&run);
-    one_error_line(&fails(&["train", "--resume", r, "--episodes", "20"]), "metrics.csv");
+    one_error_line(
+        &fails(&["train", "--resume", r, "--episodes", "20"]),
+        "metrics.csv",
+    );
     assert_eq!(snapshot(&run), before);
     std::fs::rename(tmp.path().join("m.csv"), run.join("metrics.csv")).unwrap();
 
@@ -166,7 +209,11 @@ fn missing_files_of_a_run_are_named() {
         one_error_line(&fails(&args), "not a flapai run folder (no config.json)");
     }
     assert_eq!(snapshot(&run), before);
-    std::fs::write(run.join("config.json"), b"{\"flapai\": \"0.1.0\", \"format\"").unwrap();
+    std::fs::write(
+        run.join("config.json"),
+        b"{\"flapai\": \"0.1.0\", \"format\"",
+    )
+    .unwrap();
     one_error_line(&fails(&["eval", r]), "config.json");
 }
 
@@ -180,21 +227,51 @@ fn bad_arguments_are_refused_before_any_work() {
         (&["--backend", "cuda"], "invalid value 'cuda'"),
         (&["--episodes=-5"], "invalid value '-5'"),
         (&["--episodes", "0"], "--episodes must be positive"),
-        (&["--agent", "ffnn", "--batch-size", "0"], "--batch-size must be positive"),
-        (&["--agent", "ffnn", "--replay-capacity", "0"], "--replay-capacity must be positive"),
-        (&["--agent", "ffnn", "--net-lr", "0"], "--net-lr must be positive"),
-        (&["--agent", "ffnn", "--net-lr=-1e-3"], "--net-lr must be positive"),
-        (&["--agent", "ffnn", "--net-lr", "NaN"], "--net-lr must be positive"),
+        (
+            &["--agent", "ffnn", "--batch-size", "0"],
+            "--batch-size must be positive",
+        ),
+        (
+            &["--agent", "ffnn", "--replay-capacity", "0"],
+            "--replay-capacity must be positive",
+        ),
+        (
+            &["--agent", "ffnn", "--net-lr", "0"],
+            "--net-lr must be positive",
+        ),
+        (
+            &["--agent", "ffnn", "--net-lr=-1e-3"],
+            "--net-lr must be positive",
+        ),
+        (
+            &["--agent", "ffnn", "--net-lr", "NaN"],
+            "--net-lr must be positive",
+        ),
         (&["--lr", "0"], "--lr must be in (0, 1]"),
         (&["--epsilon", "1.5"], "--epsilon must be in [0, 1]"),
         (&["--epsilon=-0.1"], "--epsilon must be in [0, 1]"),
-        (&["--agent", "ffnn", "--epsilon-start", "2"], "--epsilon-start must be in [0, 1]"),
-        (&["--agent", "ffnn", "--target-tau", "1.5"], "--target-tau must be in [0, 1]"),
-        (&["--agent", "cnn", "--frames", "0"], "--frames must be in 1..=8"),
+        (
+            &["--agent", "ffnn", "--epsilon-start", "2"],
+            "--epsilon-start must be in [0, 1]",
+        ),
+        (
+            &["--agent", "ffnn", "--target-tau", "1.5"],
+            "--target-tau must be in [0, 1]",
+        ),
+        (
+            &["--agent", "cnn", "--frames", "0"],
+            "--frames must be in 1..=8",
+        ),
         (&["--discretization", "0"], "not 0"),
         (&["--discretization", "ten"], "--discretization"),
-        (&["--checkpoint-every", "0"], "--checkpoint-every must be positive"),
-        (&["--checkpoint-minutes=-1"], "--checkpoint-minutes must be >= 0"),
+        (
+            &["--checkpoint-every", "0"],
+            "--checkpoint-every must be positive",
+        ),
+        (
+            &["--checkpoint-minutes=-1"],
+            "--checkpoint-minutes must be >= 0",
+        ),
         (&["--reward-death", "inf"], "--reward-death must be finite"),
     ];
     for (args, msg) in cases {
@@ -226,9 +303,23 @@ fn a_loss_that_blows_up_stops_the_run_and_keeps_the_last_good_checkpoint() {
     // With the squared error, a death worth -3e38 makes the loss overflow to infinity.
     let out = flapai()
         .args([
-            "train", "--quiet", "--agent", "ffnn", "--backend", "ndarray", "--mse",
-            "--reward-death", "-3e38", "--episodes", "50", "--checkpoint-every", "1",
-            "--learning-starts", "200", "--eval-episodes", "2",
+            "train",
+            "--quiet",
+            "--agent",
+            "ffnn",
+            "--backend",
+            "ndarray",
+            "--mse",
+            "--reward-death",
+            "-3e38",
+            "--episodes",
+            "50",
+            "--checkpoint-every",
+            "1",
+            "--learning-starts",
+            "200",
+            "--eval-episodes",
+            "2",
         ])
         .arg("--run-dir")
         .arg(&run)
@@ -236,7 +327,10 @@ fn a_loss_that_blows_up_stops_the_run_and_keeps_the_last_good_checkpoint() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("the loss became") && err.contains("last good checkpoint"), "{err}");
+    assert!(
+        err.contains("the loss became") && err.contains("last good checkpoint"),
+        "{err}"
+    );
     // The newest checkpoint predates the blow-up: its network gives finite Q-values.
     let (agent, _, episode) = flapai::train::load_agent(&run).unwrap();
     assert!(episode > 0);
@@ -269,7 +363,10 @@ fn a_disk_that_refuses_a_checkpoint_is_a_clear_error_and_the_previous_one_stays(
     let err = String::from_utf8_lossy(&out.stderr);
     one_error_line(&err, "episode-00000015.ckpt");
     assert!(err.contains("File too large"), "{err}");
-    assert_eq!(std::fs::read(ckdir.join("episode-00000010.ckpt")).unwrap(), good);
+    assert_eq!(
+        std::fs::read(ckdir.join("episode-00000010.ckpt")).unwrap(),
+        good
+    );
     flapai::train::load_agent(&run).unwrap();
     let out = flapai()
         .args(["train", "--quiet", "--resume"])
@@ -277,5 +374,9 @@ fn a_disk_that_refuses_a_checkpoint_is_a_clear_error_and_the_previous_one_stays(
         .args(["--episodes", "20"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

@@ -238,14 +238,45 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
     let run = tmp.path().join("cnn");
     let run_s = run.to_str().unwrap();
     flapai()
-        .args(["train", "--quiet", "--agent", "cnn", "--backend", "ndarray", "--envs", "2"])
-        .args(["--episodes", "4", "--learning-starts", "60", "--train-every", "16"])
-        .args(["--batch-size", "4", "--eval-episodes", "2", "--eval-max-score", "2"])
+        .args([
+            "train",
+            "--quiet",
+            "--agent",
+            "cnn",
+            "--backend",
+            "ndarray",
+            "--envs",
+            "2",
+        ])
+        .args([
+            "--episodes",
+            "4",
+            "--learning-starts",
+            "60",
+            "--train-every",
+            "16",
+        ])
+        .args([
+            "--batch-size",
+            "4",
+            "--eval-episodes",
+            "2",
+            "--eval-max-score",
+            "2",
+        ])
         .args(["--run-dir", run_s])
         .assert()
         .success();
     let out = flapai()
-        .args(["eval", run_s, "--json", "--episodes", "3", "--max-score", "2"])
+        .args([
+            "eval",
+            run_s,
+            "--json",
+            "--episodes",
+            "3",
+            "--max-score",
+            "2",
+        ])
         .assert()
         .success()
         .get_output()
@@ -276,7 +307,14 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
     // The online network alone: 31,746 parameters (127 KB), no frames, target or optimizer.
     assert!(std::fs::metadata(&ckpt).unwrap().len() < 200_000);
     flapai()
-        .args(["eval", small.to_str().unwrap(), "--episodes", "2", "--max-score", "2"])
+        .args([
+            "eval",
+            small.to_str().unwrap(),
+            "--episodes",
+            "2",
+            "--max-score",
+            "2",
+        ])
         .assert()
         .success();
 }
@@ -286,7 +324,15 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
 fn the_shipped_cnn_plays_right_after_cloning() {
     let run = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/pretrained/cnn");
     let out = flapai()
-        .args(["eval", run, "--json", "--episodes", "10", "--max-score", "10"])
+        .args([
+            "eval",
+            run,
+            "--json",
+            "--episodes",
+            "10",
+            "--max-score",
+            "10",
+        ])
         .assert()
         .success()
         .get_output()
@@ -298,7 +344,14 @@ fn the_shipped_cnn_plays_right_after_cloning() {
     let tmp = tempfile::tempdir().unwrap();
     let gif = tmp.path().join("cnn.gif");
     flapai()
-        .args(["watch", run, "--max-score", "2", "--gif", gif.to_str().unwrap()])
+        .args([
+            "watch",
+            run,
+            "--max-score",
+            "2",
+            "--gif",
+            gif.to_str().unwrap(),
+        ])
         .assert()
         .success();
 }

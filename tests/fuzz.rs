@@ -16,8 +16,22 @@ fn trained(agent: &str) -> (PathBuf, PathBuf) {
     let root = DIRS.get_or_init(|| tempfile::tempdir().unwrap()).path();
     let dir = root.join(agent);
     if !dir.exists() {
-        let mut args = vec!["train", "--quiet", "--episodes", "6", "--checkpoint-every", "3"];
-        args.extend(["--eval-episodes", "1", "--eval-max-score", "1", "--agent", agent]);
+        let mut args = vec![
+            "train",
+            "--quiet",
+            "--episodes",
+            "6",
+            "--checkpoint-every",
+            "3",
+        ];
+        args.extend([
+            "--eval-episodes",
+            "1",
+            "--eval-max-score",
+            "1",
+            "--agent",
+            agent,
+        ]);
         if agent == "ffnn" {
             args.extend(["--backend", "ndarray", "--learning-starts", "50"]);
         }
@@ -27,7 +41,11 @@ fn trained(agent: &str) -> (PathBuf, PathBuf) {
             .arg(&dir)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     let ck = dir.join("checkpoints/episode-00000006.ckpt");
     (dir, ck)

@@ -80,7 +80,11 @@ fn survive_one(
         c
     };
     let out = new_run(&reference).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let want = rows(&reference);
     assert_eq!(want.len() as u64, episodes);
 
@@ -135,22 +139,40 @@ fn survive_one(
         }
         let written = rows(&dir);
         for (i, r) in written.iter().enumerate() {
-            assert_eq!(r.0, i as u64 + 1, "metrics rows in order, none twice or missing");
+            assert_eq!(
+                r.0,
+                i as u64 + 1,
+                "metrics rows in order, none twice or missing"
+            );
         }
         let lost = (written.len() as u64).saturating_sub(checkpointed);
-        assert!(lost <= every, "{lost} episodes after the checkpoint, interval {every}");
+        assert!(
+            lost <= every,
+            "{lost} episodes after the checkpoint, interval {every}"
+        );
         tally.max_lost = tally.max_lost.max(lost);
     }
     // Let it finish.
     loop {
         let out = start(tally).wait_with_output().unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         if rows(&dir).len() as u64 == episodes {
             break;
         }
     }
-    assert_eq!(rows(&dir), want, "the killed run's metrics equal the uninterrupted run's");
-    assert!(!has_tmp(&dir), "the interrupted checkpoint writes were cleaned up");
+    assert_eq!(
+        rows(&dir),
+        want,
+        "the killed run's metrics equal the uninterrupted run's"
+    );
+    assert!(
+        !has_tmp(&dir),
+        "the interrupted checkpoint writes were cleaned up"
+    );
 }
 
 /// A checkpoint's temporary file exists: one is being written (or a kill interrupted it).

@@ -149,12 +149,19 @@ fn soft_target_updates_move_the_target_by_tau() {
         l.train_dqn(&bandit(8));
     }
     let online = l.q_values(&obs, 1);
-    assert_eq!(l.target_q_values(&obs, 1), before, "training leaves the target alone");
+    assert_eq!(
+        l.target_q_values(&obs, 1),
+        before,
+        "training leaves the target alone"
+    );
     l.soft_update_target(0.0);
     assert_eq!(l.target_q_values(&obs, 1), before, "tau 0 changes nothing");
     l.soft_update_target(1.0);
     let after = l.target_q_values(&obs, 1);
     for (a, o) in after.iter().zip(&online) {
-        assert!((a - o).abs() < 1e-6, "tau 1 copies the online network: {after:?} vs {online:?}");
+        assert!(
+            (a - o).abs() < 1e-6,
+            "tau 1 copies the online network: {after:?} vs {online:?}"
+        );
     }
 }

@@ -135,13 +135,13 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
         };
         // The paper's mode learns after each episode from every transition: keep it short.
         let episodes = if mode == LearnMode::Paper { 4 } else { 6 };
-        let config = TrainConfig {
-            episodes,
-            ..config
-        };
+        let config = TrainConfig { episodes, ..config };
         train_new(&config, &whole, false).unwrap();
         let r = rows(&whole);
-        assert!(r.iter().any(|row| row.8.is_some()), "{mode:?}: no update was made");
+        assert!(
+            r.iter().any(|row| row.8.is_some()),
+            "{mode:?}: no update was made"
+        );
         train_new(
             &TrainConfig {
                 episodes: episodes - 1,
@@ -178,7 +178,10 @@ fn vectorized_runs_resume_exactly_mid_game() {
         train_new(&config, &whole, false).unwrap();
         let r = rows(&whole);
         assert_eq!(r.len(), 40);
-        assert!(r.iter().any(|row| row.8.is_some()), "{agent:?} {mode:?}: no update");
+        assert!(
+            r.iter().any(|row| row.8.is_some()),
+            "{agent:?} {mode:?}: no update"
+        );
         for drop_last in [false, true] {
             let split = tmp.path().join(format!("split-{drop_last}"));
             let stop = TrainConfig {
@@ -205,5 +208,9 @@ fn envs_play_their_own_courses() {
     let base = small(AgentKind::Ffnn, LearnMode::Ebu, 12);
     train_new(&base, &one, false).unwrap();
     train_new(&TrainConfig { envs: 4, ..base }, &four, false).unwrap();
-    assert_ne!(rows(&one), rows(&four), "four envs are not one env four times");
+    assert_ne!(
+        rows(&one),
+        rows(&four),
+        "four envs are not one env four times"
+    );
 }

@@ -85,7 +85,11 @@ impl Cnn {
 /// order of conv1's weight `[16, frames, 5, 5]`: `[n * o * o, frames * 25]`.
 pub fn im2col(stacks: &[f32], n: usize, frames: usize, side: usize) -> Vec<f32> {
     let o = conv_out(side, 5, 2);
-    assert_eq!(stacks.len(), n * frames * side * side, "im2col: [n, frames, side, side] input");
+    assert_eq!(
+        stacks.len(),
+        n * frames * side * side,
+        "im2col: [n, frames, side, side] input"
+    );
     let mut p = vec![0f32; n * o * o * frames * 25];
     let mut i = 0;
     for s in 0..n {

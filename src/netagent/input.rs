@@ -164,19 +164,17 @@ impl Replay {
     }
 
     /// Records a step of episode `id` that led to the game's current observation.
-    pub fn push(
-        &mut self,
-        id: u64,
-        game: &Game,
-        step: (Action, f32),
-        terminal: bool,
-        end: bool,
-    ) {
+    pub fn push(&mut self, id: u64, game: &Game, step: (Action, f32), terminal: bool, end: bool) {
         let (a, reward) = (step.0.index() as u8, step.1);
         match self {
-            Replay::Features(m) => {
-                m.push(id, a, reward, &normalize_features(game.features()), terminal, end)
-            }
+            Replay::Features(m) => m.push(
+                id,
+                a,
+                reward,
+                &normalize_features(game.features()),
+                terminal,
+                end,
+            ),
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);

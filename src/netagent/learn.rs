@@ -191,9 +191,7 @@ impl EbuCursor {
         config: &TrainConfig,
         rng: &mut impl Rng,
     ) -> Option<TargetBatch> {
-        let current = replay
-            .find_episode(self.episode)
-            .filter(|_| self.left > 0);
+        let current = replay.find_episode(self.episode).filter(|_| self.left > 0);
         let ep = match current {
             Some(ep) => ep,
             None => {

@@ -65,7 +65,11 @@ impl Player {
     /// `i` the course of seed + i.
     fn new(config: &TrainConfig, i: usize, replay: &mut Replay, wall_s: f64) -> Player {
         let spec = config.train_env();
-        let course = Course::new(spec.physics, &spec.course, config.seed.wrapping_add(i as u64));
+        let course = Course::new(
+            spec.physics,
+            &spec.course,
+            config.seed.wrapping_add(i as u64),
+        );
         Player::on_course(Env::from_course(spec, course), replay, wall_s)
     }
 
@@ -232,13 +236,15 @@ impl State {
             LearnMode::Paper => None,
             LearnMode::Dqn => {
                 let slots = self.replay.sample(config.batch_size, &mut self.rng);
-                (!slots.is_empty())
-                    .then(|| self.learner.train_dqn(&batch_of(&self.replay, &slots)))
+                (!slots.is_empty()).then(|| self.learner.train_dqn(&batch_of(&self.replay, &slots)))
             }
             LearnMode::Ebu => self
                 .ebu
                 .next_batch(&self.replay, &self.learner, config, &mut self.rng)
-                .map(|b| self.learner.train_on_targets(&b.obs, &b.actions, &b.targets)),
+                .map(|b| {
+                    self.learner
+                        .train_on_targets(&b.obs, &b.actions, &b.targets)
+                }),
         }?;
         self.after_update(config);
         Some(loss)

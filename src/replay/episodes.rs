@@ -78,7 +78,10 @@ impl<E: Element> EpisodeReplay<E> {
     /// A memory of at most `capacity` transitions (at least one) of observations of `obs_len`
     /// elements, read as stacks of `stack` (at least one).
     pub fn new(capacity: usize, obs_len: usize, stack: usize) -> Self {
-        assert!(capacity > 0, "a replay memory needs room for one transition");
+        assert!(
+            capacity > 0,
+            "a replay memory needs room for one transition"
+        );
         assert!(obs_len > 0 && stack > 0, "an observation has elements");
         EpisodeReplay {
             obs_len,
@@ -135,7 +138,11 @@ impl<E: Element> EpisodeReplay<E> {
 
     /// Starts an episode at observation `first`; its id names it in [`EpisodeReplay::push`].
     pub fn begin(&mut self, first: &[E]) -> u64 {
-        assert_eq!(first.len(), self.obs_len, "an observation has obs_len elements");
+        assert_eq!(
+            first.len(),
+            self.obs_len,
+            "an observation has obs_len elements"
+        );
         self.next_id += 1;
         self.episodes.push_back(Episode {
             id: self.next_id - 1,
@@ -150,8 +157,20 @@ impl<E: Element> EpisodeReplay<E> {
 
     /// Adds the step `(a, r, s')` to the open episode `id`; `terminal` says `s'` is a death,
     /// `end` that the episode ends there (by death or truncation).
-    pub fn push(&mut self, id: u64, action: u8, reward: f32, next: &[E], terminal: bool, end: bool) {
-        assert_eq!(next.len(), self.obs_len, "an observation has obs_len elements");
+    pub fn push(
+        &mut self,
+        id: u64,
+        action: u8,
+        reward: f32,
+        next: &[E],
+        terminal: bool,
+        end: bool,
+    ) {
+        assert_eq!(
+            next.len(),
+            self.obs_len,
+            "an observation has obs_len elements"
+        );
         let ep = self.find_open(id);
         let e = &mut self.episodes[ep];
         e.obs.extend_from_slice(next);
@@ -302,7 +321,14 @@ mod tests {
         let id = m.begin(&[base]);
         for t in 1..=steps {
             let end = t == steps;
-            m.push(id, t as u8, -(t as f32), &[base + t as f32], terminal && end, end);
+            m.push(
+                id,
+                t as u8,
+                -(t as f32),
+                &[base + t as f32],
+                terminal && end,
+                end,
+            );
         }
     }
 
@@ -335,7 +361,10 @@ mod tests {
         let id = m.begin(&[20.0]);
         m.push(id, 0, 0.0, &[21.0], false, false); // over capacity: the first episode goes
         assert_eq!((m.len(), m.episodes()), (4, 2));
-        assert_eq!((m.find_episode(0), m.find_episode(1), m.find_episode(2)), (None, Some(0), Some(1)));
+        assert_eq!(
+            (m.find_episode(0), m.find_episode(1), m.find_episode(2)),
+            (None, Some(0), Some(1))
+        );
         let mut rng = Pcg64Mcg::seed_from_u64(0);
         for _ in 0..20 {
             assert_eq!(m.sample_episode(&mut rng), Some(0));
