@@ -188,40 +188,10 @@ fn experiment_paper_writes_the_table() {
 
 #[test]
 fn the_shipped_ffnn_plays_right_after_cloning() {
-    let run = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/pretrained/ffnn");
-    let out = flapai()
-        .args([
-            "eval",
-            run,
-            "--json",
-            "--episodes",
-            "5",
-            "--max-score",
-            "50",
-        ])
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
-    assert!(v["mean"].as_f64().unwrap() >= 40.0, "{v}");
-    let tmp = tempfile::tempdir().unwrap();
-    let gif = tmp.path().join("ffnn.gif");
-    flapai()
-        .args([
-            "watch",
-            run,
-            "--max-score",
-            "3",
-            "--gif",
-            gif.to_str().unwrap(),
-        ])
-        .assert()
-        .success();
+    let run = plays_right_after_cloning("ffnn", 5, 50, 40.0);
     // export refuses an existing folder and leaves it alone
     let err = flapai()
-        .args(["export", run, "--out", run])
+        .args(["export", &run, "--out", &run])
         .assert()
         .failure()
         .get_output()
@@ -322,16 +292,27 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
 /// The shipped CNN (training in progress) evaluates and plays right after cloning, from pixels.
 #[test]
 fn the_shipped_cnn_plays_right_after_cloning() {
-    let run = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/pretrained/cnn");
+    // A random policy scores about 0; this network passes pipes on most of these courses.
+    plays_right_after_cloning("cnn", 10, 10, 5.0);
+}
+
+/// `checkpoints/pretrained/NAME` evaluates (mean at least `min_mean` over `episodes` courses
+/// capped at `cap`) and plays into a GIF; its folder.
+fn plays_right_after_cloning(name: &str, episodes: u32, cap: u32, min_mean: f64) -> String {
+    let run = format!(
+        "{}/checkpoints/pretrained/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let (episodes, cap) = (episodes.to_string(), cap.to_string());
     let out = flapai()
         .args([
             "eval",
-            run,
+            &run,
             "--json",
             "--episodes",
-            "10",
+            &episodes,
             "--max-score",
-            "10",
+            &cap,
         ])
         .assert()
         .success()
@@ -339,19 +320,19 @@ fn the_shipped_cnn_plays_right_after_cloning() {
         .stdout
         .clone();
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
-    // A random policy scores about 0; this network passes pipes on most of these courses.
-    assert!(v["mean"].as_f64().unwrap() >= 5.0, "{v}");
+    assert!(v["mean"].as_f64().unwrap() >= min_mean, "{v}");
     let tmp = tempfile::tempdir().unwrap();
-    let gif = tmp.path().join("cnn.gif");
+    let gif = tmp.path().join("play.gif");
     flapai()
         .args([
             "watch",
-            run,
+            &run,
             "--max-score",
-            "2",
+            "3",
             "--gif",
             gif.to_str().unwrap(),
         ])
         .assert()
         .success();
+    run
 }
