@@ -70,6 +70,21 @@ const FFNN: &[&str] = &[
     "50",
 ];
 
+/// Resumes the run in `dir` to `episodes`, which must succeed.
+fn resumes(dir: &Path, episodes: u64) {
+    let out = flapai()
+        .args(["train", "--quiet", "--resume"])
+        .arg(dir)
+        .args(["--episodes", &episodes.to_string()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// The one `error:` line of a failure, which must name `what`.
 fn one_error_line(err: &str, what: &str) -> String {
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -134,17 +149,7 @@ fn damaged_checkpoints_are_named_errors_that_touch_nothing() {
     }
     // Restored, the run continues.
     std::fs::write(&ck, &good).unwrap();
-    let out = flapai()
-        .args(["train", "--quiet", "--resume"])
-        .arg(&ffnn)
-        .args(["--episodes", "12"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    resumes(&ffnn, 12);
 }
 
 #[test]
@@ -368,15 +373,5 @@ fn a_disk_that_refuses_a_checkpoint_is_a_clear_error_and_the_previous_one_stays(
         good
     );
     flapai::train::load_agent(&run).unwrap();
-    let out = flapai()
-        .args(["train", "--quiet", "--resume"])
-        .arg(&run)
-        .args(["--episodes", "20"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    resumes(&run, 20);
 }
