@@ -14,7 +14,7 @@ use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::model::{BackendKind, Cnn, Ffnn, LinearQ, device, im2col};
+use crate::model::{BackendKind, Cnn, Ffnn, LinearQ, device};
 use crate::sim::{FRAME_LEN, FRAME_SIDE};
 
 /// A network from a batch of flat inputs `[batch, input_len]` (features, or stacked frames
@@ -30,16 +30,10 @@ pub trait QNet: Module + Clone + std::fmt::Debug {
 }
 
 impl QNet for Cnn {
-    /// `[n, k * 6400]` stacks become conv1's im2col patches `[n * 38 * 38, k * 25]`.
-    fn rows(inputs: &[f32], n: usize, input_len: usize) -> TensorData {
-        let k = input_len / FRAME_LEN;
-        let patches = im2col(inputs, n, k, FRAME_SIDE);
-        let len = patches.len();
-        TensorData::new(patches, [len / (25 * k), 25 * k])
-    }
-
+    /// `[n, k * 6400]` stacks of k frames, row-major, are the CNN's `[n, k, 80, 80]` input.
     fn q(&self, x: Tensor<2>, n: usize) -> Tensor<2> {
-        self.forward_patches(x, n)
+        let k = x.dims()[1] / FRAME_LEN;
+        self.forward(x.reshape([n, k, FRAME_SIDE, FRAME_SIDE]))
     }
 }
 

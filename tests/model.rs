@@ -2,8 +2,9 @@
 
 #![allow(deprecated)] // Device::ndarray()
 
+use burn::nn::conv::Conv2dConfig;
 use burn::prelude::*;
-use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, device, im2col};
+use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, conv, device};
 
 fn input<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
     let n: usize = shape.iter().product();
@@ -29,25 +30,64 @@ fn every_network_maps_a_batch_to_two_q_values() {
     }
 }
 
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+fn assert_close(got: &[f32], want: &[f32], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    let scale = want.iter().fold(0f32, |m, w| m.max(w.abs()));
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= 1e-5 * (1.0 + scale),
+            "{what}[{i}]: {g} vs {w} (scale {scale})"
+        );
+    }
+}
+
+/// The gemm convolution (`model::conv`) against Burn's own `Conv2d`: the output and the gradients
+/// of the input, the weight and the bias, on the CNN's two layers and on an odd shape.
 #[test]
-fn the_cnn_on_im2col_patches_equals_the_cnn_on_frames() {
-    let dev = Device::ndarray();
-    for frames in [1, 2] {
-        let cnn = Cnn::new(CnnConfig { frames, side: 80 }, &dev);
-        let x = input([3, frames, 80, 80], &dev);
-        let pixels = x.clone().into_data().try_to_vec::<f32>().unwrap();
-        let patches = im2col(&pixels, 3, frames, 80);
-        assert_eq!(patches.len(), 3 * 38 * 38 * frames * 25);
-        let patches = Tensor::from_data(TensorData::new(patches, [3 * 38 * 38, frames * 25]), &dev);
-        let want = cnn.forward(x).into_data().try_to_vec::<f32>().unwrap();
-        let got = cnn
-            .forward_patches(patches, 3)
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        assert_eq!(got.len(), 6);
-        for (g, w) in got.iter().zip(&want) {
-            assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "{g} vs {w}");
+fn the_gemm_convolution_equals_burns_conv2d_forward_and_backward() {
+    for kind in [BackendKind::Ndarray, BackendKind::Flex] {
+        let Ok(dev) = device(kind) else { continue };
+        assert!(conv::runs_on(&dev) && conv::runs_on(&dev.clone().autodiff()));
+        let ad = dev.clone().autodiff();
+        for (n, c, h, w, f, k, stride) in [
+            (3, 2, 80, 80, 16, 5, 2),
+            (2, 16, 38, 38, 32, 5, 2),
+            (2, 3, 9, 7, 4, 3, 1),
+        ] {
+            let layer = Conv2dConfig::new([c, f], [k, k])
+                .with_stride([stride, stride])
+                .init(&ad);
+            let what = format!("{kind:?} [{n},{c},{h},{w}] -> {f} k{k} s{stride}");
+            let x = input([n, c, h, w], &ad).require_grad();
+            let o = [(h - k) / stride + 1, (w - k) / stride + 1];
+            // A weighted sum, so that every output's gradient differs.
+            let r = input([n, f, o[0], o[1]], &ad) - 0.5;
+            let want = layer.forward(x.clone());
+            let got = conv::conv2d(&layer, x.clone(), stride);
+            assert_eq!(got.dims(), [n, f, o[0], o[1]], "{what}");
+            assert_close(
+                &values(got.clone()),
+                &values(want.clone()),
+                &format!("{what} output"),
+            );
+            let gw = (want * r.clone()).sum().backward();
+            let gg = (got * r).sum().backward();
+            let grads = |g: &burn::tensor::Gradients| {
+                (
+                    values(x.grad(g).unwrap()),
+                    values(layer.weight.val().grad(g).unwrap()),
+                    values(layer.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                )
+            };
+            let (wx, ww, wb) = grads(&gw);
+            let (gx, gwt, gb) = grads(&gg);
+            assert_close(&gx, &wx, &format!("{what} input gradient"));
+            assert_close(&gwt, &ww, &format!("{what} weight gradient"));
+            assert_close(&gb, &wb, &format!("{what} bias gradient"));
         }
     }
 }

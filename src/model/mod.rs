@@ -7,8 +7,10 @@
 
 pub mod backend;
 mod cnn;
+pub mod conv;
+mod im2col;
 mod mlp;
 
 pub use backend::{BackendKind, device};
-pub use cnn::{Cnn, CnnConfig, conv_out, im2col};
+pub use cnn::{Cnn, CnnConfig, conv_out};
 pub use mlp::{FEATURE_SCALE, Ffnn, LinearQ, normalize_features};
