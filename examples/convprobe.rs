@@ -1,4 +1,5 @@
-//! Where the CNN's time goes on a CPU backend: each layer's forward, and forward + backward.
+//! Where the CNN's time goes on a CPU backend: each layer's forward, and forward + backward, as
+//! Burn's `Conv2d`, as flapai's gemm convolution, and as the variants tried and rejected.
 //! `cargo run --release --example convprobe [flex|ndarray] [batch]`
 #![allow(deprecated)]
 use std::time::Instant;
@@ -6,6 +7,7 @@ use std::time::Instant;
 use burn::nn::conv::Conv2dConfig;
 use burn::prelude::*;
 use burn::tensor::Distribution;
+use flapai::model::conv::conv2d;
 
 fn time(label: &str, mut f: impl FnMut()) {
     f();
@@ -75,6 +77,16 @@ fn main() {
             let y = conv.forward(xc.clone()).sum();
             let _g = y.backward();
         });
+        // What flapai runs on the CPU backends: the gemm convolution (`model::conv`).
+        let plain = conv.valid();
+        time(&format!("{name} gemm conv fwd"), || {
+            let _ = conv2d(&plain, x.clone(), 2).into_data();
+        });
+        let input = if cin == 2 { xc.clone() } else { xa.clone() };
+        time(&format!("{name} gemm conv fwd+bwd"), || {
+            let g = conv2d(&conv, input.clone(), 2).sum().backward();
+            let _ = conv.weight.val().grad(&g).map(|t| t.into_data());
+        });
     }
     {
         // conv2 as a stride-1 3x3 convolution of the space-to-depth input (64 channels, 19 x 19).
@@ -130,56 +142,6 @@ fn main() {
             let y = conv5s2(xc.clone(), wa.clone(), ba.clone()).sum();
             let g = y.backward();
             let _ = wa.grad(&g).map(|t| t.into_data());
-        });
-    }
-    {
-        // conv1 as host im2col + one 2-D matmul.
-        let (c, o) = (2usize, 38usize);
-        let frames: Vec<f32> = (0..b * c * 6400)
-            .map(|i| (i % 251) as f32 / 251.0)
-            .collect();
-        let im2col = |frames: &[f32]| {
-            let mut p = vec![0f32; b * o * o * c * 25];
-            let mut i = 0;
-            for n in 0..b {
-                for oy in 0..o {
-                    for ox in 0..o {
-                        for ch in 0..c {
-                            let base = (n * c + ch) * 6400;
-                            for ky in 0..5 {
-                                let row = base + (2 * oy + ky) * 80 + 2 * ox;
-                                p[i..i + 5].copy_from_slice(&frames[row..row + 5]);
-                                i += 5;
-                            }
-                        }
-                    }
-                }
-            }
-            p
-        };
-        time("host im2col conv1 (b32)", || {
-            std::hint::black_box(im2col(&frames));
-        });
-        let w = Tensor::<2>::random([c * 25, 16], Distribution::Default, &ad).require_grad();
-        time("host im2col + matmul conv1 fwd+bwd + permute", || {
-            let p =
-                Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &ad);
-            let y = p
-                .matmul(w.clone())
-                .reshape([b, o, o, 16])
-                .permute([0, 3, 1, 2]);
-            let g = y.sum().backward();
-            let _ = w.grad(&g).map(|t| t.into_data());
-        });
-        let wp = Tensor::<2>::random([c * 25, 16], Distribution::Default, &dev);
-        time("host im2col + matmul conv1 fwd", || {
-            let p =
-                Tensor::<2>::from_data(TensorData::new(im2col(&frames), [b * o * o, c * 25]), &dev);
-            let _ = p
-                .matmul(wp.clone())
-                .reshape([b, o, o, 16])
-                .permute([0, 3, 1, 2])
-                .into_data();
         });
     }
     let x = Tensor::<2>::random([b, 9248], Distribution::Default, &dev);

@@ -16,12 +16,6 @@
 //! - [`trace`]: step-by-step JSON traces for comparing the simulator with other implementations;
 //! - [`bench`]: throughput measurements; [`demo`]: a hand-written controller.
 
-/// mimalloc instead of glibc's malloc: the CNN's step allocates and frees buffers of megabytes,
-/// which glibc serves with fresh mmaps, so a quarter of a train step went to page faults
-/// (`perf record` of `examples/hostconv`).
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 pub mod agent;
 pub mod baseline;
 pub mod bench;

@@ -7,7 +7,7 @@
 //! its input gradient (a `conv_transpose2d`) costs 3x the forward pass (`cargo run --release
 //! --example convprobe`); on ndarray that gradient is a naive loop. A strided valid convolution
 //! is one matrix product per sample of its im2col patches, and so are both its gradients
-//! (`cargo run --release --example hostconv` times both paths).
+//! (`cargo run --release --example convprobe` times both paths).
 //!
 //! [`conv2d`] is the entry point: on ndarray and flex it runs this extension, elsewhere (wgpu) Burn's
 //! own `Conv2d`. Only valid (unpadded) square-kernel convolutions with equal strides are handled.
@@ -121,28 +121,25 @@ fn host_conv_on<B: Backend>(
     to_backend::<B>(y, vec![g.n, g.f, g.oh, g.ow], &device)
 }
 
-impl HostConv for NdArray {
-    fn host_conv(
-        x: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        bias: FloatTensor<Self>,
-        stride: usize,
-    ) -> FloatTensor<Self> {
-        host_conv_on::<Self>(x, weight, bias, stride)
-    }
+/// The CPU backends run [`host_conv_on`].
+macro_rules! host_conv_on_the_host {
+    ($($backend:ty),*) => {$(
+        impl HostConv for $backend {
+            fn host_conv(
+                x: FloatTensor<Self>,
+                weight: FloatTensor<Self>,
+                bias: FloatTensor<Self>,
+                stride: usize,
+            ) -> FloatTensor<Self> {
+                host_conv_on::<Self>(x, weight, bias, stride)
+            }
+        }
+    )*};
 }
 
+host_conv_on_the_host!(NdArray);
 #[cfg(feature = "flex")]
-impl HostConv for Flex {
-    fn host_conv(
-        x: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        bias: FloatTensor<Self>,
-        stride: usize,
-    ) -> FloatTensor<Self> {
-        host_conv_on::<Self>(x, weight, bias, stride)
-    }
-}
+host_conv_on_the_host!(Flex);
 
 /// The backward step: the saved input and weight (the im2col patches are rebuilt from the input,
 /// which keeps a step's saved state at the input's size) and the stride.

@@ -3,7 +3,7 @@
 //! `gemm` call each for the output, the weight gradient and the patch gradient, samples spread over
 //! the cores with rayon. The output comes out in NCHW order with no transpose.
 //!
-//! Measured on the CNN's conv2 at batch 32 (`cargo run --release --example hostconv`): one big
+//! Measured on the CNN's conv2 at batch 32 (`cargo run --release --example convprobe`): one big
 //! `[n * pixels, taps]` patch matrix (15 MB) spent more time faulting in and copying its pages
 //! than multiplying; per-sample patches stay in cache.
 
