@@ -17,6 +17,12 @@ use crate::sim::Env;
 /// `--seed` (one stream per run), so keep training seeds below this.
 pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
 
+/// `flapai eval`'s default number of courses (DESIGN.md's protocol).
+pub const EVAL_EPISODES: u32 = 100;
+
+/// `flapai eval`'s default score cap (DESIGN.md's protocol).
+pub const EVAL_MAX_SCORE: u32 = 10_000;
+
 /// What `flapai eval --json` prints.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EvalReport {

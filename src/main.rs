@@ -62,12 +62,13 @@ struct TrainArgs {
 struct EvalArgs {
     /// The run folder (its newest checkpoint) or one checkpoint file in it.
     run: PathBuf,
-    /// Evaluation episodes (default: the run's --eval-episodes).
-    #[arg(long)]
-    episodes: Option<u32>,
-    /// Score cap (default: the run's --eval-max-score).
-    #[arg(long)]
-    max_score: Option<u32>,
+    /// Evaluation courses (the protocol's N; the run's own periodic evaluations use its
+    /// --eval-episodes).
+    #[arg(long, default_value_t = flapai::eval::EVAL_EPISODES)]
+    episodes: u32,
+    /// Score cap per course (the run's own evaluations use its --eval-max-score).
+    #[arg(long, default_value_t = flapai::eval::EVAL_MAX_SCORE)]
+    max_score: u32,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -288,8 +289,7 @@ fn default_run_dir(config: &TrainConfig) -> PathBuf {
 
 fn eval(args: EvalArgs) -> Result<()> {
     let (agent, config, episode) = flapai::train::load_agent(&args.run)?;
-    let episodes = args.episodes.unwrap_or(config.eval_episodes);
-    let cap = args.max_score.unwrap_or(config.eval_max_score);
+    let (episodes, cap) = (args.episodes, args.max_score);
     if episodes == 0 || cap == 0 {
         bail!("--episodes and --max-score must be positive");
     }
