@@ -141,3 +141,33 @@ fn a_backend_not_compiled_in_is_a_clear_error() {
         }
     }
 }
+
+/// The gemm convolution's gradients repeat bit for bit (weight gradients are summed per fixed
+/// group of samples, whatever rayon's scheduling): what lets a resumed CNN run equal an
+/// uninterrupted one.
+#[test]
+fn the_gemm_convolutions_gradients_repeat_bit_for_bit() {
+    for kind in [BackendKind::Ndarray, BackendKind::Flex] {
+        let Ok(dev) = device(kind) else { continue };
+        let ad = dev.autodiff();
+        let layer = Conv2dConfig::new([16, 32], [5, 5])
+            .with_stride([2, 2])
+            .init(&ad);
+        let x = input([32, 16, 38, 38], &ad).require_grad();
+        let r = input([32, 32, 17, 17], &ad) - 0.5;
+        let run = || {
+            let g = (conv::conv2d(&layer, x.clone(), 2) * r.clone())
+                .sum()
+                .backward();
+            let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
+            (
+                bits(values(x.grad(&g).unwrap())),
+                bits(values(layer.weight.val().grad(&g).unwrap())),
+            )
+        };
+        let first = run();
+        for _ in 0..5 {
+            assert!(run() == first, "{kind:?}: gradients differ between runs");
+        }
+    }
+}
