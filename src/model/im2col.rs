@@ -63,39 +63,93 @@ impl Geometry {
     fn output_len(&self) -> usize {
         self.f * self.pixels()
     }
+
+    /// Columns of one phase row: `ceil(w / stride)`.
+    fn phase_w(&self) -> usize {
+        self.w.div_ceil(self.stride)
+    }
+
+    /// One sample's scratch: its patches, then its input split by phase.
+    fn scratch_len(&self) -> usize {
+        self.taps() * self.pixels() + self.stride * self.c * self.h * self.phase_w()
+    }
 }
 
 /// One sample's patches: `cols [taps, pixels]`, tap `(ch, ky, kx)` (the weight's order) by output
-/// pixel (row-major). Each row is a strided copy of input pixels.
-fn im2col(x: &[f32], g: &Geometry, cols: &mut [f32]) {
-    for_each_tap_row(g, |tap_row, oy, at| {
-        let out = &mut cols[tap_row * g.pixels() + oy * g.ow..][..g.ow];
-        for (o, v) in out.iter_mut().zip(x[at..].iter().step_by(g.stride)) {
-            *o = *v;
-        }
+/// pixel (row-major). The input is first split by column phase ([`split_phases`]), so that every
+/// patch row is a contiguous copy: strided reads straight from the input took a quarter of a CNN
+/// train step (`perf record target/release/examples/trainstep flex 8 cnn`).
+fn im2col(x: &[f32], g: &Geometry, cols: &mut [f32], phases: &mut [f32]) {
+    split_phases(x, g, phases);
+    for_each_tap_row(g, |tap, oy, at| {
+        cols[tap * g.pixels() + oy * g.ow..][..g.ow].copy_from_slice(&phases[at..][..g.ow]);
     });
 }
 
-/// The adjoint of [`im2col`]: adds each patch entry into its input pixel.
-fn col2im(cols: &[f32], g: &Geometry, x: &mut [f32]) {
-    for_each_tap_row(g, |tap_row, oy, at| {
-        let src = &cols[tap_row * g.pixels() + oy * g.ow..][..g.ow];
-        for (p, v) in x[at..].iter_mut().step_by(g.stride).zip(src) {
+/// The adjoint of [`im2col`]: adds each patch entry into its input pixel (through the phases).
+fn col2im(cols: &[f32], g: &Geometry, x: &mut [f32], phases: &mut [f32]) {
+    phases.fill(0.0);
+    for_each_tap_row(g, |tap, oy, at| {
+        let src = &cols[tap * g.pixels() + oy * g.ow..][..g.ow];
+        for (p, v) in phases[at..][..g.ow].iter_mut().zip(src) {
             *p += v;
         }
     });
+    for_each_phase_row(g, |xrow, phase, prow| {
+        for (d, v) in x[xrow..][..g.w - phase]
+            .iter_mut()
+            .step_by(g.stride)
+            .zip(&phases[prow..])
+        {
+            *d += v;
+        }
+    });
 }
 
-/// `visit(tap, oy, at)` for every tap and output row: `at` is the input offset of that tap under
-/// the row's first output pixel (the next ones are `stride` apart).
+/// `phases [stride, c, h, phase_w]`: `phases[p][ch][y][j] = x[ch][y][p + stride * j]` (zero past
+/// the row's end), so that the pixels under a tap's row of outputs are consecutive.
+fn split_phases(x: &[f32], g: &Geometry, phases: &mut [f32]) {
+    for_each_phase_row(g, |xrow, phase, prow| {
+        let (row, out) = (
+            &x[xrow..][..g.w - phase],
+            &mut phases[prow..][..g.phase_w()],
+        );
+        let mut taken = 0;
+        for (o, v) in out.iter_mut().zip(row.iter().step_by(g.stride)) {
+            *o = *v;
+            taken += 1;
+        }
+        out[taken..].fill(0.0);
+    });
+}
+
+/// `visit(at, phase, phase_row)` for every input row and column phase: `at` is the offset of the
+/// row's first pixel of that phase in `x`, `phase_row` the offset of its phase row.
+#[inline(always)]
+fn for_each_phase_row(g: &Geometry, mut visit: impl FnMut(usize, usize, usize)) {
+    for phase in 0..g.stride {
+        for row in 0..g.c * g.h {
+            visit(
+                row * g.w + phase,
+                phase,
+                (phase * g.c * g.h + row) * g.phase_w(),
+            );
+        }
+    }
+}
+
+/// `visit(tap, oy, at)` for every tap and output row: `at` is the offset in the phases of the
+/// `ow` pixels under that tap along output row `oy`.
 #[inline(always)]
 fn for_each_tap_row(g: &Geometry, mut visit: impl FnMut(usize, usize, usize)) {
     for ch in 0..g.c {
         for ky in 0..g.k {
             for kx in 0..g.k {
                 let tap = (ch * g.k + ky) * g.k + kx;
+                let (phase, j) = (kx % g.stride, kx / g.stride);
                 for oy in 0..g.oh {
-                    visit(tap, oy, (ch * g.h + g.stride * oy + ky) * g.w + kx);
+                    let row = ch * g.h + g.stride * oy + ky;
+                    visit(tap, oy, (phase * g.c * g.h + row) * g.phase_w() + j);
                 }
             }
         }
@@ -169,14 +223,15 @@ fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, out: &mut [f32], accumulat
     }
 }
 
-/// One sample's scratch patches, reused by each rayon thread.
-fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+/// One sample's scratch (patches, phases), reused by each rayon thread.
+fn with_scratch<R>(g: &Geometry, f: impl FnOnce(&mut [f32], &mut [f32]) -> R) -> R {
     thread_local! {
         static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     }
     SCRATCH.with_borrow_mut(|v| {
-        v.resize(len, 0.0);
-        f(v)
+        v.resize(g.scratch_len(), 0.0);
+        let (cols, phases) = v.split_at_mut(g.taps() * g.pixels());
+        f(cols, phases)
     })
 }
 
@@ -191,8 +246,8 @@ pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry) -> Vec<f32
     let (p, taps) = (g.pixels(), g.taps());
     let mut out = vec![0f32; g.n * g.output_len()];
     let sample = |(y, x): (&mut [f32], &[f32])| {
-        with_scratch(taps * p, |cols| {
-            im2col(x, g, cols);
+        with_scratch(g, |cols, phases| {
+            im2col(x, g, cols, phases);
             // y [f, P] = weight [f, taps] x cols [taps, P]
             gemm(
                 g.f,
@@ -233,8 +288,8 @@ pub fn backward(
     let (p, taps) = (g.pixels(), g.taps());
     let mut dx = vec![0f32; if input_grad { g.n * g.input_len() } else { 0 }];
     let per_sample = |dy: &[f32], x: &[f32], dx: Option<&mut [f32]>, dw: &mut Vec<f32>| {
-        with_scratch(taps * p, |cols| {
-            im2col(x, g, cols);
+        with_scratch(g, |cols, phases| {
+            im2col(x, g, cols, phases);
             // dW [f, taps] += dy [f, P] x cols^T [P, taps]
             let (d, c) = (Mat::rows(dy, p), Mat::transposed(cols, p));
             gemm(g.f, p, taps, d, c, dw, true);
@@ -242,7 +297,7 @@ pub fn backward(
                 // dcols [taps, P] = weight^T [taps, f] x dy [f, P], added back into the pixels
                 let (w, d) = (Mat::transposed(weight, taps), Mat::rows(dy, p));
                 gemm(taps, g.f, p, w, d, cols, false);
-                col2im(cols, g, dx);
+                col2im(cols, g, dx, phases);
             }
         });
     };

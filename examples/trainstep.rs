@@ -1,0 +1,52 @@
+//! A DQN train step (batch 32) in a loop, for a profiler:
+//! `perf record -g target/release/examples/trainstep ndarray 5 [ffnn|cnn]`
+//! (the CNN on one 80 x 80 frame, as `cnn_step.py`).
+use flapai::learner::{Batch, Learner, LearnerConfig};
+use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn};
+use flapai::sim::FRAME_LEN;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let backend = match args.get(1).map(String::as_str) {
+        Some("flex") => BackendKind::Flex,
+        _ => BackendKind::Ndarray,
+    };
+    let seconds: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5.0);
+    let config = LearnerConfig {
+        lr: 1e-4,
+        gamma: 0.99,
+        huber: true,
+        grad_clip: None,
+        double: false,
+    };
+    let cnn = args.get(3).is_some_and(|a| a == "cnn");
+    let input_len = if cnn { FRAME_LEN } else { 3 };
+    let b = Batch {
+        obs: (0..32 * input_len).map(|i| (i % 7) as f32 / 7.0).collect(),
+        actions: (0..32).map(|i| i % 2).collect(),
+        rewards: (0..32).map(|i| (i % 3) as f32).collect(),
+        next_obs: (0..32 * input_len).map(|i| (i % 5) as f32 / 5.0).collect(),
+        not_done: vec![1.0; 32],
+    };
+    let t = std::time::Instant::now();
+    let mut n = 0u64;
+    if cnn {
+        let shape = CnnConfig {
+            frames: 1,
+            side: 80,
+        };
+        let mut l =
+            Learner::new(|d: &_| Cnn::new(shape, d), input_len, backend, config, 0).unwrap();
+        while t.elapsed().as_secs_f64() < seconds {
+            std::hint::black_box(l.train_dqn(&b));
+            n += 1;
+        }
+    } else {
+        let mut l = Learner::new(Ffnn::new, input_len, backend, config, 0).unwrap();
+        while t.elapsed().as_secs_f64() < seconds {
+            std::hint::black_box(l.train_dqn(&b));
+            n += 1;
+        }
+    }
+    println!("{:.0} steps/s", n as f64 / t.elapsed().as_secs_f64());
+}
