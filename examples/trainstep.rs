@@ -12,13 +12,7 @@ fn main() {
         _ => BackendKind::Ndarray,
     };
     let seconds: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5.0);
-    let config = LearnerConfig {
-        lr: 1e-4,
-        gamma: 0.99,
-        huber: true,
-        grad_clip: None,
-        double: false,
-    };
+    let config = LearnerConfig::REFERENCE;
     let cnn = args.get(3).is_some_and(|a| a == "cnn");
     let input_len = if cnn { FRAME_LEN } else { 3 };
     let b = Batch {

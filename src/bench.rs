@@ -265,13 +265,7 @@ fn net_case<M: crate::learner::QNet>(
                 .collect(),
         })
         .collect();
-    let config = LearnerConfig {
-        lr: 1e-4,
-        gamma: 0.99,
-        huber: true,
-        grad_clip: None,
-        double: false,
-    };
+    let config = LearnerConfig::REFERENCE;
     let mut learner = Learner::new(init, input_len, backend, config, 0)?;
     let mut k = 0usize;
     let train = rate(min, 1, || {

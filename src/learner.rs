@@ -64,6 +64,18 @@ pub struct LearnerConfig {
     pub double: bool,
 }
 
+impl LearnerConfig {
+    /// The step `../shared/reference/ffnn_step.py` and `cnn_step.py` time: Adam at 1e-4, gamma
+    /// 0.99, Huber, no clipping, plain DQN targets (the benchmarks' configuration).
+    pub const REFERENCE: LearnerConfig = LearnerConfig {
+        lr: 1e-4,
+        gamma: 0.99,
+        huber: true,
+        grad_clip: None,
+        double: false,
+    };
+}
+
 /// A minibatch of transitions, flat and row-major, ready to become tensors.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Batch {
