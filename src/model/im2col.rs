@@ -263,12 +263,10 @@ pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry) -> Vec<f32
             row.iter_mut().for_each(|v| *v += b);
         }
     };
-    let (outs, xs) = (
-        out.par_chunks_mut(g.output_len()),
-        x.par_chunks(g.input_len()),
-    );
     if parallel(g) {
-        outs.zip(xs).for_each(sample);
+        out.par_chunks_mut(g.output_len())
+            .zip(x.par_chunks(g.input_len()))
+            .for_each(sample);
     } else {
         out.chunks_mut(g.output_len())
             .zip(x.chunks(g.input_len()))
