@@ -161,9 +161,18 @@ pub struct TrainConfig {
     /// Networks: Burn backend (ndarray, flex, or wgpu if compiled in).
     #[arg(long, value_enum, default_value_t = default_backend())]
     pub backend: BackendKind,
-    /// Networks: Adam's learning rate.
+    /// Networks: Adam's learning rate (at the start, with --net-lr-final).
     #[arg(long, default_value_t = 5e-4)]
     pub net_lr: f64,
+    /// Networks: Adam's learning rate after --net-lr-steps env steps, reached linearly from
+    /// --net-lr (unset: --net-lr throughout).
+    #[arg(long)]
+    #[serde(default)]
+    pub net_lr_final: Option<f64>,
+    /// Networks: env steps of the linear learning-rate decay to --net-lr-final.
+    #[arg(long, default_value_t = 1_000_000)]
+    #[serde(default = "default_net_lr_steps")]
+    pub net_lr_steps: u64,
     /// Networks: minibatch size.
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
@@ -222,6 +231,10 @@ pub struct TrainConfig {
     pub no_checkpoint_replay: bool,
 }
 
+fn default_net_lr_steps() -> u64 {
+    1_000_000
+}
+
 fn default_frames() -> usize {
     2
 }
@@ -264,6 +277,13 @@ impl TrainConfig {
                 return Err(Error::invalid(format!(
                     "--net-lr must be positive, not {}",
                     self.net_lr
+                )));
+            }
+            if let Some(lr) = self.net_lr_final
+                && !(lr > 0.0 && lr.is_finite())
+            {
+                return Err(Error::invalid(format!(
+                    "--net-lr-final must be positive, not {lr}"
                 )));
             }
             if !(self.grad_clip >= 0.0 && self.grad_clip.is_finite()) {
@@ -426,6 +446,18 @@ impl TrainConfig {
         self.epsilon_start + f * (self.epsilon - self.epsilon_start)
     }
 
+    /// Networks: Adam's learning rate after `steps` env steps (linear from --net-lr to
+    /// --net-lr-final over --net-lr-steps, then constant).
+    pub fn net_lr_at(&self, steps: u64) -> f64 {
+        match self.net_lr_final {
+            Some(end) => {
+                let f = (steps as f64 / self.net_lr_steps.max(1) as f64).min(1.0);
+                self.net_lr + f * (end - self.net_lr)
+            }
+            None => self.net_lr,
+        }
+    }
+
     /// Epsilon in episode `i` (0-based).
     pub fn epsilon_at(&self, i: u64) -> f64 {
         if self.epsilon_decay {
@@ -453,11 +485,14 @@ impl TrainConfig {
                 String::new()
             };
             return format!(
-                "{}{input} mode={:?} backend={} adam-lr={} gamma={} batch={} epsilon {}->{} over {} steps physics={}",
+                "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={}",
                 self.agent.name(),
                 self.mode,
                 self.backend.name(),
                 self.net_lr,
+                self.net_lr_final
+                    .map(|f| format!("->{f} over {} steps", self.net_lr_steps))
+                    .unwrap_or_default(),
                 self.gamma,
                 self.batch_size,
                 self.epsilon_start,
@@ -528,6 +563,24 @@ mod tests {
         assert!(msgs[0].contains("--lr"));
         assert!(msgs[1].contains("--epsilon"));
         assert!(msgs[2].contains("--episodes"));
+    }
+
+    #[test]
+    fn the_network_learning_rate_decays_linearly_then_stays() {
+        let constant = TrainConfig {
+            net_lr: 2e-4,
+            ..Default::default()
+        };
+        assert_eq!(constant.net_lr_at(5_000_000), 2e-4);
+        let decayed = TrainConfig {
+            net_lr_final: Some(2e-5),
+            net_lr_steps: 1000,
+            ..constant
+        };
+        let at = |s| decayed.net_lr_at(s);
+        assert_eq!(at(0), 2e-4);
+        assert!((at(500) - 1.1e-4).abs() < 1e-12, "{}", at(500));
+        assert!((at(1000) - 2e-5).abs() < 1e-12 && at(1000) == at(9000));
     }
 
     #[test]

@@ -243,6 +243,11 @@ impl<M: QNet> Learner<M> {
         value
     }
 
+    /// Sets Adam's learning rate for the next steps (a schedule's value).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.config.lr = lr;
+    }
+
     /// Copies the online network into the target network (a hard update).
     pub fn sync_target(&mut self) {
         self.target = self.online.valid();

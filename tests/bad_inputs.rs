@@ -264,6 +264,10 @@ fn bad_arguments_are_refused_before_any_work() {
             "--target-tau must be in [0, 1]",
         ),
         (
+            &["--agent", "ffnn", "--net-lr-final", "0"],
+            "--net-lr-final must be positive",
+        ),
+        (
             &["--agent", "cnn", "--frames", "0"],
             "--frames must be in 1..=8",
         ),

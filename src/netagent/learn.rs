@@ -105,6 +105,9 @@ impl NetLearner {
             each!(self, l => l.sync_target())
         }
     }
+    pub fn set_lr(&mut self, lr: f64) {
+        each!(self, l => l.set_lr(lr))
+    }
     pub fn to_record(&self) -> Result<LearnerRecord> {
         each!(self, l => l.to_record())
     }

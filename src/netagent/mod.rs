@@ -232,6 +232,7 @@ impl State {
         if !due {
             return None;
         }
+        self.learner.set_lr(config.net_lr_at(self.total_steps));
         let loss = match config.mode {
             LearnMode::Paper => None,
             LearnMode::Dqn => {
@@ -262,6 +263,7 @@ impl State {
         let Some(ep) = self.replay.index_of(id) else {
             return Vec::new();
         };
+        self.learner.set_lr(config.net_lr_at(self.total_steps));
         let steps: Vec<usize> = match config.order {
             Order::Forward => (0..self.replay.steps(ep)).collect(),
             Order::Backward => (0..self.replay.steps(ep)).rev().collect(),
@@ -326,7 +328,7 @@ impl State {
                 score: step.score,
                 ret: p.ret,
                 epsilon: p.epsilon,
-                lr: config.net_lr,
+                lr: config.net_lr_at(self.total_steps),
                 table_states: 0,
                 truncated: step.truncated,
                 loss: mean_loss,
