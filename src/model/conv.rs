@@ -74,8 +74,17 @@ pub fn runs_on(device: &Device) -> bool {
     }
 }
 
-/// A CPU backend's tensor on the host. Their reads are ready at once; anything else is a bug.
-fn host<B: Backend>(t: FloatTensor<B>) -> (Vec<f32>, Vec<usize>) {
+/// A CPU backend's float tensor as contiguous f32 values on the host.
+trait HostValues: Backend {
+    /// The values, without a copy where the backend allows it.
+    type Values: std::ops::Deref<Target = [f32]>;
+    /// `t`'s values and shape.
+    fn host_values(t: FloatTensor<Self>) -> (Self::Values, Vec<usize>);
+}
+
+/// A CPU backend's tensor read into a new vector. Their reads are ready at once; anything else
+/// is a bug.
+fn host_copy<B: Backend>(t: FloatTensor<B>) -> (Vec<f32>, Vec<usize>) {
     use std::future::Future;
     use std::task::{Context, Poll, Waker};
     let mut read = std::pin::pin!(B::float_into_data(t));
@@ -89,6 +98,44 @@ fn host<B: Backend>(t: FloatTensor<B>) -> (Vec<f32>, Vec<usize>) {
         .try_into_vec::<f32>()
         .expect("host_conv: f32 data");
     (values, shape)
+}
+
+impl HostValues for NdArray {
+    type Values = Vec<f32>;
+    fn host_values(t: FloatTensor<Self>) -> (Vec<f32>, Vec<usize>) {
+        host_copy::<Self>(t)
+    }
+}
+
+/// A flex tensor known to be contiguous f32, read in place: flex's `into_data` copies a shared
+/// tensor twice (once out of its `Arc`, once to align), and these reads were a twentieth of a
+/// CNN train step (`perf record --call-graph dwarf` on a training run).
+#[cfg(feature = "flex")]
+struct FlexValues(burn::backend::flex::FlexTensor);
+
+#[cfg(feature = "flex")]
+impl std::ops::Deref for FlexValues {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        self.0
+            .as_slice::<f32>()
+            .expect("FlexValues holds contiguous f32 by construction")
+    }
+}
+
+#[cfg(feature = "flex")]
+impl HostValues for Flex {
+    type Values = FlexValues;
+    fn host_values(t: FloatTensor<Self>) -> (FlexValues, Vec<usize>) {
+        let shape = t.shape().to_vec();
+        let t = if t.as_slice::<f32>().is_some() {
+            t
+        } else {
+            let (values, shape) = host_copy::<Self>(t);
+            burn::backend::flex::FlexTensor::from_data(TensorData::new(values, shape))
+        };
+        (FlexValues(t), shape)
+    }
 }
 
 fn dims4(shape: &[usize]) -> [usize; 4] {
@@ -106,16 +153,16 @@ fn to_backend<B: Backend>(
 }
 
 /// [`HostConv::host_conv`] for any CPU backend.
-fn host_conv_on<B: Backend>(
+fn host_conv_on<B: HostValues>(
     x: FloatTensor<B>,
     weight: FloatTensor<B>,
     bias: FloatTensor<B>,
     stride: usize,
 ) -> FloatTensor<B> {
     let device = x.device();
-    let (x, xs) = host::<B>(x);
-    let (w, ws) = host::<B>(weight);
-    let (b, _) = host::<B>(bias);
+    let (x, xs) = B::host_values(x);
+    let (w, ws) = B::host_values(weight);
+    let (b, _) = B::host_values(bias);
     let g = Geometry::new(dims4(&xs), dims4(&ws), stride);
     let y = forward(&x, &w, &b, &g);
     to_backend::<B>(y, vec![g.n, g.f, g.oh, g.ow], &device)
@@ -146,7 +193,7 @@ host_conv_on_the_host!(Flex);
 #[derive(Debug)]
 struct HostConvBackward;
 
-impl<B: Backend> Backward<B, 3> for HostConvBackward {
+impl<B: HostValues> Backward<B, 3> for HostConvBackward {
     type State = (FloatTensor<B>, FloatTensor<B>, usize);
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
@@ -154,9 +201,9 @@ impl<B: Backend> Backward<B, 3> for HostConvBackward {
         let dy = grads.consume::<B>(&ops.node);
         let (x, weight, stride) = ops.state;
         let device = x.device();
-        let (x, xs) = host::<B>(x);
-        let (w, ws) = host::<B>(weight);
-        let (dy, _) = host::<B>(dy);
+        let (x, xs) = B::host_values(x);
+        let (w, ws) = B::host_values(weight);
+        let (dy, _) = B::host_values(dy);
         let g = Geometry::new(dims4(&xs), dims4(&ws), stride);
         let (dx, dw, db) = backward(&x, &w, &dy, &g, node_x.is_some());
         if let (Some(node), Some(dx)) = (node_x, dx) {
@@ -171,7 +218,7 @@ impl<B: Backend> Backward<B, 3> for HostConvBackward {
     }
 }
 
-impl<B: Backend + HostConv, C: CheckpointStrategy> HostConv for Autodiff<B, C> {
+impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C> {
     fn host_conv(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,

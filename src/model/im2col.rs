@@ -1,7 +1,8 @@
 //! A valid (unpadded) strided convolution and its gradients on host slices, one sample at a time:
-//! the sample's im2col patches `[taps, pixels]` (in L2: 460 KB for the CNN's conv2), then one
-//! `gemm` call each for the output, the weight gradient and the patch gradient, samples spread over
-//! the cores with rayon. The output comes out in NCHW order with no transpose.
+//! the sample's im2col patches `[taps, oh * phase_w]` (in L2: 517 KB for the CNN's conv2), each
+//! patch row one contiguous copy out of the input's phase planes (see "The layout" below), then
+//! one `gemm` call each for the output, the weight gradient and the patch gradient, samples spread
+//! over the cores with rayon. The output comes out in NCHW order with no transpose.
 //!
 //! Measured on the CNN's conv2 at batch 32 (`cargo run --release --example convprobe`): one big
 //! `[n * pixels, taps]` patch matrix (15 MB) spent more time faulting in and copying its pages
@@ -64,93 +65,120 @@ impl Geometry {
         self.f * self.pixels()
     }
 
-    /// Columns of one phase row: `ceil(w / stride)`.
+    /// Columns of a phase plane: `ceil(w / stride)`.
     fn phase_w(&self) -> usize {
         self.w.div_ceil(self.stride)
     }
 
-    /// One sample's scratch: its patches, then its input split by phase.
+    /// Rows of a phase plane: the input's rows of that phase, plus room for the last tap's
+    /// contiguous read past them (zeros).
+    fn phase_h(&self) -> usize {
+        self.h
+            .div_ceil(self.stride)
+            .max((self.k - 1) / self.stride + self.oh + 1)
+    }
+
+    /// One phase plane's length.
+    fn plane_len(&self) -> usize {
+        self.phase_h() * self.phase_w()
+    }
+
+    /// Output pixels per sample on the wide grid: `oh` rows of `phase_w` (`>= ow`) columns.
+    fn wide(&self) -> usize {
+        self.oh * self.phase_w()
+    }
+
+    /// One sample's scratch: its patches `[taps, wide]`, its phase planes, a wide output.
     fn scratch_len(&self) -> usize {
-        self.taps() * self.pixels() + self.stride * self.c * self.h * self.phase_w()
+        let planes = self.stride * self.stride * self.c * self.plane_len();
+        (self.taps() + self.f) * self.wide() + planes
+    }
+
+    /// Offset of phase plane `(py, px, ch)`.
+    fn plane(&self, py: usize, px: usize, ch: usize) -> usize {
+        ((py * self.stride + px) * self.c + ch) * self.plane_len()
     }
 }
 
-/// One sample's patches: `cols [taps, pixels]`, tap `(ch, ky, kx)` (the weight's order) by output
-/// pixel (row-major). The input is first split by column phase ([`split_phases`]), so that every
-/// patch row is a contiguous copy: strided reads straight from the input took a quarter of a CNN
-/// train step (`perf record target/release/examples/trainstep flex 8 cnn`).
+// The layout. The input is split into `stride^2` phase planes per channel,
+// `plane(py, px, ch)[yy][xx] = x[ch][py + stride * yy][px + stride * xx]`, each `phase_w` wide.
+// Tap `(ch, ky, kx)` over output pixel `(oy, ox)` then reads plane `(ky % s, kx % s, ch)` at
+// `(ky / s + oy, kx / s + ox)`: for all `oy` at once, `oh * phase_w` consecutive floats from
+// `(ky / s) * phase_w + kx / s`. So each patch row is one contiguous copy (conv2: 323 floats),
+// not `oh` copies of `ow` (17), which cost a memcpy call each: im2col and its memcpy calls were
+// a fifth of a CNN train step (`perf record target/release/examples/trainstep flex 8 cnn`).
+// The price: outputs are computed on a wide grid of `phase_w >= ow` columns (conv2: 19 for 17,
+// 12% more multiply-adds), whose extra columns are dropped; in the backward pass they carry zero
+// gradients, so the patch gradient adds nothing through them.
+
+/// One sample's patches `cols [taps, wide]`, tap `(ch, ky, kx)` (the weight's order) by wide
+/// output pixel.
 fn im2col(x: &[f32], g: &Geometry, cols: &mut [f32], phases: &mut [f32]) {
     split_phases(x, g, phases);
-    for_each_tap_row(g, |tap, oy, at| {
-        cols[tap * g.pixels() + oy * g.ow..][..g.ow].copy_from_slice(&phases[at..][..g.ow]);
+    let wide = g.wide();
+    for_each_tap(g, |tap, at| {
+        cols[tap * wide..][..wide].copy_from_slice(&phases[at..][..wide]);
     });
 }
 
 /// The adjoint of [`im2col`]: adds each patch entry into its input pixel (through the phases).
 fn col2im(cols: &[f32], g: &Geometry, x: &mut [f32], phases: &mut [f32]) {
     phases.fill(0.0);
-    for_each_tap_row(g, |tap, oy, at| {
-        let src = &cols[tap * g.pixels() + oy * g.ow..][..g.ow];
-        for (p, v) in phases[at..][..g.ow].iter_mut().zip(src) {
+    let wide = g.wide();
+    for_each_tap(g, |tap, at| {
+        for (p, v) in phases[at..][..wide]
+            .iter_mut()
+            .zip(&cols[tap * wide..][..wide])
+        {
             *p += v;
         }
     });
-    for_each_phase_row(g, |xrow, phase, prow| {
-        for (d, v) in x[xrow..][..g.w - phase]
-            .iter_mut()
-            .step_by(g.stride)
-            .zip(&phases[prow..])
-        {
+    for_each_phase_row(g, |row, at| {
+        for (d, v) in x[row].iter_mut().step_by(g.stride).zip(&phases[at..]) {
             *d += v;
         }
     });
 }
 
-/// `phases [stride, c, h, phase_w]`: `phases[p][ch][y][j] = x[ch][y][p + stride * j]` (zero past
-/// the row's end), so that the pixels under a tap's row of outputs are consecutive.
+/// Fills the phase planes from `x` (zeros wherever no input pixel falls).
 fn split_phases(x: &[f32], g: &Geometry, phases: &mut [f32]) {
-    for_each_phase_row(g, |xrow, phase, prow| {
-        let (row, out) = (
-            &x[xrow..][..g.w - phase],
-            &mut phases[prow..][..g.phase_w()],
-        );
-        let mut taken = 0;
-        for (o, v) in out.iter_mut().zip(row.iter().step_by(g.stride)) {
+    phases.fill(0.0);
+    for_each_phase_row(g, |row, at| {
+        for (o, v) in phases[at..].iter_mut().zip(x[row].iter().step_by(g.stride)) {
             *o = *v;
-            taken += 1;
         }
-        out[taken..].fill(0.0);
     });
 }
 
-/// `visit(at, phase, phase_row)` for every input row and column phase: `at` is the offset of the
-/// row's first pixel of that phase in `x`, `phase_row` the offset of its phase row.
+/// `visit(row, at)` for every input row of every phase plane: the pixels of `x[row]` stepped by
+/// the stride (`row` starts at the column phase and ends with the input row) are the plane row
+/// at `phases[at..]`.
 #[inline(always)]
-fn for_each_phase_row(g: &Geometry, mut visit: impl FnMut(usize, usize, usize)) {
-    for phase in 0..g.stride {
-        for row in 0..g.c * g.h {
-            visit(
-                row * g.w + phase,
-                phase,
-                (phase * g.c * g.h + row) * g.phase_w(),
-            );
+fn for_each_phase_row(g: &Geometry, mut visit: impl FnMut(std::ops::Range<usize>, usize)) {
+    for py in 0..g.stride {
+        for px in 0..g.stride.min(g.w) {
+            for ch in 0..g.c {
+                for (yy, y) in (py..g.h).step_by(g.stride).enumerate() {
+                    let row = (ch * g.h + y) * g.w;
+                    visit(row + px..row + g.w, g.plane(py, px, ch) + yy * g.phase_w());
+                }
+            }
         }
     }
 }
 
-/// `visit(tap, oy, at)` for every tap and output row: `at` is the offset in the phases of the
-/// `ow` pixels under that tap along output row `oy`.
+/// `visit(tap, at)` for every tap: `at` is the offset in the phases of its `wide` pixels.
 #[inline(always)]
-fn for_each_tap_row(g: &Geometry, mut visit: impl FnMut(usize, usize, usize)) {
+fn for_each_tap(g: &Geometry, mut visit: impl FnMut(usize, usize)) {
+    let s = g.stride;
     for ch in 0..g.c {
         for ky in 0..g.k {
             for kx in 0..g.k {
                 let tap = (ch * g.k + ky) * g.k + kx;
-                let (phase, j) = (kx % g.stride, kx / g.stride);
-                for oy in 0..g.oh {
-                    let row = ch * g.h + g.stride * oy + ky;
-                    visit(tap, oy, (phase * g.c * g.h + row) * g.phase_w() + j);
-                }
+                visit(
+                    tap,
+                    g.plane(ky % s, kx % s, ch) + (ky / s) * g.phase_w() + kx / s,
+                );
             }
         }
     }
@@ -223,15 +251,16 @@ fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, out: &mut [f32], accumulat
     }
 }
 
-/// One sample's scratch (patches, phases), reused by each rayon thread.
-fn with_scratch<R>(g: &Geometry, f: impl FnOnce(&mut [f32], &mut [f32]) -> R) -> R {
+/// One sample's scratch (patches, phases, a wide output), reused by each rayon thread.
+fn with_scratch<R>(g: &Geometry, f: impl FnOnce(&mut [f32], &mut [f32], &mut [f32]) -> R) -> R {
     thread_local! {
         static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     }
     SCRATCH.with_borrow_mut(|v| {
         v.resize(g.scratch_len(), 0.0);
-        let (cols, phases) = v.split_at_mut(g.taps() * g.pixels());
-        f(cols, phases)
+        let (cols, rest) = v.split_at_mut(g.taps() * g.wide());
+        let (wide, phases) = rest.split_at_mut(g.f * g.wide());
+        f(cols, phases, wide)
     })
 }
 
@@ -243,25 +272,24 @@ fn parallel(g: &Geometry) -> bool {
 
 /// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`.
 pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry) -> Vec<f32> {
-    let (p, taps) = (g.pixels(), g.taps());
+    let taps = g.taps();
     let mut out = vec![0f32; g.n * g.output_len()];
     let sample = |(y, x): (&mut [f32], &[f32])| {
-        with_scratch(g, |cols, phases| {
+        with_scratch(g, |cols, phases, wide| {
             im2col(x, g, cols, phases);
-            // y [f, P] = weight [f, taps] x cols [taps, P]
+            // wide [f, W] = weight [f, taps] x cols [taps, W]
+            let w = g.wide();
             gemm(
                 g.f,
                 taps,
-                p,
+                w,
                 Mat::rows(weight, taps),
-                Mat::rows(cols, p),
-                y,
+                Mat::rows(cols, w),
+                wide,
                 false,
             );
+            narrow(wide, g, y, bias);
         });
-        for (row, b) in y.chunks_mut(p).zip(bias) {
-            row.iter_mut().for_each(|v| *v += b);
-        }
     };
     if parallel(g) {
         out.par_chunks_mut(g.output_len())
@@ -286,15 +314,17 @@ pub fn backward(
     let (p, taps) = (g.pixels(), g.taps());
     let mut dx = vec![0f32; if input_grad { g.n * g.input_len() } else { 0 }];
     let per_sample = |dy: &[f32], x: &[f32], dx: Option<&mut [f32]>, dw: &mut Vec<f32>| {
-        with_scratch(g, |cols, phases| {
+        with_scratch(g, |cols, phases, dy_wide| {
             im2col(x, g, cols, phases);
-            // dW [f, taps] += dy [f, P] x cols^T [P, taps]
-            let (d, c) = (Mat::rows(dy, p), Mat::transposed(cols, p));
-            gemm(g.f, p, taps, d, c, dw, true);
+            widen(dy, g, dy_wide);
+            // dW [f, taps] += dy [f, W] x cols^T [W, taps]
+            let w = g.wide();
+            let (d, c) = (Mat::rows(dy_wide, w), Mat::transposed(cols, w));
+            gemm(g.f, w, taps, d, c, dw, true);
             if let Some(dx) = dx {
-                // dcols [taps, P] = weight^T [taps, f] x dy [f, P], added back into the pixels
-                let (w, d) = (Mat::transposed(weight, taps), Mat::rows(dy, p));
-                gemm(taps, g.f, p, w, d, cols, false);
+                // dcols [taps, W] = weight^T [taps, f] x dy [f, W], added back into the pixels
+                let (wt, d) = (Mat::transposed(weight, taps), Mat::rows(dy_wide, w));
+                gemm(taps, g.f, w, wt, d, cols, false);
                 col2im(cols, g, dx, phases);
             }
         });
@@ -341,6 +371,29 @@ pub fn backward(
         })
         .collect();
     (input_grad.then_some(dx), dweight, dbias)
+}
+
+/// `y [f, oh, ow] = wide [f, oh, phase_w]`'s first `ow` columns, plus the bias.
+fn narrow(wide: &[f32], g: &Geometry, y: &mut [f32], bias: &[f32]) {
+    for (fi, b) in bias.iter().enumerate() {
+        for oy in 0..g.oh {
+            let src = &wide[fi * g.wide() + oy * g.phase_w()..][..g.ow];
+            let dst = &mut y[(fi * g.oh + oy) * g.ow..][..g.ow];
+            dst.iter_mut().zip(src).for_each(|(d, v)| *d = v + b);
+        }
+    }
+}
+
+/// `wide [f, oh, phase_w]` = `dy [f, oh, ow]` with zeros in the extra columns.
+fn widen(dy: &[f32], g: &Geometry, wide: &mut [f32]) {
+    wide.fill(0.0);
+    for fi in 0..g.f {
+        for oy in 0..g.oh {
+            let src = &dy[(fi * g.oh + oy) * g.ow..][..g.ow];
+            let dst = &mut wide[fi * g.wide() + oy * g.phase_w()..][..g.ow];
+            dst.iter_mut().zip(src).for_each(|(d, v)| *d = *v);
+        }
+    }
 }
 
 /// Samples per weight-gradient partial sum.
