@@ -39,10 +39,19 @@ fn every_mode_trains_and_resumes_exactly() {
     ] {
         let tmp = tempfile::tempdir().unwrap();
         let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
-        let config = small(agent, mode, 40);
+        // With a learning-rate schedule, which a resume must pick up where it was.
+        let config = TrainConfig {
+            net_lr_final: Some(1e-4),
+            net_lr_steps: 2_000,
+            ..small(agent, mode, 40)
+        };
         let out = train_new(&config, &whole, false).unwrap();
         assert_eq!(out.episodes, 40);
         let r = rows(&whole);
+        assert!(
+            r.first().unwrap().5 != r.last().unwrap().5,
+            "{agent:?} {mode:?}: the learning rate never moved"
+        );
         assert!(
             r.iter().any(|row| row.8.is_some()),
             "{agent:?} {mode:?}: no update was made"
@@ -61,6 +70,30 @@ fn every_mode_trains_and_resumes_exactly() {
         train_resume(&split, Some(40), false).unwrap();
         assert_eq!(r, rows(&split), "{agent:?} {mode:?}");
     }
+}
+
+/// Two runs that differ only in where the learning rate decays to: different losses (the
+/// schedule reaches Adam, not only the metrics), from the first episode with updates on.
+#[test]
+fn the_learning_rate_schedule_reaches_the_optimizer() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |end: f64, name: &str| {
+        let config = TrainConfig {
+            net_lr_final: Some(end),
+            net_lr_steps: 500,
+            ..small(AgentKind::Ffnn, LearnMode::Dqn, 20)
+        };
+        train_new(&config, &tmp.path().join(name), false).unwrap();
+        let losses: Vec<Option<u64>> = rows(&tmp.path().join(name)).iter().map(|r| r.8).collect();
+        losses
+    };
+    let (slow, fast) = (run(1e-6, "slow"), run(1e-2, "fast"));
+    let first = slow
+        .iter()
+        .position(Option::is_some)
+        .expect("an update was made");
+    assert_eq!(slow[..first], fast[..first]);
+    assert_ne!(slow[first], fast[first]);
 }
 
 #[test]
