@@ -1,4 +1,5 @@
-//! Where a trained tabular agent dies: `cargo run --release --example deaths RUN [episodes]`.
+//! Where a trained agent dies: `cargo run --release --example deaths RUN [episodes]`. A network
+//! sees its frame stack as in evaluation.
 use flapai::sim::*;
 use rand::SeedableRng;
 fn main() {
@@ -12,13 +13,24 @@ fn main() {
         let mut prev_gap = env.game().state().next_pipe_top_y;
         let mut cur_gap = prev_gap;
         let mut hist = std::collections::VecDeque::new();
+        let mut stack = match &agent {
+            flapai::agent::Agent::Net(p) => {
+                let mut st = flapai::netagent::Stacks::new(p.input, 1);
+                st.reset(0, env.game());
+                Some((p, st))
+            }
+            _ => None,
+        };
         loop {
             let st = env.game().state();
             if st.next_pipe_top_y != cur_gap {
                 prev_gap = cur_gap;
                 cur_gap = st.next_pipe_top_y;
             }
-            let (_, a) = agent.act(env.game(), 0.0, config.flap_prob, &mut rng);
+            let a = match &stack {
+                Some((p, st)) => p.act_on(st.row(0), 0.0, config.flap_prob, &mut rng),
+                None => agent.act(env.game(), 0.0, config.flap_prob, &mut rng).1,
+            };
             hist.push_back((
                 st.next_pipe_dist_to_player,
                 st.next_pipe_bottom_y - st.player_y,
@@ -29,6 +41,9 @@ fn main() {
                 hist.pop_front();
             }
             let s = env.step(a);
+            if let Some((_, st)) = &mut stack {
+                st.push(0, env.game());
+            }
             if s.terminated || s.truncated {
                 let g = env.game();
                 println!(
