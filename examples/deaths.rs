@@ -5,7 +5,7 @@ use rand::SeedableRng;
 fn main() {
     let dir = std::env::args().nth(1).expect("run folder");
     let n: u64 = std::env::args().nth(2).map_or(20, |s| s.parse().unwrap());
-    let (agent, config, _) = flapai::train::load_agent(dir.as_ref()).unwrap();
+    let (agent, config, _) = flapai::train::load_agent(dir.as_ref(), None).unwrap();
     for k in 0..n {
         let seed = flapai::eval::EVAL_SEED_BASE + k;
         let mut env = Env::new(config.eval_env(10_000), seed);

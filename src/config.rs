@@ -29,6 +29,19 @@ pub enum AgentKind {
     Cnn,
 }
 
+/// Which of a learner's networks is its policy: what plays evaluations, `best.ckpt`'s choice,
+/// exports, `eval` and `watch`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum PolicyNet {
+    /// The network being trained.
+    #[default]
+    Online,
+    /// The target network: with --target-tau, an exponential average of the recent online
+    /// networks (measured: it plays better and varies less from one update to the next).
+    Target,
+}
+
 /// How a Q-network learns.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -211,6 +224,11 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 0.0)]
     #[serde(default)]
     pub target_tau: f64,
+    /// Networks: which network is the policy (plays evaluations, is kept as best.ckpt and
+    /// exported): online, or target (best with --target-tau).
+    #[arg(long, value_enum, default_value_t = PolicyNet::Online)]
+    #[serde(default)]
+    pub policy_net: PolicyNet,
     /// Networks: games played side by side, one batched forward pass per step (1 to 4096).
     #[arg(long, default_value_t = 1)]
     #[serde(default = "default_envs")]
@@ -485,7 +503,7 @@ impl TrainConfig {
                 String::new()
             };
             return format!(
-                "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={}",
+                "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={}{}",
                 self.agent.name(),
                 self.mode,
                 self.backend.name(),
@@ -498,7 +516,11 @@ impl TrainConfig {
                 self.epsilon_start,
                 self.epsilon,
                 self.epsilon_steps,
-                self.physics.name()
+                self.physics.name(),
+                match self.policy_net {
+                    PolicyNet::Online => "",
+                    PolicyNet::Target => " policy=target-network",
+                }
             );
         }
         format!(

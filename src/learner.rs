@@ -170,6 +170,11 @@ impl<M: QNet> Learner<M> {
         (self.online.valid(), self.plain.clone())
     }
 
+    /// The target network and its device.
+    pub fn target(&self) -> (M, Device) {
+        (self.target.clone(), self.plain.clone())
+    }
+
     fn tensor(&self, data: &[f32], rows: usize, cols: usize, dev: &Device) -> Tensor<2> {
         Tensor::from_data(TensorData::new(data.to_vec(), [rows, cols]), dev)
     }
@@ -388,5 +393,14 @@ impl LearnerRecord {
             target: Vec::new(),
             optim: Vec::new(),
         }
+    }
+
+    /// The target network alone, as the policy (`None` if the record has none: an exported one).
+    pub fn target_as_policy(self) -> Option<LearnerRecord> {
+        (!self.target.is_empty()).then(|| LearnerRecord {
+            online: self.target,
+            target: Vec::new(),
+            optim: Vec::new(),
+        })
     }
 }

@@ -72,6 +72,9 @@ struct EvalArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
+    /// Networks: play the online or the target network (default: the run's --policy-net).
+    #[arg(long, value_enum)]
+    network: Option<flapai::config::PolicyNet>,
 }
 
 #[derive(Args, Debug)]
@@ -81,6 +84,9 @@ struct WatchArgs {
     /// Output: a path ending in .gif writes an animated GIF, any other a folder of PNG frames.
     #[arg(long)]
     gif: PathBuf,
+    /// Networks: play the online or the target network (default: the run's --policy-net).
+    #[arg(long, value_enum)]
+    network: Option<flapai::config::PolicyNet>,
     /// Seed of the course (default: the first evaluation course).
     #[arg(long, default_value_t = flapai::eval::EVAL_SEED_BASE)]
     seed: u64,
@@ -105,6 +111,10 @@ struct ExportArgs {
     /// The new run folder (must not exist).
     #[arg(long)]
     out: PathBuf,
+    /// Networks: export the online or the target network as the policy (default: the run's
+    /// --policy-net).
+    #[arg(long, value_enum)]
+    network: Option<flapai::config::PolicyNet>,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -288,7 +298,7 @@ fn default_run_dir(config: &TrainConfig) -> PathBuf {
 }
 
 fn eval(args: EvalArgs) -> Result<()> {
-    let (agent, config, episode) = flapai::train::load_agent(&args.run)?;
+    let (agent, config, episode) = flapai::train::load_agent(&args.run, args.network)?;
     let (episodes, cap) = (args.episodes, args.max_score);
     if episodes == 0 || cap == 0 {
         bail!("--episodes and --max-score must be positive");
@@ -304,7 +314,7 @@ fn eval(args: EvalArgs) -> Result<()> {
 }
 
 fn watch(args: WatchArgs) -> Result<()> {
-    let (agent, config, episode) = flapai::train::load_agent(&args.run)?;
+    let (agent, config, episode) = flapai::train::load_agent(&args.run, args.network)?;
     if args.max_score == 0 {
         bail!("--max-score must be positive");
     }
@@ -331,7 +341,7 @@ fn plot(args: PlotArgs) -> Result<()> {
 }
 
 fn export(args: ExportArgs) -> Result<()> {
-    let dst = flapai::train::export(&args.run, &args.out)?;
+    let dst = flapai::train::export(&args.run, &args.out, args.network)?;
     let size = std::fs::metadata(&dst).map(|m| m.len()).unwrap_or(0);
     println!("wrote {} ({size} bytes) and its config", dst.display());
     Ok(())

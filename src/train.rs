@@ -13,7 +13,7 @@ use rand_pcg::Pcg64Mcg;
 
 use crate::agent::{Agent, TabularCheckpoint};
 use crate::checkpoint::{self, Kind};
-use crate::config::TrainConfig;
+use crate::config::{PolicyNet, TrainConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate_run};
 use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows, rewrite_rows};
@@ -446,18 +446,31 @@ fn run_loop(
 
 /// Copies a run's config and one checkpoint (the newest, or the one given) into a new run folder
 /// `out`, without the replay memory of a network checkpoint: a small folder to ship or share,
-/// that `eval`, `watch` and `--resume` accept.
-pub fn export(run_or_checkpoint: &Path, out: &Path) -> Result<PathBuf> {
-    let (_, config, episode) = load_agent(run_or_checkpoint)?;
+/// that `eval`, `watch` and `--resume` accept. A network's policy is the one `net` names (default:
+/// the run's `--policy-net`), written as the exported checkpoint's only network.
+pub fn export(run_or_checkpoint: &Path, out: &Path, net: Option<PolicyNet>) -> Result<PathBuf> {
+    let (_, config, episode) = load_agent(run_or_checkpoint, None)?;
+    let target_network = net.unwrap_or(config.policy_net) == PolicyNet::Target;
     let src = if run_or_checkpoint.is_file() {
         run_or_checkpoint.to_owned()
     } else {
         RunDir::open(run_or_checkpoint)?.0.checkpoint_path(episode)
     };
+    if target_network && !config.agent.is_network() {
+        return Err(Error::invalid(format!(
+            "{}: a {} agent has no target network",
+            src.display(),
+            config.agent.name()
+        )));
+    }
     let dst_run = RunDir::create(out, &config)?;
     let dst = dst_run.checkpoint_path(episode);
     if config.agent.is_network() {
-        crate::netagent::write_without_replay(&src, &dst)?;
+        if let Err(e) = crate::netagent::write_without_replay(&src, &dst, target_network) {
+            // The folder was created (or found empty) just above: leave nothing half-made.
+            let _ = std::fs::remove_dir_all(out);
+            return Err(e);
+        }
     } else {
         let bytes = std::fs::read(&src).map_err(|e| Error::io(&src, e))?;
         checkpoint::write_atomic(&dst, &bytes)?;
@@ -467,7 +480,11 @@ pub fn export(run_or_checkpoint: &Path, out: &Path) -> Result<PathBuf> {
 
 /// Loads the agent of a run folder's newest checkpoint, or of one checkpoint file inside a run
 /// folder (`RUN/checkpoints/episode-N.ckpt`), with the run's config and the checkpoint's episode.
-pub fn load_agent(run_or_checkpoint: &Path) -> Result<(Agent, TrainConfig, u64)> {
+/// `net` overrides the run's `--policy-net` (the config returned says which was used).
+pub fn load_agent(
+    run_or_checkpoint: &Path,
+    net: Option<PolicyNet>,
+) -> Result<(Agent, TrainConfig, u64)> {
     let (dir, file) = if run_or_checkpoint.is_file() {
         let dir = run_or_checkpoint
             .parent()
@@ -482,7 +499,10 @@ pub fn load_agent(run_or_checkpoint: &Path) -> Result<(Agent, TrainConfig, u64)>
     } else {
         (run_or_checkpoint.to_owned(), None)
     };
-    let (run, config) = RunDir::open(&dir)?;
+    let (run, mut config) = RunDir::open(&dir)?;
+    if let Some(net) = net {
+        config.policy_net = net;
+    }
     let path = match file {
         Some(f) => f,
         None => match run.latest_checkpoint()? {

@@ -341,7 +341,7 @@ fn a_loss_that_blows_up_stops_the_run_and_keeps_the_last_good_checkpoint() {
         "{err}"
     );
     // The newest checkpoint predates the blow-up: its network gives finite Q-values.
-    let (agent, _, episode) = flapai::train::load_agent(&run).unwrap();
+    let (agent, _, episode) = flapai::train::load_agent(&run, None).unwrap();
     assert!(episode > 0);
     let flapai::agent::Agent::Net(policy) = agent else {
         panic!("a network agent")
@@ -376,6 +376,6 @@ fn a_disk_that_refuses_a_checkpoint_is_a_clear_error_and_the_previous_one_stays(
         std::fs::read(ckdir.join("episode-00000010.ckpt")).unwrap(),
         good
     );
-    flapai::train::load_agent(&run).unwrap();
+    flapai::train::load_agent(&run, None).unwrap();
     resumes(&run, 20);
 }

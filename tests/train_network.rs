@@ -96,6 +96,39 @@ fn the_learning_rate_schedule_reaches_the_optimizer() {
     assert_ne!(slow[first], fast[first]);
 }
 
+/// `--network target` plays the target network: `eval` of it, and an export of it, which holds it
+/// as the only network; the online one differs (soft target updates lag behind it).
+#[test]
+fn the_target_network_can_be_the_policy_and_exported() {
+    use flapai::agent::Agent;
+    use flapai::config::PolicyNet;
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let config = TrainConfig {
+        target_tau: 0.05,
+        ..small(AgentKind::Ffnn, LearnMode::Dqn, 20)
+    };
+    train_new(&config, &run, false).unwrap();
+    let q = |path: &Path, net| match flapai::train::load_agent(path, net).unwrap() {
+        (Agent::Net(p), config, _) => (p.q_values(&[0.3, 0.5, 0.1, 0.7, 0.2, 0.4], 2), config),
+        _ => panic!("not a network"),
+    };
+    let (online, c) = q(&run, None);
+    assert_eq!(c.policy_net, PolicyNet::Online);
+    let (target, c) = q(&run, Some(PolicyNet::Target));
+    assert_eq!(c.policy_net, PolicyNet::Target);
+    assert_ne!(online, target);
+    let out = tmp.path().join("exported");
+    flapai::train::export(&run, &out, Some(PolicyNet::Target)).unwrap();
+    assert_eq!(q(&out, None).0, target);
+    // An exported checkpoint holds one network: asking for its target again is refused, and
+    // leaves no folder behind.
+    let again = tmp.path().join("again");
+    let err = flapai::train::export(&out, &again, Some(PolicyNet::Target)).unwrap_err();
+    assert!(err.to_string().contains("no target network"), "{err}");
+    assert!(!again.exists());
+}
+
 #[test]
 fn same_seed_same_network_run() {
     let tmp = tempfile::tempdir().unwrap();

@@ -23,7 +23,7 @@ fn deterministic(dir: &Path) -> Vec<flapai::metrics::DeterministicRow> {
 }
 
 fn table(dir: &Path) -> Vec<(u64, [f64; 2])> {
-    match load_agent(dir).unwrap().0 {
+    match load_agent(dir, None).unwrap().0 {
         flapai::agent::Agent::Tabular(t) => t.table.to_sorted_vec(),
         _ => Vec::new(),
     }
@@ -166,7 +166,7 @@ fn the_best_model_is_kept_beside_the_latest() {
         [500, 1000, 1500, 2000]
     );
     let best = dir.join("checkpoints/best.ckpt");
-    let (_, _, episode) = load_agent(&best).unwrap();
+    let (_, _, episode) = load_agent(&best, None).unwrap();
     let best_mean = evals[..3].iter().map(|e| e.mean).fold(f64::MIN, f64::max);
     let picked = evals.iter().find(|e| e.episode == episode).unwrap();
     assert_eq!(
@@ -174,5 +174,5 @@ fn the_best_model_is_kept_beside_the_latest() {
         "best.ckpt is the best periodic evaluation's model"
     );
     // The newest regular checkpoint is still what eval and resume use.
-    assert_eq!(load_agent(&dir).unwrap().2, 2000);
+    assert_eq!(load_agent(&dir, None).unwrap().2, 2000);
 }

@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 
 use super::input::{Input, Replay};
 use super::policy::{NetModel, NetPolicy};
-use crate::config::{AgentKind, TrainConfig};
+use crate::config::{AgentKind, PolicyNet, TrainConfig};
 use crate::error::{Error, Result};
-use crate::learner::{Batch, Learner, LearnerConfig, LearnerRecord};
+use crate::learner::{Batch, Learner, LearnerConfig, LearnerRecord, QNet};
 use crate::model::{Cnn, CnnConfig, Ffnn, LinearQ};
 use crate::replay::Slot;
 use crate::sim::FRAME_SIDE;
@@ -63,18 +63,25 @@ impl NetLearner {
         })
     }
 
-    pub fn policy(&self, input: Input) -> NetPolicy {
+    /// The policy: the online or the target network, as `net` says.
+    pub fn policy(&self, input: Input, net: PolicyNet) -> NetPolicy {
+        fn pick<M: QNet>(l: &Learner<M>, net: PolicyNet) -> (M, burn::prelude::Device) {
+            match net {
+                PolicyNet::Online => l.online(),
+                PolicyNet::Target => l.target(),
+            }
+        }
         let (model, device) = match self {
             NetLearner::Linear(l) => {
-                let (m, d) = l.online();
+                let (m, d) = pick(l, net);
                 (NetModel::Linear(m), d)
             }
             NetLearner::Ffnn(l) => {
-                let (m, d) = l.online();
+                let (m, d) = pick(l, net);
                 (NetModel::Ffnn(m), d)
             }
             NetLearner::Cnn(l) => {
-                let (m, d) = l.online();
+                let (m, d) = pick(l, net);
                 (NetModel::Cnn(m), d)
             }
         };

@@ -351,7 +351,10 @@ impl State {
 /// The policy stored in a network checkpoint.
 pub fn load_policy(path: &Path, config: &TrainConfig) -> Result<(NetPolicy, u64)> {
     let state = State::load(path, config)?;
-    Ok((state.learner.policy(state.input), state.episode))
+    Ok((
+        state.learner.policy(state.input, config.policy_net),
+        state.episode,
+    ))
 }
 
 /// Trains a network agent in `run` from `resume_from` (a checkpoint) or from scratch.
@@ -407,7 +410,12 @@ pub fn run(
                 first,
                 state.episode,
                 config,
-                || evaluate_run(&Agent::Net(state.learner.policy(state.input)), config),
+                || {
+                    evaluate_run(
+                        &Agent::Net(state.learner.policy(state.input, config.policy_net)),
+                        config,
+                    )
+                },
                 |best| state.save(run, config, best),
             )?;
         }
@@ -435,7 +443,12 @@ pub fn run(
     log.finish(
         (state.episode, state.wall_s, state.total_steps),
         interrupted,
-        || evaluate_run(&Agent::Net(state.learner.policy(state.input)), config),
+        || {
+            evaluate_run(
+                &Agent::Net(state.learner.policy(state.input, config.policy_net)),
+                config,
+            )
+        },
         || state.save(run, config, false),
     )
 }
@@ -444,8 +457,18 @@ pub fn run(
 /// memory, target network or optimizer state (a few KB for the FFNN, ~130 KB for the CNN).
 /// It evaluates and plays like the original; a resume from it starts with an empty memory, the
 /// target as a copy of the online network, and fresh Adam moments.
-pub fn write_without_replay(src: &Path, dst: &Path) -> Result<()> {
+pub fn write_without_replay(src: &Path, dst: &Path, target_network: bool) -> Result<()> {
     let ck = checkpoint::load(src)?;
+    let learner = if target_network {
+        ck.learner.target_as_policy().ok_or_else(|| {
+            Error::invalid(format!(
+                "{}: the checkpoint holds no target network",
+                src.display()
+            ))
+        })?
+    } else {
+        ck.learner.policy_only()
+    };
     let (replay, ebu) = (ck.replay.emptied(), EbuCursor::default());
     let small = NetCheckpointRef {
         agent: ck.agent,
@@ -455,7 +478,7 @@ pub fn write_without_replay(src: &Path, dst: &Path) -> Result<()> {
         total_steps: ck.total_steps,
         updates: ck.updates,
         wall_s: ck.wall_s,
-        learner: ck.learner.policy_only(),
+        learner,
         rng: &ck.rng,
         replay: &replay,
         ebu: &ebu,
