@@ -17,6 +17,10 @@ use crate::sim::Env;
 /// `--seed` (one stream per run), so keep training seeds below this.
 pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
 
+/// A second block of courses, for choosing among checkpoints (`flapai eval --first-course`)
+/// without choosing on the protocol's courses.
+pub const VALIDATION_SEED_BASE: u64 = 2_000_000_000;
+
 /// `flapai eval`'s default number of courses (DESIGN.md's protocol).
 pub const EVAL_EPISODES: u32 = 100;
 
@@ -45,6 +49,7 @@ impl EvalReport {
         scores: Vec<u32>,
         max_score: u32,
         physics: &'static str,
+        first_course: u64,
     ) -> EvalReport {
         let n = scores.len() as f64;
         let mean = scores.iter().map(|&s| s as f64).sum::<f64>() / n;
@@ -70,8 +75,8 @@ impl EvalReport {
             capped: scores.iter().filter(|&&s| s >= max_score).count() as f64 / n,
             max_score,
             physics,
-            seed_first: EVAL_SEED_BASE,
-            seed_last: EVAL_SEED_BASE + m as u64 - 1,
+            seed_first: first_course,
+            seed_last: first_course + m as u64 - 1,
             scores,
         }
     }
@@ -114,16 +119,29 @@ pub fn evaluate_run(agent: &Agent, config: &TrainConfig) -> EvalReport {
     evaluate(agent, config, config.eval_episodes, config.eval_max_score)
 }
 
-/// Plays `episodes` greedy episodes, in parallel, one fixed course each.
+/// Plays `episodes` greedy episodes, in parallel, one fixed course each: the protocol's courses.
 pub fn evaluate(agent: &Agent, config: &TrainConfig, episodes: u32, max_score: u32) -> EvalReport {
+    evaluate_courses(agent, config, EVAL_SEED_BASE, episodes, max_score)
+}
+
+/// [`evaluate`] on the courses seeded `first_course`, `first_course + 1`, ...: another block of
+/// courses (e.g. [`VALIDATION_SEED_BASE`]) lets checkpoints be compared without touching the
+/// protocol's.
+pub fn evaluate_courses(
+    agent: &Agent,
+    config: &TrainConfig,
+    first_course: u64,
+    episodes: u32,
+    max_score: u32,
+) -> EvalReport {
     if let Agent::Net(policy) = agent {
-        return crate::netagent::evaluate(policy, config, episodes, max_score);
+        return crate::netagent::evaluate(policy, config, first_course, episodes, max_score);
     }
     let env_config = config.eval_env(max_score);
     let scores: Vec<u32> = (0..episodes as u64)
         .into_par_iter()
         .map(|k| {
-            let seed = EVAL_SEED_BASE + k;
+            let seed = first_course + k;
             let mut env = Env::new(env_config.clone(), seed);
             // Ties are broken at random: from a generator of this episode's own.
             let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_7135);
@@ -136,5 +154,32 @@ pub fn evaluate(agent: &Agent, config: &TrainConfig, episodes: u32, max_score: u
             }
         })
         .collect();
-    EvalReport::from_scores(scores, max_score, config.physics.name())
+    EvalReport::from_scores(scores, max_score, config.physics.name(), first_course)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_block_of_courses_is_played_and_named_by_its_seeds() {
+        let config = TrainConfig::default();
+        let protocol = evaluate(&Agent::Random, &config, 30, 10);
+        assert_eq!(
+            protocol,
+            evaluate_courses(&Agent::Random, &config, EVAL_SEED_BASE, 30, 10)
+        );
+        let other = evaluate_courses(&Agent::Random, &config, VALIDATION_SEED_BASE, 30, 10);
+        assert_eq!(
+            (other.seed_first, other.seed_last),
+            (VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + 29)
+        );
+        // The random agent's scores are mostly 0; the courses' gaps differ.
+        let gaps = |first: u64| {
+            (0..30)
+                .map(|k| Env::new(config.eval_env(10), first + k).game().pipes[0].gap)
+                .collect::<Vec<_>>()
+        };
+        assert_ne!(gaps(EVAL_SEED_BASE), gaps(VALIDATION_SEED_BASE));
+    }
 }

@@ -69,6 +69,10 @@ struct EvalArgs {
     /// Score cap per course (the run's own evaluations use its --eval-max-score).
     #[arg(long, default_value_t = flapai::eval::EVAL_MAX_SCORE)]
     max_score: u32,
+    /// Seed of the first course (the protocol's by default; 2000000000 starts a validation
+    /// block, for choosing among checkpoints without choosing on the reported courses).
+    #[arg(long, default_value_t = flapai::eval::EVAL_SEED_BASE)]
+    first_course: u64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -303,7 +307,13 @@ fn eval(args: EvalArgs) -> Result<()> {
     if episodes == 0 || cap == 0 {
         bail!("--episodes and --max-score must be positive");
     }
-    let report = flapai::eval::evaluate(&agent, &config, episodes, cap);
+    if args.first_course.checked_add(u64::from(episodes)).is_none() {
+        bail!(
+            "--first-course {} + --episodes {episodes} overflows",
+            args.first_course
+        );
+    }
+    let report = flapai::eval::evaluate_courses(&agent, &config, args.first_course, episodes, cap);
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

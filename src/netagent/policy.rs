@@ -8,7 +8,7 @@ use rand_pcg::Pcg64Mcg;
 use super::input::{Input, Stacks};
 use crate::baseline::epsilon_greedy;
 use crate::config::TrainConfig;
-use crate::eval::{EVAL_SEED_BASE, EvalReport};
+use crate::eval::EvalReport;
 use crate::learner::QNet;
 use crate::model::{Cnn, Ffnn, LinearQ};
 use crate::sim::{Action, Env, Game};
@@ -66,13 +66,14 @@ impl NetPolicy {
 pub fn evaluate(
     policy: &NetPolicy,
     config: &TrainConfig,
+    first_course: u64,
     episodes: u32,
     max_score: u32,
 ) -> EvalReport {
     let n = episodes as usize;
     let env_config = config.eval_env(max_score);
     let mut envs: Vec<Env> = (0..n as u64)
-        .map(|k| Env::new(env_config.clone(), EVAL_SEED_BASE + k))
+        .map(|k| Env::new(env_config.clone(), first_course + k))
         .collect();
     let mut stacks = Stacks::new(policy.input, n);
     for (i, env) in envs.iter().enumerate() {
@@ -80,7 +81,7 @@ pub fn evaluate(
     }
     let mut scores = vec![0u32; n];
     let mut live: Vec<usize> = (0..n).collect();
-    let mut rng = Pcg64Mcg::seed_from_u64(EVAL_SEED_BASE ^ 0x5eed_7135);
+    let mut rng = Pcg64Mcg::seed_from_u64(first_course ^ 0x5eed_7135);
     let mut batch = Vec::new();
     while !live.is_empty() {
         batch.clear();
@@ -98,5 +99,5 @@ pub fn evaluate(
             !(s.terminated || s.truncated)
         });
     }
-    EvalReport::from_scores(scores, max_score, config.physics.name())
+    EvalReport::from_scores(scores, max_score, config.physics.name(), first_course)
 }
