@@ -170,6 +170,16 @@ pub fn read_rows<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
     Ok(rows)
 }
 
+/// Whether a CSV file ends in a half-written line (a kill during a write), which
+/// [`read_rows`] drops and which an append would glue the next row onto.
+pub fn has_partial_line(path: &Path) -> Result<bool> {
+    match std::fs::read(path) {
+        Ok(bytes) => Ok(bytes.last().is_some_and(|&b| b != b'\n')),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
+        Err(e) => Err(Error::io(path, e)),
+    }
+}
+
 /// Rewrites a CSV file atomically with exactly `rows`.
 pub fn rewrite_rows<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());

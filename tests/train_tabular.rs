@@ -29,6 +29,37 @@ fn table(dir: &Path) -> Vec<(u64, [f64; 2])> {
     }
 }
 
+/// A kill in the middle of writing a metrics row, right after a checkpoint, leaves a
+/// half-written last line; the resume must cut it off, not append the next row onto it.
+#[test]
+fn a_half_written_metrics_line_is_cut_off_on_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+    let config = small(AgentKind::Qlearning, 300);
+    train_new(&config, &whole, false).unwrap();
+    let first = TrainConfig {
+        episodes: 150,
+        ..config.clone()
+    };
+    train_new(&first, &split, false).unwrap();
+    use std::io::Write;
+    for file in ["metrics.csv", "eval.csv"] {
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(split.join(file))
+            .unwrap();
+        f.write_all(b"151,37,0,1.5").unwrap();
+    }
+    train_resume(&split, Some(300), false).unwrap();
+    assert_eq!(deterministic(&whole), deterministic(&split));
+    // eval.csv: the end-of-run evaluations of both sessions (150 and 300), every line whole.
+    let evals = read_rows::<flapai::metrics::EvalRow>(&split.join("eval.csv")).unwrap();
+    let episodes: Vec<u64> = evals.iter().map(|r| r.episode).collect();
+    assert_eq!(episodes, [150, 300]);
+    let text = std::fs::read_to_string(split.join("eval.csv")).unwrap();
+    assert_eq!(text.lines().count(), 3, "{text}");
+}
+
 #[test]
 fn a_stopped_and_resumed_run_equals_one_left_alone() {
     for agent in [AgentKind::Qlearning, AgentKind::Sarsa, AgentKind::Random] {
