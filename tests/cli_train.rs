@@ -292,9 +292,9 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
 /// The shipped CNN (training in progress) evaluates and plays right after cloning, from pixels.
 #[test]
 fn the_shipped_cnn_plays_right_after_cloning() {
-    // A random policy scores about 0; this network reaches the cap of 50 on 7 of these 10
-    // courses (mean 40.9).
-    plays_right_after_cloning("cnn", 10, 50, 35.0);
+    // A random policy scores about 0; this network reaches the cap of 50 on 9 of these 10
+    // courses (mean 47.3).
+    plays_right_after_cloning("cnn", 10, 50, 40.0);
 }
 
 /// `checkpoints/pretrained/NAME` evaluates (mean at least `min_mean` over `episodes` courses
