@@ -110,7 +110,9 @@ pub struct CsvLog {
 }
 
 impl CsvLog {
+    /// Opens `path` for appending, first cutting off a half-written last line.
     pub fn append(path: &Path) -> Result<CsvLog> {
+        cut_partial_line(path)?;
         let fresh = std::fs::metadata(path)
             .map(|m| m.len() == 0)
             .unwrap_or(true);
@@ -170,14 +172,25 @@ pub fn read_rows<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
     Ok(rows)
 }
 
-/// Whether a CSV file ends in a half-written line (a kill during a write), which
-/// [`read_rows`] drops and which an append would glue the next row onto.
-pub fn has_partial_line(path: &Path) -> Result<bool> {
-    match std::fs::read(path) {
-        Ok(bytes) => Ok(bytes.last().is_some_and(|&b| b != b'\n')),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
-        Err(e) => Err(Error::io(path, e)),
+/// Cuts a half-written last line (a kill during a write) off a CSV file, so that the next row
+/// appended starts on a line of its own; [`read_rows`] drops such a line too.
+fn cut_partial_line(path: &Path) -> Result<()> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    if bytes.last().is_none_or(|&b| b == b'\n') {
+        return Ok(());
     }
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let file = OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))?;
+    file.set_len(whole as u64)
+        .and_then(|()| file.sync_data())
+        .map_err(|e| Error::io(path, e))
 }
 
 /// Rewrites a CSV file atomically with exactly `rows`.

@@ -16,9 +16,7 @@ use crate::checkpoint::{self, Kind};
 use crate::config::{PolicyNet, TrainConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate_run};
-use crate::metrics::{
-    CsvLog, EpisodeRow, EvalRow, Recent, has_partial_line, read_rows, rewrite_rows,
-};
+use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows, rewrite_rows};
 use crate::replay::{EpisodeMemory, Transition};
 use crate::run::RunDir;
 use crate::sim::{Course, Env};
@@ -290,7 +288,7 @@ pub fn train_resume(
                 p.display()
             )));
         }
-        if rows.iter().any(|r| r.episode > n) || rows.len() as u64 != n || has_partial_line(p)? {
+        if rows.iter().any(|r| r.episode > n) || rows.len() as u64 != n {
             let kept: Vec<EpisodeRow> = rows.into_iter().filter(|r| r.episode <= n).collect();
             rewrite_rows(p, &kept)?;
         }
@@ -298,7 +296,7 @@ pub fn train_resume(
     };
     keep(&run.metrics_path(), episode)?;
     let evals: Vec<EvalRow> = read_rows(&run.eval_path())?;
-    if evals.iter().any(|r| r.episode > episode) || has_partial_line(&run.eval_path())? {
+    if evals.iter().any(|r| r.episode > episode) {
         let kept: Vec<EvalRow> = evals.into_iter().filter(|r| r.episode <= episode).collect();
         rewrite_rows(&run.eval_path(), &kept)?;
     }
