@@ -26,6 +26,7 @@ pub mod error;
 pub mod eval;
 pub mod experiment;
 pub mod learner;
+pub mod malloc;
 pub mod metrics;
 pub mod model;
 pub mod netagent;

@@ -449,6 +449,7 @@ fn bench(args: BenchArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    flapai::malloc::keep_freed_memory();
     let matches = Cli::command().get_matches();
     let cli = match Cli::from_arg_matches(&matches) {
         Ok(c) => c,

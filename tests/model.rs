@@ -2,6 +2,7 @@
 
 #![allow(deprecated)] // Device::ndarray()
 
+use burn::module::Param;
 use burn::nn::conv::Conv2dConfig;
 use burn::prelude::*;
 use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, conv, device};
@@ -30,6 +31,15 @@ fn every_network_maps_a_batch_to_two_q_values() {
     }
 }
 
+/// Weights in [-0.5, 0.5), in a pattern unlike [`input`]'s.
+fn weights<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
+    let n: usize = shape.iter().product();
+    let data: Vec<f32> = (0..n)
+        .map(|i| ((i * 104_729 + 17) % 997) as f32 / 997.0 - 0.5)
+        .collect();
+    Tensor::from_data(TensorData::new(data, shape), dev)
+}
+
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().unwrap()
 }
@@ -45,10 +55,12 @@ fn assert_close(got: &[f32], want: &[f32], what: &str) {
     }
 }
 
-/// The gemm convolution (`model::conv`) against Burn's own `Conv2d`: the output and the gradients
-/// of the input, the weight and the bias, on the CNN's two layers and on an odd shape.
+/// The host convolution (`model::conv`), alone and with its fused ReLU, against Burn's own
+/// `Conv2d` (and `relu`): the output and the gradients of the input, the weight and the bias, on
+/// the CNN's two layers and on odd shapes (the direct kernels where the CPU has AVX-512F, the
+/// gemm path for 4 filters).
 #[test]
-fn the_gemm_convolution_equals_burns_conv2d_forward_and_backward() {
+fn the_host_convolution_equals_burns_conv2d_forward_and_backward() {
     for kind in [BackendKind::Ndarray, BackendKind::Flex] {
         let Ok(dev) = device(kind) else { continue };
         assert!(conv::runs_on(&dev) && conv::runs_on(&dev.clone().autodiff()));
@@ -57,37 +69,63 @@ fn the_gemm_convolution_equals_burns_conv2d_forward_and_backward() {
             (3, 2, 80, 80, 16, 5, 2),
             (2, 16, 38, 38, 32, 5, 2),
             (2, 3, 9, 7, 4, 3, 1),
+            (2, 3, 9, 7, 16, 3, 2),
         ] {
-            let layer = Conv2dConfig::new([c, f], [k, k])
-                .with_stride([stride, stride])
-                .init(&ad);
-            let what = format!("{kind:?} [{n},{c},{h},{w}] -> {f} k{k} s{stride}");
-            let x = input([n, c, h, w], &ad).require_grad();
-            let o = [(h - k) / stride + 1, (w - k) / stride + 1];
-            // A weighted sum, so that every output's gradient differs.
-            let r = input([n, f, o[0], o[1]], &ad) - 0.5;
-            let want = layer.forward(x.clone());
-            let got = conv::conv2d(&layer, x.clone(), stride);
-            assert_eq!(got.dims(), [n, f, o[0], o[1]], "{what}");
-            assert_close(
-                &values(got.clone()),
-                &values(want.clone()),
-                &format!("{what} output"),
-            );
-            let gw = (want * r.clone()).sum().backward();
-            let gg = (got * r).sum().backward();
-            let grads = |g: &burn::tensor::Gradients| {
-                (
-                    values(x.grad(g).unwrap()),
-                    values(layer.weight.val().grad(g).unwrap()),
-                    values(layer.bias.as_ref().unwrap().val().grad(g).unwrap()),
-                )
-            };
-            let (wx, ww, wb) = grads(&gw);
-            let (gx, gwt, gb) = grads(&gg);
-            assert_close(&gx, &wx, &format!("{what} input gradient"));
-            assert_close(&gwt, &ww, &format!("{what} weight gradient"));
-            assert_close(&gb, &wb, &format!("{what} bias gradient"));
+            for relu in [false, true] {
+                let mut layer = Conv2dConfig::new([c, f], [k, k])
+                    .with_stride([stride, stride])
+                    .init(&ad);
+                // Fixed weights, not the global RNG's (which parallel tests share): with a ReLU,
+                // an output within rounding of 0 could pass its gradient in one implementation
+                // and not in the other; none is (checked below).
+                let scale = 1.0 / ((c * k * k) as f32).sqrt();
+                layer.weight = Param::from_tensor(weights([f, c, k, k], &ad) * scale);
+                layer.bias = Some(Param::from_tensor(weights([f], &ad) * scale));
+                if relu {
+                    let pre = values(layer.forward(input([n, c, h, w], &ad)));
+                    let kink = pre.iter().fold(f32::INFINITY, |m, v| m.min(v.abs()));
+                    assert!(
+                        kink > 1e-6,
+                        "{kind:?}: an output {kink} from the ReLU's kink"
+                    );
+                }
+                let what = format!("{kind:?} [{n},{c},{h},{w}] -> {f} k{k} s{stride} relu {relu}");
+                let x = input([n, c, h, w], &ad).require_grad();
+                let o = [(h - k) / stride + 1, (w - k) / stride + 1];
+                // A weighted sum, so that every output's gradient differs.
+                let r = input([n, f, o[0], o[1]], &ad) - 0.5;
+                let (want, got) = if relu {
+                    (
+                        burn::tensor::activation::relu(layer.forward(x.clone())),
+                        conv::conv2d_relu(&layer, x.clone(), stride),
+                    )
+                } else {
+                    (
+                        layer.forward(x.clone()),
+                        conv::conv2d(&layer, x.clone(), stride),
+                    )
+                };
+                assert_eq!(got.dims(), [n, f, o[0], o[1]], "{what}");
+                assert_close(
+                    &values(got.clone()),
+                    &values(want.clone()),
+                    &format!("{what} output"),
+                );
+                let gw = (want * r.clone()).sum().backward();
+                let gg = (got * r).sum().backward();
+                let grads = |g: &burn::tensor::Gradients| {
+                    (
+                        values(x.grad(g).unwrap()),
+                        values(layer.weight.val().grad(g).unwrap()),
+                        values(layer.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                    )
+                };
+                let (wx, ww, wb) = grads(&gw);
+                let (gx, gwt, gb) = grads(&gg);
+                assert_close(&gx, &wx, &format!("{what} input gradient"));
+                assert_close(&gwt, &ww, &format!("{what} weight gradient"));
+                assert_close(&gb, &wb, &format!("{what} bias gradient"));
+            }
         }
     }
 }
@@ -142,11 +180,11 @@ fn a_backend_not_compiled_in_is_a_clear_error() {
     }
 }
 
-/// The gemm convolution's gradients repeat bit for bit (weight gradients are summed per fixed
+/// The host convolution's gradients repeat bit for bit (weight gradients are summed per fixed
 /// group of samples, whatever rayon's scheduling): what lets a resumed CNN run equal an
 /// uninterrupted one.
 #[test]
-fn the_gemm_convolutions_gradients_repeat_bit_for_bit() {
+fn the_host_convolutions_gradients_repeat_bit_for_bit() {
     for kind in [BackendKind::Ndarray, BackendKind::Flex] {
         let Ok(dev) = device(kind) else { continue };
         let ad = dev.autodiff();
@@ -156,7 +194,7 @@ fn the_gemm_convolutions_gradients_repeat_bit_for_bit() {
         let x = input([32, 16, 38, 38], &ad).require_grad();
         let r = input([32, 32, 17, 17], &ad) - 0.5;
         let run = || {
-            let g = (conv::conv2d(&layer, x.clone(), 2) * r.clone())
+            let g = (conv::conv2d_relu(&layer, x.clone(), 2) * r.clone())
                 .sum()
                 .backward();
             let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();

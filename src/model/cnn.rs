@@ -2,10 +2,10 @@
 //! flatten, linear to 2. On 80 x 80 frames: 80 -> 38 -> 17, and 17 * 17 * 32 = 9248.
 
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{Linear, LinearConfig, Relu};
+use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
-use super::conv::conv2d;
+use super::conv::conv2d_relu;
 
 /// Both convolutions' stride (section 5.4.3).
 const STRIDE: usize = 2;
@@ -36,7 +36,6 @@ pub struct Cnn {
     conv1: Conv2d,
     conv2: Conv2d,
     fc: Linear,
-    relu: Relu,
 }
 
 impl Cnn {
@@ -49,17 +48,16 @@ impl Cnn {
                 .with_stride([STRIDE, STRIDE])
                 .init(device),
             fc: LinearConfig::new(config.flat(), 2).init(device),
-            relu: Relu::new(),
         }
     }
 
     /// `[batch, frames, 80, 80]` pixels in [0, 1] -> `[batch, 16, 38, 38]` ->
     /// `[batch, 32, 17, 17]` -> flatten `[batch, 9248]` -> `[batch, 2]`.
-    /// On the CPU backends both convolutions run as im2col + gemm with a handwritten backward
-    /// ([`super::conv`]); elsewhere as Burn's `Conv2d`.
+    /// On the CPU backends both convolutions and their ReLUs run as one host operation each with
+    /// a handwritten backward ([`super::conv`]); elsewhere as Burn's `Conv2d` and `relu`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = self.relu.forward(conv2d(&self.conv1, x, STRIDE));
-        let x = self.relu.forward(conv2d(&self.conv2, x, STRIDE));
+        let x = conv2d_relu(&self.conv1, x, STRIDE);
+        let x = conv2d_relu(&self.conv2, x, STRIDE);
         let x: Tensor<2> = x.flatten(1, 3);
         self.fc.forward(x)
     }

@@ -35,20 +35,37 @@ use burn::backend::Flex;
 #[backend_extension(NdArray, Flex: cfg(feature = "flex"), Autodiff)]
 pub trait HostConv: burn::backend::Backend {
     /// `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]` -> `[n, f, o, o]`,
-    /// `o = (h - k) / stride + 1`.
+    /// `o = (h - k) / stride + 1`, through a ReLU when `relu` (fused: no separate pass over the
+    /// output, forward or backward).
     fn host_conv(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         stride: usize,
+        relu: bool,
     ) -> FloatTensor<Self>;
 }
 
-/// `layer` applied to `x [n, c, h, w]` -> `[n, f, o, o]`: this module's gemm convolution on the CPU
-/// backends, Burn's `Conv2d` on the others.
+/// `layer` applied to `x [n, c, h, w]` -> `[n, f, o, o]`: this module's host convolution on the
+/// CPU backends, Burn's `Conv2d` on the others.
 pub fn conv2d(layer: &Conv2d, x: Tensor<4>, stride: usize) -> Tensor<4> {
+    host_or_burn(layer, x, stride, false)
+}
+
+/// `relu(layer(x))`, `[n, c, h, w]` -> `[n, f, o, o]`, with the ReLU fused into the host
+/// convolution on the CPU backends.
+pub fn conv2d_relu(layer: &Conv2d, x: Tensor<4>, stride: usize) -> Tensor<4> {
+    host_or_burn(layer, x, stride, true)
+}
+
+fn host_or_burn(layer: &Conv2d, x: Tensor<4>, stride: usize, relu: bool) -> Tensor<4> {
     if !runs_on(&x.device()) {
-        return layer.forward(x);
+        let y = layer.forward(x);
+        return if relu {
+            burn::tensor::activation::relu(y)
+        } else {
+            y
+        };
     }
     let weight = layer.weight.val();
     let bias = match &layer.bias {
@@ -60,6 +77,7 @@ pub fn conv2d(layer: &Conv2d, x: Tensor<4>, stride: usize) -> Tensor<4> {
         weight.into_dispatch(),
         bias.into_dispatch(),
         stride,
+        relu,
     ))
 }
 
@@ -158,13 +176,14 @@ fn host_conv_on<B: HostValues>(
     weight: FloatTensor<B>,
     bias: FloatTensor<B>,
     stride: usize,
+    relu: bool,
 ) -> FloatTensor<B> {
     let device = x.device();
     let (x, xs) = B::host_values(x);
     let (w, ws) = B::host_values(weight);
     let (b, _) = B::host_values(bias);
     let g = Geometry::new(dims4(&xs), dims4(&ws), stride);
-    let y = forward(&x, &w, &b, &g);
+    let y = forward(&x, &w, &b, &g, relu);
     to_backend::<B>(y, vec![g.n, g.f, g.oh, g.ow], &device)
 }
 
@@ -177,8 +196,9 @@ macro_rules! host_conv_on_the_host {
                 weight: FloatTensor<Self>,
                 bias: FloatTensor<Self>,
                 stride: usize,
+                relu: bool,
             ) -> FloatTensor<Self> {
-                host_conv_on::<Self>(x, weight, bias, stride)
+                host_conv_on::<Self>(x, weight, bias, stride, relu)
             }
         }
     )*};
@@ -188,24 +208,31 @@ host_conv_on_the_host!(NdArray);
 #[cfg(feature = "flex")]
 host_conv_on_the_host!(Flex);
 
-/// The backward step: the saved input and weight (the im2col patches are rebuilt from the input,
-/// which keeps a step's saved state at the input's size) and the stride.
+/// The backward step's state: the saved input and weight (the patches are read again from the
+/// input, which keeps a step's saved state at the input's size), the stride, and the output where
+/// a ReLU was fused (its zeros stop the gradient).
 #[derive(Debug)]
 struct HostConvBackward;
 
 impl<B: HostValues> Backward<B, 3> for HostConvBackward {
-    type State = (FloatTensor<B>, FloatTensor<B>, usize);
+    type State = (
+        FloatTensor<B>,
+        FloatTensor<B>,
+        usize,
+        Option<FloatTensor<B>>,
+    );
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
         let [node_x, node_w, node_b] = ops.parents;
         let dy = grads.consume::<B>(&ops.node);
-        let (x, weight, stride) = ops.state;
+        let (x, weight, stride, y) = ops.state;
         let device = x.device();
         let (x, xs) = B::host_values(x);
         let (w, ws) = B::host_values(weight);
         let (dy, _) = B::host_values(dy);
+        let y = y.map(|y| B::host_values(y).0);
         let g = Geometry::new(dims4(&xs), dims4(&ws), stride);
-        let (dx, dw, db) = backward(&x, &w, &dy, &g, node_x.is_some());
+        let (dx, dw, db) = backward(&x, &w, &dy, y.as_deref(), &g, node_x.is_some());
         if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<B>(node.id, to_backend::<B>(dx, xs, &device));
         }
@@ -224,6 +251,7 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         stride: usize,
+        relu: bool,
     ) -> FloatTensor<Self> {
         match HostConvBackward
             .prepare::<C>([x.node(), weight.node(), bias.node()])
@@ -232,14 +260,15 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
         {
             OpsKind::Tracked(prep) => {
                 let (x, w) = (x.primitive().clone(), weight.primitive().clone());
-                let y = B::host_conv(x.clone(), w.clone(), bias.into_primitive(), stride);
-                prep.finish((x, w, stride), y)
+                let y = B::host_conv(x.clone(), w.clone(), bias.into_primitive(), stride, relu);
+                prep.finish((x, w, stride, relu.then(|| y.clone())), y)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::host_conv(
                 x.into_primitive(),
                 weight.into_primitive(),
                 bias.into_primitive(),
                 stride,
+                relu,
             )),
         }
     }

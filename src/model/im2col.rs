@@ -57,45 +57,49 @@ impl Geometry {
         self.c * self.k * self.k
     }
 
-    fn input_len(&self) -> usize {
+    pub(super) fn input_len(&self) -> usize {
         self.c * self.h * self.w
     }
 
-    fn output_len(&self) -> usize {
+    pub(super) fn output_len(&self) -> usize {
         self.f * self.pixels()
     }
 
     /// Columns of a phase plane: `ceil(w / stride)`.
-    fn phase_w(&self) -> usize {
+    pub(super) fn phase_w(&self) -> usize {
         self.w.div_ceil(self.stride)
     }
 
     /// Rows of a phase plane: the input's rows of that phase, plus room for the last tap's
     /// contiguous read past them (zeros).
-    fn phase_h(&self) -> usize {
+    pub(super) fn phase_h(&self) -> usize {
         self.h
             .div_ceil(self.stride)
             .max((self.k - 1) / self.stride + self.oh + 1)
     }
 
     /// One phase plane's length.
-    fn plane_len(&self) -> usize {
+    pub(super) fn plane_len(&self) -> usize {
         self.phase_h() * self.phase_w()
     }
 
     /// Output pixels per sample on the wide grid: `oh` rows of `phase_w` (`>= ow`) columns.
-    fn wide(&self) -> usize {
+    pub(super) fn wide(&self) -> usize {
         self.oh * self.phase_w()
+    }
+
+    /// All of one sample's phase planes.
+    pub(super) fn planes_len(&self) -> usize {
+        self.stride * self.stride * self.c * self.plane_len()
     }
 
     /// One sample's scratch: its patches `[taps, wide]`, its phase planes, a wide output.
     fn scratch_len(&self) -> usize {
-        let planes = self.stride * self.stride * self.c * self.plane_len();
-        (self.taps() + self.f) * self.wide() + planes
+        (self.taps() + self.f) * self.wide() + self.planes_len()
     }
 
     /// Offset of phase plane `(py, px, ch)`.
-    fn plane(&self, py: usize, px: usize, ch: usize) -> usize {
+    pub(super) fn plane(&self, py: usize, px: usize, ch: usize) -> usize {
         ((py * self.stride + px) * self.c + ch) * self.plane_len()
     }
 }
@@ -133,6 +137,11 @@ fn col2im(cols: &[f32], g: &Geometry, x: &mut [f32], phases: &mut [f32]) {
             *p += v;
         }
     });
+    unsplit_phases(phases, g, x);
+}
+
+/// The adjoint of [`split_phases`]: adds each phase-plane pixel into its input pixel.
+pub(super) fn unsplit_phases(phases: &[f32], g: &Geometry, x: &mut [f32]) {
     for_each_phase_row(g, |row, at| {
         for (d, v) in x[row].iter_mut().step_by(g.stride).zip(&phases[at..]) {
             *d += v;
@@ -141,7 +150,7 @@ fn col2im(cols: &[f32], g: &Geometry, x: &mut [f32], phases: &mut [f32]) {
 }
 
 /// Fills the phase planes from `x` (zeros wherever no input pixel falls).
-fn split_phases(x: &[f32], g: &Geometry, phases: &mut [f32]) {
+pub(super) fn split_phases(x: &[f32], g: &Geometry, phases: &mut [f32]) {
     phases.fill(0.0);
     for_each_phase_row(g, |row, at| {
         for (o, v) in phases[at..].iter_mut().zip(x[row].iter().step_by(g.stride)) {
@@ -169,7 +178,7 @@ fn for_each_phase_row(g: &Geometry, mut visit: impl FnMut(std::ops::Range<usize>
 
 /// `visit(tap, at)` for every tap: `at` is the offset in the phases of its `wide` pixels.
 #[inline(always)]
-fn for_each_tap(g: &Geometry, mut visit: impl FnMut(usize, usize)) {
+pub(super) fn for_each_tap(g: &Geometry, mut visit: impl FnMut(usize, usize)) {
     let s = g.stride;
     for ch in 0..g.c {
         for ky in 0..g.k {
@@ -266,12 +275,40 @@ fn with_scratch<R>(g: &Geometry, f: impl FnOnce(&mut [f32], &mut [f32], &mut [f3
 
 /// Whether samples go to rayon's threads: not for a batch of one (acting), where handing work
 /// to a pool thread and waking it costs more than the whole convolution on this thread.
-fn parallel(g: &Geometry) -> bool {
+pub(super) fn parallel(g: &Geometry) -> bool {
     g.n > 1
 }
 
-/// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`.
-pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry) -> Vec<f32> {
+/// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`, through a
+/// ReLU when `relu`: [`super::direct`]'s kernels where the CPU runs them, else im2col + `gemm`.
+pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    if super::direct::supports(g) {
+        return super::direct::forward(x, weight, bias, g, relu);
+    }
+    forward_gemm(x, weight, bias, g, relu)
+}
+
+/// The gradients given `dy [n, f, oh, ow]`: (input, weight, bias), the input's only when asked
+/// for. With `y` (the layer's ReLU output), `dy` first passes back through the ReLU. Where
+/// [`forward`] runs.
+pub fn backward(
+    x: &[f32],
+    weight: &[f32],
+    dy: &[f32],
+    y: Option<&[f32]>,
+    g: &Geometry,
+    input_grad: bool,
+) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+    #[cfg(target_arch = "x86_64")]
+    if super::direct::supports(g) {
+        return super::direct::backward(x, weight, dy, y, g, input_grad);
+    }
+    backward_gemm(x, weight, dy, y, g, input_grad)
+}
+
+/// [`forward`] as im2col + `gemm`.
+pub fn forward_gemm(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
     let taps = g.taps();
     let mut out = vec![0f32; g.n * g.output_len()];
     let sample = |(y, x): (&mut [f32], &[f32])| {
@@ -288,7 +325,7 @@ pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry) -> Vec<f32
                 wide,
                 false,
             );
-            narrow(wide, g, y, bias);
+            narrow(wide, g.wide(), g, y, bias, relu);
         });
     };
     if parallel(g) {
@@ -303,14 +340,27 @@ pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry) -> Vec<f32
     out
 }
 
-/// The gradients given `dy [n, f, oh, ow]`: (input, weight, bias); the input's only when asked for.
-pub fn backward(
+/// [`backward`] as im2col + `gemm`.
+pub fn backward_gemm(
     x: &[f32],
     weight: &[f32],
     dy: &[f32],
+    y: Option<&[f32]>,
     g: &Geometry,
     input_grad: bool,
 ) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+    let masked: Vec<f32>;
+    let dy = match y {
+        Some(y) => {
+            masked = dy
+                .iter()
+                .zip(y)
+                .map(|(d, y)| if *y > 0.0 { *d } else { 0.0 })
+                .collect();
+            &masked[..]
+        }
+        None => dy,
+    };
     let (p, taps) = (g.pixels(), g.taps());
     let mut dx = vec![0f32; if input_grad { g.n * g.input_len() } else { 0 }];
     let per_sample = |dy: &[f32], x: &[f32], dx: Option<&mut [f32]>, dw: &mut Vec<f32>| {
@@ -373,13 +423,28 @@ pub fn backward(
     (input_grad.then_some(dx), dweight, dbias)
 }
 
-/// `y [f, oh, ow] = wide [f, oh, phase_w]`'s first `ow` columns, plus the bias.
-fn narrow(wide: &[f32], g: &Geometry, y: &mut [f32], bias: &[f32]) {
+/// `y [f, oh, ow]` = the first `ow` columns of each output row of `wide` (filter `fi`'s rows
+/// start at `fi * row_len`, `phase_w` apart), plus the bias, through a ReLU when `relu`.
+#[inline(always)]
+pub(super) fn narrow(
+    wide: &[f32],
+    row_len: usize,
+    g: &Geometry,
+    y: &mut [f32],
+    bias: &[f32],
+    relu: bool,
+) {
     for (fi, b) in bias.iter().enumerate() {
         for oy in 0..g.oh {
-            let src = &wide[fi * g.wide() + oy * g.phase_w()..][..g.ow];
+            let src = &wide[fi * row_len + oy * g.phase_w()..][..g.ow];
             let dst = &mut y[(fi * g.oh + oy) * g.ow..][..g.ow];
-            dst.iter_mut().zip(src).for_each(|(d, v)| *d = v + b);
+            if relu {
+                dst.iter_mut()
+                    .zip(src)
+                    .for_each(|(d, v)| *d = (v + b).max(0.0));
+            } else {
+                dst.iter_mut().zip(src).for_each(|(d, v)| *d = v + b);
+            }
         }
     }
 }
@@ -397,9 +462,9 @@ fn widen(dy: &[f32], g: &Geometry, wide: &mut [f32]) {
 }
 
 /// Samples per weight-gradient partial sum.
-const GROUP: usize = 4;
+pub(super) const GROUP: usize = 4;
 
-fn add(mut a: Vec<f32>, b: Vec<f32>) -> Vec<f32> {
+pub(super) fn add(mut a: Vec<f32>, b: Vec<f32>) -> Vec<f32> {
     a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
     a
 }
@@ -442,11 +507,12 @@ mod tests {
     }
 
     #[test]
-    fn the_gemm_convolution_equals_the_direct_one() {
+    fn the_host_convolutions_equal_the_definition() {
         for (n, c, h, w, f, k, stride) in [
             (1, 2, 80, 80, 16, 5, 2),
             (3, 16, 38, 38, 32, 5, 2),
             (2, 3, 9, 7, 4, 3, 1),
+            (2, 3, 9, 7, 16, 3, 2),
         ] {
             let g = Geometry::new([n, c, h, w], [f, c, k, k], stride);
             let (x, wt, b) = (
@@ -455,10 +521,15 @@ mod tests {
                 values(f, 3),
             );
             let want = direct(&x, &wt, &b, &g);
-            let got = forward(&x, &wt, &b, &g);
-            assert_eq!(got.len(), want.len());
-            for (a, b) in got.iter().zip(&want) {
-                assert!((a - b).abs() < 1e-4, "{a} vs {b} in {g:?}");
+            // What runs here (the direct kernels where the CPU has AVX-512F), and the gemm path.
+            for got in [
+                forward(&x, &wt, &b, &g, false),
+                forward_gemm(&x, &wt, &b, &g, false),
+            ] {
+                assert_eq!(got.len(), want.len());
+                for (a, b) in got.iter().zip(&want) {
+                    assert!((a - b).abs() < 1e-4, "{a} vs {b} in {g:?}");
+                }
             }
         }
     }

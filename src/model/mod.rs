@@ -8,6 +8,7 @@
 pub mod backend;
 mod cnn;
 pub mod conv;
+mod direct;
 mod im2col;
 mod mlp;
 
