@@ -1,6 +1,7 @@
 //! A DQN train step (batch 32) in a loop, for a profiler:
 //! `perf record -g target/release/examples/trainstep ndarray 5 [ffnn|cnn]`
-//! (the CNN on one 80 x 80 frame, as `cnn_step.py`).
+//! (the CNN on one 80 x 80 frame, as `cnn_step.py`); `... cnn infer` runs batch-32 inference
+//! (`Learner::q_values`) instead.
 use flapai::learner::{Batch, Learner, LearnerConfig};
 use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn};
 use flapai::sim::FRAME_LEN;
@@ -32,8 +33,13 @@ fn main() {
         };
         let mut l =
             Learner::new(|d: &_| Cnn::new(shape, d), input_len, backend, config, 0).unwrap();
+        let infer = args.get(4).is_some_and(|a| a == "infer");
         while t.elapsed().as_secs_f64() < seconds {
-            std::hint::black_box(l.train_dqn(&b));
+            if infer {
+                std::hint::black_box(l.q_values(&b.obs, 32));
+            } else {
+                std::hint::black_box(l.train_dqn(&b));
+            }
             n += 1;
         }
     } else {

@@ -130,6 +130,66 @@ fn the_host_convolution_equals_burns_conv2d_forward_and_backward() {
     }
 }
 
+/// A convolution layer of `[c, f]` channels, kernel `k`, stride 2, with fixed weights (not the
+/// global RNG's, which parallel tests share).
+fn fixed_layer(c: usize, f: usize, k: usize, dev: &Device) -> burn::nn::conv::Conv2d {
+    let mut layer = Conv2dConfig::new([c, f], [k, k])
+        .with_stride([2, 2])
+        .init(dev);
+    let scale = 1.0 / ((c * k * k) as f32).sqrt();
+    layer.weight = Param::from_tensor(weights([f, c, k, k], dev) * scale);
+    layer.bias = Some(Param::from_tensor(weights([f], dev) * scale));
+    layer
+}
+
+/// The CNN's fused trunk (`conv::conv_trunk`: both convolutions and ReLUs as one operation)
+/// against Burn's `Conv2d` and `relu`: the output and the gradients of the input and of both
+/// layers' weights and biases, on the CNN's shapes (1 and 2 frames) and a small odd one.
+#[test]
+fn the_fused_trunk_equals_burns_two_conv2d_layers_forward_and_backward() {
+    use burn::tensor::activation::relu;
+    for kind in [BackendKind::Ndarray, BackendKind::Flex] {
+        let Ok(dev) = device(kind) else { continue };
+        let ad = dev.autodiff();
+        for (n, c, side, k) in [(3, 1, 80, 5), (2, 2, 80, 5), (2, 3, 15, 3)] {
+            let what = format!("{kind:?} trunk [{n},{c},{side},{side}] k{k}");
+            let (conv1, conv2) = (fixed_layer(c, 16, k, &ad), fixed_layer(16, 32, k, &ad));
+            let x = input([n, c, side, side], &ad).require_grad();
+            let pre1 = values(conv1.forward(x.clone()));
+            let pre2 = values(conv2.forward(relu(conv1.forward(x.clone()))));
+            let kink = pre1
+                .iter()
+                .chain(&pre2)
+                .fold(f32::INFINITY, |m, v| m.min(v.abs()));
+            assert!(kink > 1e-6, "{what}: an output {kink} from the ReLU's kink");
+            let want = relu(conv2.forward(relu(conv1.forward(x.clone()))));
+            let got = conv::conv_trunk(&conv1, &conv2, x.clone(), 2);
+            assert_eq!(got.dims(), want.dims(), "{what}");
+            assert_close(
+                &values(got.clone()),
+                &values(want.clone()),
+                &format!("{what} output"),
+            );
+            let r = input(want.dims(), &ad) - 0.5;
+            let gw = (want * r.clone()).sum().backward();
+            let gg = (got * r).sum().backward();
+            let grads = |g: &burn::tensor::Gradients| {
+                [
+                    values(x.grad(g).unwrap()),
+                    values(conv1.weight.val().grad(g).unwrap()),
+                    values(conv1.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                    values(conv2.weight.val().grad(g).unwrap()),
+                    values(conv2.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                ]
+            };
+            let names = ["input", "w1", "b1", "w2", "b2"];
+            for ((name, got), want) in names.iter().zip(grads(&gg)).zip(grads(&gw)) {
+                assert_close(&got, &want, &format!("{what} {name} gradient"));
+            }
+        }
+    }
+}
+
 #[test]
 fn compiled_backends_agree_with_ndarray() {
     let nd = Device::ndarray();
@@ -206,6 +266,25 @@ fn the_host_convolutions_gradients_repeat_bit_for_bit() {
         let first = run();
         for _ in 0..5 {
             assert!(run() == first, "{kind:?}: gradients differ between runs");
+        }
+        let (conv1, conv2) = (fixed_layer(1, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
+        let frames = input([32, 1, 80, 80], &ad);
+        let trunk = || {
+            let g = (conv::conv_trunk(&conv1, &conv2, frames.clone(), 2) * r.clone())
+                .sum()
+                .backward();
+            let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
+            (
+                bits(values(conv1.weight.val().grad(&g).unwrap())),
+                bits(values(conv2.weight.val().grad(&g).unwrap())),
+            )
+        };
+        let first = trunk();
+        for _ in 0..5 {
+            assert!(
+                trunk() == first,
+                "{kind:?}: trunk gradients differ between runs"
+            );
         }
     }
 }

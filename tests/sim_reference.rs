@@ -85,7 +85,7 @@ impl PlePython {
         }
         if self.thrust_time + dt <= (1.0 / 30.0) && self.flapped {
             self.thrust_time += dt;
-            self.vel += -1.0 * 9.0;
+            self.vel += -9.0;
         } else {
             self.thrust_time = 0.0;
             self.flapped = false;
@@ -181,7 +181,7 @@ fn course(physics: Physics, n: usize, seed: u64) -> Vec<u32> {
 
 /// A policy that survives for a while: the demo controller most of the time, random otherwise.
 fn policy(game: &Game, k: usize, noise: &[flapai::sim::Action]) -> bool {
-    if k % 29 == 0 {
+    if k.is_multiple_of(29) {
         noise[k % noise.len()] == flapai::sim::Action::Flap
     } else {
         flapai::demo::heuristic(game.features(), 30.0) == flapai::sim::Action::Flap

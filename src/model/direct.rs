@@ -1,20 +1,25 @@
 //! The convolution and its gradients as AVX-512 kernels that read the input's phase planes
-//! directly (the layout of [`super::im2col`]): no patch matrix, no packing, no `gemm` call.
+//! directly (the layout of [`super::im2col`]): no patch matrix, no packing, no `gemm` call; and
+//! the CNN's two convolutions fused into one pass per sample (the [`trunk_forward`]).
 //!
 //! Why: with im2col + `gemm`, a CNN train step spent more time building, packing and scattering
 //! patch matrices (im2col, `gemm`'s packing, col2im, memmove: about 30% of the step) than the
-//! 40% it spent multiplying, and `gemm`'s AVX2 microkernel ran at half of what the core can do
-//! (`perf record target/release/examples/trainstep flex 6 cnn`). Every patch row is a contiguous
-//! run of a phase plane, so each kernel loads its operands straight from the planes:
+//! 40% it spent multiplying (`perf record target/release/examples/trainstep flex 6 cnn`). Every
+//! patch row is a contiguous run of a phase plane, so each kernel loads its operands straight
+//! from the planes:
 //! - forward: `wide[f][p] = sum_tap w[f][tap] * planes[at(tap) + p]`, 8 filters x 48 pixels of
 //!   accumulators (24 of the 32 registers), one broadcast weight and 3 loads per 24 FMAs;
-//! - weight gradient: `dw[tap][f] = sum_samples sum_p planes[at(tap) + p] * dy[p][f]`, vectors
-//!   over the filters (`dy` transposed), so the sum over pixels and samples stays in registers
-//!   and needs no horizontal reduction;
+//! - weight gradient: `dw[f][tap] = sum_samples sum_p dy[f][p] * planes[at(tap) + p]`, 4 filters
+//!   x 5 taps of 16-pixel accumulators summed over a group of samples, then across their lanes;
 //! - input gradient: `dplanes[at(tap) + p] += sum_f w[f][tap] * dy[f][p]`, 8 taps x 48 pixels,
 //!   added into the planes' gradient tap by tap (the adjoint of the forward's reads).
 //!
-//! Used where the CPU has AVX-512F and the filters come in multiples of 16 (the CNN's 16 and 32);
+//! The trunk keeps the first layer's output (92 KB a sample for the CNN) in a per-thread buffer
+//! instead of a 2.9 MB batch tensor that the second layer then reads back from memory, and its
+//! backward pass recomputes that output (the first layer is 14% of the forward's multiply-adds)
+//! instead of keeping it.
+//!
+//! Used where the CPU has AVX-512F and the filters come in multiples of 8 (the CNN's 16 and 32);
 //! elsewhere [`super::im2col`] runs its `gemm` path. `cargo run --release --example convprobe`
 //! times both.
 
@@ -28,72 +33,194 @@ use super::im2col::{
     GROUP, Geometry, add, for_each_tap, narrow, parallel, split_phases, unsplit_phases,
 };
 
-/// Pixels per tile: 3 vectors of 16.
+/// Pixels per forward and input-gradient tile: 3 vectors of 16.
 const TILE: usize = 48;
 /// Filters per forward tile.
 const FILTERS: usize = 8;
 /// Taps per input-gradient tile.
 const DX_TAPS: usize = 8;
+/// Filters and taps per weight-gradient tile (5 divides the taps of every 5 x 5 kernel).
+const DW_FILTERS: usize = 4;
+const DW_TAPS: usize = 5;
 
-/// Whether the kernels run here for `g`: AVX-512F, and filters in whole vectors.
+/// Whether the kernels run here for `g`: AVX-512F, and filters in whole forward tiles.
 pub fn supports(g: &Geometry) -> bool {
-    g.f % 16 == 0 && g.f <= 32 && std::arch::is_x86_feature_detected!("avx512f")
+    g.f.is_multiple_of(FILTERS) && std::arch::is_x86_feature_detected!("avx512f")
 }
 
-/// The wide grid rounded up to whole tiles: each filter's row of outputs and gradients.
-fn padded(g: &Geometry) -> usize {
-    g.wide().div_ceil(TILE) * TILE
-}
-
-/// One sample's phase planes with room for the last tile's reads past the wide grid.
-fn planes_len(g: &Geometry) -> usize {
-    g.planes_len() + padded(g) - g.wide()
-}
-
-/// The phase-plane offset of every tap, in the weight's tap order.
-fn offsets(g: &Geometry) -> Vec<usize> {
-    let mut at = vec![0; g.taps()];
-    for_each_tap(g, |tap, offset| at[tap] = offset);
-    at
+/// Which per-thread buffer: a layer's (planes, wide rows), or the trunk's (the first layer's
+/// outputs), held while layers use theirs.
+#[derive(Clone, Copy)]
+enum Slot {
+    Layer = 0,
+    Trunk = 1,
 }
 
 /// A per-thread scratch buffer of `len` floats (contents unspecified).
-fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+fn with_scratch<R>(slot: Slot, len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    type Buffers = [std::cell::RefCell<Vec<f32>>; 2];
     thread_local! {
-        static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+        static SCRATCH: Buffers = const {
+            [std::cell::RefCell::new(Vec::new()), std::cell::RefCell::new(Vec::new())]
+        };
     }
-    SCRATCH.with_borrow_mut(|v| {
+    SCRATCH.with(|s| {
+        let mut v = s[slot as usize].borrow_mut();
         v.resize(len, 0.0);
         f(&mut v[..len])
     })
 }
 
+/// One layer: its geometry, weight, and where its kernels read and write.
+struct Plan<'a> {
+    g: Geometry,
+    weight: &'a [f32],
+    /// The phase-plane offset of every tap, in the weight's tap order.
+    at: Vec<usize>,
+    /// The wide grid rounded up to whole tiles: each filter's row of outputs and gradients.
+    pw: usize,
+    /// One sample's phase planes, with room for the last tile's reads past the wide grid.
+    pl: usize,
+}
+
+impl<'a> Plan<'a> {
+    fn new(g: Geometry, weight: &'a [f32]) -> Self {
+        assert!(supports(&g), "direct convolution: unsupported {g:?}");
+        assert_eq!(
+            weight.len(),
+            g.f * g.taps(),
+            "direct convolution: weight of {g:?}"
+        );
+        let mut at = vec![0; g.taps()];
+        for_each_tap(&g, |tap, offset| at[tap] = offset);
+        let pw = g.wide().div_ceil(TILE) * TILE;
+        Plan {
+            g,
+            weight,
+            at,
+            pw,
+            pl: g.planes_len() + pw - g.wide(),
+        }
+    }
+
+    /// One sample: `y [f, oh, ow] = x [c, h, w] * weight + bias`, through a ReLU when `relu`.
+    fn sample_forward(&self, x: &[f32], bias: &[f32], relu: bool, y: &mut [f32]) {
+        with_scratch(Slot::Layer, self.pl + self.g.f * self.pw, |buf| {
+            let (planes, wide) = buf.split_at_mut(self.pl);
+            // Safety: `Plan::new` checked AVX-512F; the kernels assert their bounds.
+            unsafe {
+                split(x, &self.g, planes);
+                forward_wide(planes, &self.at, self.weight, self.g.f, self.pw, wide);
+                narrow_avx512(wide, self.pw, &self.g, y, bias, relu);
+            }
+        })
+    }
+
+    /// One group of samples backward (inputs `xs`, output gradients `dys`, ReLU outputs
+    /// `masks`): the weight and bias gradients, and each input's gradient written into `dxs`
+    /// where given.
+    fn group_backward(
+        &self,
+        xs: &[&[f32]],
+        dys: &[&[f32]],
+        masks: Option<&[&[f32]]>,
+        dxs: Option<&mut [&mut [f32]]>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (g, pl, pw) = (&self.g, self.pl, self.pw);
+        let per = pl + g.f * pw;
+        with_scratch(Slot::Layer, xs.len() * per + pl, |buf| {
+            let (samples, dplanes) = buf.split_at_mut(xs.len() * per);
+            let mut db = vec![0f32; g.f];
+            for (i, s) in samples.chunks_mut(per).enumerate() {
+                let (planes, dyw) = s.split_at_mut(pl);
+                // Safety: `Plan::new` checked AVX-512F.
+                unsafe {
+                    split(xs[i], g, planes);
+                    widen(dys[i], masks.map(|m| m[i]), g, pw, dyw, &mut db);
+                }
+            }
+            let planes: Vec<&[f32]> = samples.chunks(per).map(|s| &s[..pl]).collect();
+            let dyws: Vec<&[f32]> = samples.chunks(per).map(|s| &s[pl..]).collect();
+            let mut dw = vec![0f32; g.f * g.taps()];
+            // Safety: as above; the kernels assert their bounds.
+            unsafe { weight_grad(&planes, &dyws, &self.at, g.f, pw, &mut dw) };
+            for (dyw, dx) in dyws.iter().zip(dxs.into_iter().flatten()) {
+                dplanes.fill(0.0);
+                unsafe {
+                    input_grad_planes(dyw, self.weight, &self.at, g.f, pw, dplanes);
+                    unsplit(dplanes, g, dx);
+                }
+            }
+            (dw, db)
+        })
+    }
+}
+
+/// `f(y, x)` for each sample's output and input chunk, on rayon's threads when `g` is
+/// [`parallel`].
+fn each_sample(
+    g: &Geometry,
+    out: &mut [f32],
+    out_len: usize,
+    x: &[f32],
+    f: impl Fn(&mut [f32], &[f32]) + Sync,
+) {
+    let pairs = |(y, x): (&mut [f32], &[f32])| f(y, x);
+    if parallel(g) {
+        out.par_chunks_mut(out_len)
+            .zip(x.par_chunks(g.input_len()))
+            .for_each(pairs);
+    } else {
+        out.chunks_mut(out_len)
+            .zip(x.chunks(g.input_len()))
+            .for_each(pairs);
+    }
+}
+
+/// `partial(first, dx)` for each group of [`GROUP`] samples from `first` (`dx`: the group's
+/// input gradients, when `input_grad`), on rayon's threads when `g` is [`parallel`]; returns
+/// the element-wise sums of the groups' gradient vectors, added in group order, so the sums are
+/// the same whatever rayon's scheduling and runs repeat bit for bit.
+fn over_groups(
+    g: &Geometry,
+    dx: &mut [f32],
+    input_grad: bool,
+    partial: impl Fn(usize, Option<&mut [f32]>) -> Vec<Vec<f32>> + Sync,
+) -> Vec<Vec<f32>> {
+    let groups = g.n.div_ceil(GROUP);
+    let work: Vec<(usize, Option<&mut [f32]>)> = if input_grad {
+        dx.chunks_mut(GROUP * g.input_len())
+            .map(Some)
+            .enumerate()
+            .collect()
+    } else {
+        (0..groups).map(|i| (i, None)).collect()
+    };
+    let run = |(i, dx): (usize, Option<&mut [f32]>)| partial(i * GROUP, dx);
+    let partials: Vec<Vec<Vec<f32>>> = if parallel(g) {
+        work.into_par_iter().map(run).collect()
+    } else {
+        work.into_iter().map(run).collect()
+    };
+    partials
+        .into_iter()
+        .reduce(|a, b| a.into_iter().zip(b).map(|(a, b)| add(a, b)).collect())
+        .expect("a batch of at least one")
+}
+
+/// Sample `i`'s chunk of `len` floats.
+fn nth(v: &[f32], i: usize, len: usize) -> &[f32] {
+    &v[i * len..][..len]
+}
+
 /// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`, through a
 /// ReLU when `relu`.
 pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
-    assert!(supports(g), "direct convolution: unsupported {g:?}");
-    let (at, pw, pl) = (offsets(g), padded(g), planes_len(g));
+    let plan = Plan::new(*g, weight);
     let mut out = vec![0f32; g.n * g.output_len()];
-    let sample = |(y, x): (&mut [f32], &[f32])| {
-        with_scratch(pl + g.f * pw, |buf| {
-            let (planes, wide) = buf.split_at_mut(pl);
-            // Safety: `supports` checked AVX-512F; the asserts in the kernels bound every access.
-            unsafe {
-                split(x, g, planes);
-                forward_wide(planes, &at, weight, g.f, pw, wide);
-                narrow_avx512(wide, pw, g, y, bias, relu);
-            }
-        })
-    };
-    if parallel(g) {
-        out.par_chunks_mut(g.output_len())
-            .zip(x.par_chunks(g.input_len()))
-            .for_each(sample);
-    } else {
-        out.chunks_mut(g.output_len())
-            .zip(x.chunks(g.input_len()))
-            .for_each(sample);
-    }
+    each_sample(g, &mut out, g.output_len(), x, |y, x| {
+        plan.sample_forward(x, bias, relu, y)
+    });
     out
 }
 
@@ -107,86 +234,299 @@ pub fn backward(
     g: &Geometry,
     input_grad: bool,
 ) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
-    assert!(supports(g), "direct convolution: unsupported {g:?}");
-    let (at, pw, pl, taps) = (offsets(g), padded(g), planes_len(g), g.taps());
+    let plan = Plan::new(*g, weight);
     let (out_len, in_len) = (g.output_len(), g.input_len());
     let mut dx = vec![0f32; if input_grad { g.n * in_len } else { 0 }];
-    // One group of samples: their weight (transposed, [taps, f]) and bias gradients, and their
-    // input gradients into `dx`.
-    let partial = |first: usize, dx: Option<&mut [f32]>| {
-        let count = GROUP.min(g.n - first);
-        // Per sample: planes, dy [f][pw], dy transposed [pixels][f].
-        let per = pl + g.f * pw + g.pixels() * g.f;
-        with_scratch(count * per + pl, |buf| {
-            let (samples, dplanes) = buf.split_at_mut(count * per);
-            let mut db = vec![0f32; g.f];
-            for (i, s) in samples.chunks_mut(per).enumerate() {
-                let n = first + i;
-                let (planes, rest) = s.split_at_mut(pl);
-                let (dyw, dyt) = rest.split_at_mut(g.f * pw);
-                let mask = y.map(|y| &y[n * out_len..][..out_len]);
-                // Safety: `supports` checked AVX-512F.
-                unsafe {
-                    split(&x[n * in_len..][..in_len], g, planes);
-                    widen(
-                        &dy[n * out_len..][..out_len],
-                        mask,
-                        g,
-                        pw,
-                        dyw,
-                        dyt,
-                        &mut db,
-                    );
-                }
+    let sums = over_groups(g, &mut dx, input_grad, |first, dx| {
+        let group = first..(first + GROUP).min(g.n);
+        let xs: Vec<&[f32]> = group.clone().map(|i| nth(x, i, in_len)).collect();
+        let dys: Vec<&[f32]> = group.clone().map(|i| nth(dy, i, out_len)).collect();
+        let masks: Option<Vec<&[f32]>> = y.map(|y| group.map(|i| nth(y, i, out_len)).collect());
+        let mut dxs: Option<Vec<&mut [f32]>> = dx.map(|d| d.chunks_mut(in_len).collect());
+        let (dw, db) = plan.group_backward(&xs, &dys, masks.as_deref(), dxs.as_deref_mut());
+        vec![dw, db]
+    });
+    let [dw, db] = <[Vec<f32>; 2]>::try_from(sums).expect("two sums");
+    (input_grad.then_some(dx), dw, db)
+}
+
+/// Two convolutions, each through a ReLU, in one pass per sample: `relu(relu(x * w1 + b1) * w2
+/// + b2)`, `[n, f2, oh2, ow2]`, with `g2` = `g1.then(..)`.
+pub fn trunk_forward(
+    x: &[f32],
+    (w1, b1): (&[f32], &[f32]),
+    (w2, b2): (&[f32], &[f32]),
+    g1: &Geometry,
+    g2: &Geometry,
+) -> Vec<f32> {
+    let (p1, p2) = (Plan::new(*g1, w1), Plan::new(*g2, w2));
+    let mut out = vec![0f32; g2.n * g2.output_len()];
+    each_sample(g1, &mut out, g2.output_len(), x, |y, x| {
+        with_scratch(Slot::Trunk, g1.output_len(), |y1| {
+            p1.sample_forward(x, b1, true, y1);
+            p2.sample_forward(y1, b2, true, y);
+        })
+    });
+    out
+}
+
+/// The trunk's gradients given its output `y2` and `dy2`: (input, w1, b1, w2, b2), the input's
+/// only when asked for. The first layer's outputs are recomputed from `x`, `w1` and `b1`.
+#[allow(clippy::too_many_arguments)]
+pub fn trunk_backward(
+    x: &[f32],
+    (w1, b1): (&[f32], &[f32]),
+    w2: &[f32],
+    y2: &[f32],
+    dy2: &[f32],
+    g1: &Geometry,
+    g2: &Geometry,
+    input_grad: bool,
+) -> (Option<Vec<f32>>, [Vec<f32>; 4]) {
+    let (p1, p2) = (Plan::new(*g1, w1), Plan::new(*g2, w2));
+    let (in_len, mid_len, out_len) = (g1.input_len(), g1.output_len(), g2.output_len());
+    let mut dx = vec![0f32; if input_grad { g1.n * in_len } else { 0 }];
+    let sums = over_groups(g1, &mut dx, input_grad, |first, dx| {
+        let group = first..(first + GROUP).min(g1.n);
+        let count = group.len();
+        let xs: Vec<&[f32]> = group.clone().map(|i| nth(x, i, in_len)).collect();
+        let dy2s: Vec<&[f32]> = group.clone().map(|i| nth(dy2, i, out_len)).collect();
+        let y2s: Vec<&[f32]> = group.map(|i| nth(y2, i, out_len)).collect();
+        with_scratch(Slot::Trunk, 2 * count * mid_len, |buf| {
+            let (y1, dy1) = buf.split_at_mut(count * mid_len);
+            for (y1, x) in y1.chunks_mut(mid_len).zip(&xs) {
+                p1.sample_forward(x, b1, true, y1);
             }
-            let mut dwt = vec![0f32; taps * g.f];
-            // Safety: `supports` checked AVX-512F; the asserts in the kernels bound every access.
-            unsafe { weight_grad(samples, per, pl, &at, g, pw, &mut dwt) };
-            if let Some(dx) = dx {
-                for (i, s) in samples.chunks(per).enumerate() {
-                    let dyw = &s[pl..][..g.f * pw];
-                    dplanes.fill(0.0);
-                    unsafe {
-                        input_grad_planes(dyw, weight, &at, g.f, pw, dplanes);
-                        unsplit(dplanes, g, &mut dx[i * in_len..][..in_len]);
+            let mut dy1s: Vec<&mut [f32]> = dy1.chunks_mut(mid_len).collect();
+            let y1s: Vec<&[f32]> = y1.chunks(mid_len).collect();
+            let (dw2, db2) = p2.group_backward(&y1s, &dy2s, Some(&y2s), Some(&mut dy1s));
+            let dy1s: Vec<&[f32]> = dy1s.into_iter().map(|d| &*d).collect();
+            let mut dxs: Option<Vec<&mut [f32]>> = dx.map(|d| d.chunks_mut(in_len).collect());
+            let (dw1, db1) = p1.group_backward(&xs, &dy1s, Some(&y1s), dxs.as_deref_mut());
+            vec![dw1, db1, dw2, db2]
+        })
+    });
+    let grads = <[Vec<f32>; 4]>::try_from(sums).expect("four sums");
+    (input_grad.then_some(dx), grads)
+}
+
+/// One sample's `dy [f, oh, ow]`, masked by the ReLU output `mask` where given, on the wide grid,
+/// `dyw [f][pw]`, zero in the extra columns; its sums per filter are added to `db`.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn widen(
+    dy: &[f32],
+    mask: Option<&[f32]>,
+    g: &Geometry,
+    pw: usize,
+    dyw: &mut [f32],
+    db: &mut [f32],
+) {
+    dyw.fill(0.0);
+    let (phw, ow) = (g.phase_w(), g.ow);
+    for fi in 0..g.f {
+        let mut sum = 0.0;
+        for oy in 0..g.oh {
+            let src = &dy[(fi * g.oh + oy) * ow..][..ow];
+            let dst = &mut dyw[fi * pw + oy * phw..][..ow];
+            match mask {
+                Some(m) => {
+                    let m = &m[(fi * g.oh + oy) * ow..][..ow];
+                    for ((d, v), m) in dst.iter_mut().zip(src).zip(m) {
+                        *d = if *m > 0.0 { *v } else { 0.0 };
+                    }
+                }
+                None => dst.copy_from_slice(src),
+            }
+            sum += dst.iter().sum::<f32>();
+        }
+        db[fi] += sum;
+    }
+}
+
+/// `wide [f][pw] = weight [f, taps] x patches`, patch row `tap` being `planes[at[tap]..][..pw]`.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn forward_wide(
+    planes: &[f32],
+    at: &[usize],
+    weight: &[f32],
+    f: usize,
+    pw: usize,
+    wide: &mut [f32],
+) {
+    let taps = at.len();
+    assert!(f.is_multiple_of(FILTERS) && pw.is_multiple_of(TILE) && weight.len() == f * taps);
+    assert!(wide.len() == f * pw && at.iter().all(|&a| a + pw <= planes.len()));
+    let (x, w, out) = (planes.as_ptr(), weight.as_ptr(), wide.as_mut_ptr());
+    for p0 in (0..pw).step_by(TILE) {
+        for f0 in (0..f).step_by(FILTERS) {
+            let mut acc = [[_mm512_setzero_ps(); 3]; FILTERS];
+            for (tap, &a) in at.iter().enumerate() {
+                // Safety (all pointer reads and writes here): bounded by the asserts above.
+                unsafe {
+                    let src = x.add(a + p0);
+                    let v = [
+                        _mm512_loadu_ps(src),
+                        _mm512_loadu_ps(src.add(16)),
+                        _mm512_loadu_ps(src.add(32)),
+                    ];
+                    for (i, acc) in acc.iter_mut().enumerate() {
+                        let wi = _mm512_set1_ps(*w.add((f0 + i) * taps + tap));
+                        for j in 0..3 {
+                            acc[j] = _mm512_fmadd_ps(wi, v[j], acc[j]);
+                        }
                     }
                 }
             }
-            (dwt, db)
-        })
-    };
-    // Weight gradients are summed per fixed group of samples, then the groups in order: the same
-    // sums whatever rayon's scheduling, so runs repeat bit for bit.
-    let groups = g.n.div_ceil(GROUP);
-    let work: Vec<(usize, Option<&mut [f32]>)> = if input_grad {
-        dx.chunks_mut(GROUP * in_len)
-            .map(Some)
-            .enumerate()
-            .collect()
-    } else {
-        (0..groups).map(|i| (i, None)).collect()
-    };
-    let partials: Vec<(Vec<f32>, Vec<f32>)> = if parallel(g) {
-        work.into_par_iter()
-            .map(|(i, dx)| partial(i * GROUP, dx))
-            .collect()
-    } else {
-        work.into_iter()
-            .map(|(i, dx)| partial(i * GROUP, dx))
-            .collect()
-    };
-    let (dwt, db) = partials
-        .into_iter()
-        .reduce(|(a, b), (c, d)| (add(a, c), add(b, d)))
-        .expect("a batch of at least one");
-    // dw [f, taps] from its transpose.
-    let mut dw = vec![0f32; g.f * taps];
-    for (tap, row) in dwt.chunks(g.f).enumerate() {
-        for (fi, v) in row.iter().enumerate() {
-            dw[fi * taps + tap] = *v;
+            for (i, acc) in acc.iter().enumerate() {
+                for (j, a) in acc.iter().enumerate() {
+                    unsafe { _mm512_storeu_ps(out.add((f0 + i) * pw + p0 + 16 * j), *a) };
+                }
+            }
         }
     }
-    (input_grad.then_some(dx), dw, db)
+}
+
+/// `dplanes[at[tap]..][..pw] += sum_f weight[f][tap] * dyw[f][..pw]` for every tap.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn input_grad_planes(
+    dyw: &[f32],
+    weight: &[f32],
+    at: &[usize],
+    f: usize,
+    pw: usize,
+    dplanes: &mut [f32],
+) {
+    let taps = at.len();
+    assert!(pw.is_multiple_of(TILE) && weight.len() == f * taps && dyw.len() == f * pw);
+    assert!(at.iter().all(|&a| a + pw <= dplanes.len()));
+    let (d, w, out) = (dyw.as_ptr(), weight.as_ptr(), dplanes.as_mut_ptr());
+    for p0 in (0..pw).step_by(TILE) {
+        let mut t0 = 0;
+        while t0 < taps {
+            let block = DX_TAPS.min(taps - t0);
+            let mut acc = [[_mm512_setzero_ps(); 3]; DX_TAPS];
+            for fi in 0..f {
+                // Safety (all pointer reads and writes here): bounded by the asserts above.
+                unsafe {
+                    let src = d.add(fi * pw + p0);
+                    let v = [
+                        _mm512_loadu_ps(src),
+                        _mm512_loadu_ps(src.add(16)),
+                        _mm512_loadu_ps(src.add(32)),
+                    ];
+                    if block == DX_TAPS {
+                        for (i, acc) in acc.iter_mut().enumerate() {
+                            let wi = _mm512_set1_ps(*w.add(fi * taps + t0 + i));
+                            for j in 0..3 {
+                                acc[j] = _mm512_fmadd_ps(wi, v[j], acc[j]);
+                            }
+                        }
+                    } else {
+                        for (i, acc) in acc.iter_mut().enumerate().take(block) {
+                            let wi = _mm512_set1_ps(*w.add(fi * taps + t0 + i));
+                            for j in 0..3 {
+                                acc[j] = _mm512_fmadd_ps(wi, v[j], acc[j]);
+                            }
+                        }
+                    }
+                }
+            }
+            // Taps overlap in the planes: each one's sums are added in turn.
+            for (i, acc) in acc.iter().enumerate().take(block) {
+                unsafe {
+                    let dst = out.add(at[t0 + i] + p0);
+                    for (j, a) in acc.iter().enumerate() {
+                        let p = dst.add(16 * j);
+                        _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), *a));
+                    }
+                }
+            }
+            t0 += block;
+        }
+    }
+}
+
+/// `dw [f][tap] = sum over the samples and their pixels p < pw of dyws[s][f][p] *
+/// planes[s][at[tap] + p]` (each `dyw` zero outside the layer's outputs).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn weight_grad(
+    planes: &[&[f32]],
+    dyws: &[&[f32]],
+    at: &[usize],
+    f: usize,
+    pw: usize,
+    dw: &mut [f32],
+) {
+    let taps = at.len();
+    assert!(f.is_multiple_of(DW_FILTERS) && pw.is_multiple_of(16) && dw.len() == f * taps);
+    assert!(planes.len() == dyws.len() && dyws.iter().all(|d| d.len() >= f * pw));
+    assert!(planes.iter().all(|x| at.iter().all(|&a| a + pw <= x.len())));
+    for f0 in (0..f).step_by(DW_FILTERS) {
+        let mut t0 = 0;
+        while t0 < taps {
+            // Safety: the asserts above bound every read; `dw` rows `f0..f0 + 4` exist.
+            t0 += if taps - t0 >= DW_TAPS {
+                unsafe { weight_tile::<DW_TAPS>(planes, dyws, at, (f0, t0), pw, dw) }
+            } else {
+                unsafe { weight_tile::<1>(planes, dyws, at, (f0, t0), pw, dw) }
+            };
+        }
+    }
+}
+
+/// [`weight_grad`] for filters `f0..f0 + 4` and taps `t0..t0 + T`; returns `T`.
+#[target_feature(enable = "avx512f")]
+unsafe fn weight_tile<const T: usize>(
+    planes: &[&[f32]],
+    dyws: &[&[f32]],
+    at: &[usize],
+    (f0, t0): (usize, usize),
+    pw: usize,
+    dw: &mut [f32],
+) -> usize {
+    let taps = at.len();
+    let mut tap_at = [0usize; T];
+    tap_at.copy_from_slice(&at[t0..t0 + T]);
+    let mut acc = [[_mm512_setzero_ps(); T]; DW_FILTERS];
+    for (x, d) in planes.iter().zip(dyws) {
+        let (x, d) = (x.as_ptr(), d.as_ptr());
+        for p in (0..pw).step_by(16) {
+            // Safety: bounded by `weight_grad`'s asserts.
+            unsafe {
+                let mut dv = [_mm512_setzero_ps(); DW_FILTERS];
+                for (i, v) in dv.iter_mut().enumerate() {
+                    *v = _mm512_loadu_ps(d.add((f0 + i) * pw + p));
+                }
+                let mut xv = [_mm512_setzero_ps(); T];
+                for (j, v) in xv.iter_mut().enumerate() {
+                    *v = _mm512_loadu_ps(x.add(tap_at[j] + p));
+                }
+                for (acc, d) in acc.iter_mut().zip(&dv) {
+                    for (a, x) in acc.iter_mut().zip(&xv) {
+                        *a = _mm512_fmadd_ps(*d, *x, *a);
+                    }
+                }
+            }
+        }
+    }
+    for (i, acc) in acc.iter().enumerate() {
+        for (j, a) in acc.iter().enumerate() {
+            dw[(f0 + i) * taps + t0 + j] = _mm512_reduce_add_ps(*a);
+        }
+    }
+    T
 }
 
 /// [`split_phases`], with each stride-2 input row split into its two column phases by AVX-512
@@ -261,14 +601,15 @@ fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
     }
 }
 
-/// The adjoint of [`split`] into a zeroed `x`: each input pixel is written from its one phase
-/// pixel (stride 2), or added ([`unsplit_phases`], any stride).
+/// The adjoint of [`split`], overwriting `x`: each input pixel is its one phase pixel (stride
+/// 2), or the sum of its phase pixels ([`unsplit_phases`], any stride).
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
 #[target_feature(enable = "avx512f")]
 unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
     if g.stride != 2 || g.w < 2 {
+        x.fill(0.0);
         unsplit_phases(planes, g, x);
         return;
     }
@@ -319,245 +660,6 @@ unsafe fn narrow_avx512(
     relu: bool,
 ) {
     narrow(wide, row_len, g, y, bias, relu);
-}
-
-/// One sample's `dy [f, oh, ow]`, masked by the ReLU output `mask` where given, twice: on the wide
-/// grid, `dyw [f][pw]` (zero in the extra columns), and transposed, `dyt [oh * ow][f]`; its sums
-/// per filter are added to `db`.
-///
-/// # Safety
-/// The CPU must have AVX-512F.
-#[target_feature(enable = "avx512f")]
-unsafe fn widen(
-    dy: &[f32],
-    mask: Option<&[f32]>,
-    g: &Geometry,
-    pw: usize,
-    dyw: &mut [f32],
-    dyt: &mut [f32],
-    db: &mut [f32],
-) {
-    dyw.fill(0.0);
-    let (phw, ow) = (g.phase_w(), g.ow);
-    for fi in 0..g.f {
-        let mut sum = 0.0;
-        for oy in 0..g.oh {
-            let src = &dy[(fi * g.oh + oy) * ow..][..ow];
-            let dst = &mut dyw[fi * pw + oy * phw..][..ow];
-            match mask {
-                Some(m) => {
-                    let m = &m[(fi * g.oh + oy) * ow..][..ow];
-                    for ((d, v), m) in dst.iter_mut().zip(src).zip(m) {
-                        *d = if *m > 0.0 { *v } else { 0.0 };
-                    }
-                }
-                None => dst.copy_from_slice(src),
-            }
-            sum += dst.iter().sum::<f32>();
-        }
-        db[fi] += sum;
-    }
-    for oy in 0..g.oh {
-        for ox in 0..ow {
-            let q = (oy * ow + ox) * g.f;
-            let p = oy * phw + ox;
-            for (fi, d) in dyt[q..q + g.f].iter_mut().enumerate() {
-                *d = dyw[fi * pw + p];
-            }
-        }
-    }
-}
-
-/// `wide [f][pw] = weight [f, taps] x patches`, patch row `tap` being `planes[at[tap]..][..pw]`.
-///
-/// # Safety
-/// The CPU must have AVX-512F.
-#[target_feature(enable = "avx512f")]
-unsafe fn forward_wide(
-    planes: &[f32],
-    at: &[usize],
-    weight: &[f32],
-    f: usize,
-    pw: usize,
-    wide: &mut [f32],
-) {
-    let taps = at.len();
-    assert!(f % FILTERS == 0 && pw % TILE == 0 && weight.len() == f * taps);
-    assert!(wide.len() == f * pw && at.iter().all(|&a| a + pw <= planes.len()));
-    let (x, w, out) = (planes.as_ptr(), weight.as_ptr(), wide.as_mut_ptr());
-    for p0 in (0..pw).step_by(TILE) {
-        for f0 in (0..f).step_by(FILTERS) {
-            let mut acc = [[_mm512_setzero_ps(); 3]; FILTERS];
-            for (tap, &a) in at.iter().enumerate() {
-                // Safety (all pointer reads and writes here): bounded by the asserts above.
-                unsafe {
-                    let src = x.add(a + p0);
-                    let v = [
-                        _mm512_loadu_ps(src),
-                        _mm512_loadu_ps(src.add(16)),
-                        _mm512_loadu_ps(src.add(32)),
-                    ];
-                    for (i, acc) in acc.iter_mut().enumerate() {
-                        let wi = _mm512_set1_ps(*w.add((f0 + i) * taps + tap));
-                        for j in 0..3 {
-                            acc[j] = _mm512_fmadd_ps(wi, v[j], acc[j]);
-                        }
-                    }
-                }
-            }
-            for (i, acc) in acc.iter().enumerate() {
-                for (j, a) in acc.iter().enumerate() {
-                    unsafe { _mm512_storeu_ps(out.add((f0 + i) * pw + p0 + 16 * j), *a) };
-                }
-            }
-        }
-    }
-}
-
-/// `dplanes[at[tap]..][..pw] += sum_f weight[f][tap] * dyw[f][..pw]` for every tap.
-///
-/// # Safety
-/// The CPU must have AVX-512F.
-#[target_feature(enable = "avx512f")]
-unsafe fn input_grad_planes(
-    dyw: &[f32],
-    weight: &[f32],
-    at: &[usize],
-    f: usize,
-    pw: usize,
-    dplanes: &mut [f32],
-) {
-    let taps = at.len();
-    assert!(pw % TILE == 0 && weight.len() == f * taps && dyw.len() == f * pw);
-    assert!(at.iter().all(|&a| a + pw <= dplanes.len()));
-    let (d, w, out) = (dyw.as_ptr(), weight.as_ptr(), dplanes.as_mut_ptr());
-    for p0 in (0..pw).step_by(TILE) {
-        let mut t0 = 0;
-        while t0 < taps {
-            let block = DX_TAPS.min(taps - t0);
-            let mut acc = [[_mm512_setzero_ps(); 3]; DX_TAPS];
-            for fi in 0..f {
-                // Safety (all pointer reads and writes here): bounded by the asserts above.
-                unsafe {
-                    let src = d.add(fi * pw + p0);
-                    let v = [
-                        _mm512_loadu_ps(src),
-                        _mm512_loadu_ps(src.add(16)),
-                        _mm512_loadu_ps(src.add(32)),
-                    ];
-                    if block == DX_TAPS {
-                        for (i, acc) in acc.iter_mut().enumerate() {
-                            let wi = _mm512_set1_ps(*w.add(fi * taps + t0 + i));
-                            for j in 0..3 {
-                                acc[j] = _mm512_fmadd_ps(wi, v[j], acc[j]);
-                            }
-                        }
-                    } else {
-                        for (i, acc) in acc.iter_mut().enumerate().take(block) {
-                            let wi = _mm512_set1_ps(*w.add(fi * taps + t0 + i));
-                            for j in 0..3 {
-                                acc[j] = _mm512_fmadd_ps(wi, v[j], acc[j]);
-                            }
-                        }
-                    }
-                }
-            }
-            // Taps overlap in the planes: each one's sums are added in turn.
-            for (i, acc) in acc.iter().enumerate().take(block) {
-                unsafe {
-                    let dst = out.add(at[t0 + i] + p0);
-                    for (j, a) in acc.iter().enumerate() {
-                        let p = dst.add(16 * j);
-                        _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), *a));
-                    }
-                }
-            }
-            t0 += block;
-        }
-    }
-}
-
-/// `dwt [taps][f] = sum over the group's samples and the output pixels (oy, ox) of
-/// planes[at[tap] + oy * phase_w + ox] * dyt[oy * ow + ox][f]`; `samples` holds each sample's
-/// planes (`pl` floats) then its `dyw` and `dyt`, `per` floats in all.
-///
-/// # Safety
-/// The CPU must have AVX-512F.
-#[target_feature(enable = "avx512f")]
-unsafe fn weight_grad(
-    samples: &[f32],
-    per: usize,
-    pl: usize,
-    at: &[usize],
-    g: &Geometry,
-    pw: usize,
-    dwt: &mut [f32],
-) {
-    let (taps, wide) = (at.len(), g.wide());
-    assert!(samples.len() % per == 0 && dwt.len() == taps * g.f);
-    assert!(per == pl + g.f * pw + g.pixels() * g.f && at.iter().all(|&a| a + wide <= pl));
-    let mut t0 = 0;
-    while t0 < taps {
-        t0 += match g.f {
-            16 if taps - t0 >= 24 => unsafe {
-                weight_tile::<1, 24>(samples, per, pl, at, t0, g, dwt)
-            },
-            16 => unsafe { weight_tile::<1, 1>(samples, per, pl, at, t0, g, dwt) },
-            32 if taps - t0 >= 12 => unsafe {
-                weight_tile::<2, 12>(samples, per, pl, at, t0, g, dwt)
-            },
-            32 => unsafe { weight_tile::<2, 1>(samples, per, pl, at, t0, g, dwt) },
-            f => unreachable!("direct convolution: {f} filters"),
-        };
-    }
-}
-
-/// [`weight_grad`] for taps `t0..t0 + T`, with `V` vectors of 16 filters; returns `T`.
-#[target_feature(enable = "avx512f")]
-unsafe fn weight_tile<const V: usize, const T: usize>(
-    samples: &[f32],
-    per: usize,
-    pl: usize,
-    at: &[usize],
-    t0: usize,
-    g: &Geometry,
-    dwt: &mut [f32],
-) -> usize {
-    let (f, pw) = (g.f, padded(g));
-    assert!(f == 16 * V && t0 + T <= at.len());
-    let mut tap_at = [0usize; T];
-    tap_at.copy_from_slice(&at[t0..t0 + T]);
-    let mut acc = [[_mm512_setzero_ps(); V]; T];
-    for s in samples.chunks(per) {
-        let x = s.as_ptr();
-        // Safety: `dyt` is `pixels * f` floats inside `s`; the reads of `x` at `at + p`, with
-        // `p < wide`, stay below `pl`, as the caller asserted.
-        unsafe {
-            let dyt = x.add(pl + f * pw);
-            for oy in 0..g.oh {
-                for ox in 0..g.ow {
-                    let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * f);
-                    let mut d = [_mm512_setzero_ps(); V];
-                    for (j, d) in d.iter_mut().enumerate() {
-                        *d = _mm512_loadu_ps(dyt.add(q + 16 * j));
-                    }
-                    for (i, acc) in acc.iter_mut().enumerate() {
-                        let xi = _mm512_set1_ps(*x.add(tap_at[i] + p));
-                        for j in 0..V {
-                            acc[j] = _mm512_fmadd_ps(xi, d[j], acc[j]);
-                        }
-                    }
-                }
-            }
-        }
-    }
-    for (i, acc) in acc.iter().enumerate() {
-        for (j, a) in acc.iter().enumerate() {
-            // Safety: row `t0 + i < taps` of `dwt [taps][f]`.
-            unsafe { _mm512_storeu_ps(dwt.as_mut_ptr().add((t0 + i) * f + 16 * j), *a) };
-        }
-    }
-    T
 }
 
 #[cfg(test)]

@@ -47,6 +47,11 @@ impl Geometry {
         }
     }
 
+    /// The geometry of a layer of `weight [f, c, k, k]` and `stride` applied to this one's output.
+    pub fn then(&self, weight: [usize; 4], stride: usize) -> Geometry {
+        Geometry::new([self.n, self.f, self.oh, self.ow], weight, stride)
+    }
+
     /// Output pixels per sample.
     pub fn pixels(&self) -> usize {
         self.oh * self.ow
@@ -279,35 +284,7 @@ pub(super) fn parallel(g: &Geometry) -> bool {
     g.n > 1
 }
 
-/// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`, through a
-/// ReLU when `relu`: [`super::direct`]'s kernels where the CPU runs them, else im2col + `gemm`.
-pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
-    #[cfg(target_arch = "x86_64")]
-    if super::direct::supports(g) {
-        return super::direct::forward(x, weight, bias, g, relu);
-    }
-    forward_gemm(x, weight, bias, g, relu)
-}
-
-/// The gradients given `dy [n, f, oh, ow]`: (input, weight, bias), the input's only when asked
-/// for. With `y` (the layer's ReLU output), `dy` first passes back through the ReLU. Where
-/// [`forward`] runs.
-pub fn backward(
-    x: &[f32],
-    weight: &[f32],
-    dy: &[f32],
-    y: Option<&[f32]>,
-    g: &Geometry,
-    input_grad: bool,
-) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
-    #[cfg(target_arch = "x86_64")]
-    if super::direct::supports(g) {
-        return super::direct::backward(x, weight, dy, y, g, input_grad);
-    }
-    backward_gemm(x, weight, dy, y, g, input_grad)
-}
-
-/// [`forward`] as im2col + `gemm`.
+/// [`super::host::forward`] as im2col + `gemm`.
 pub fn forward_gemm(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
     let taps = g.taps();
     let mut out = vec![0f32; g.n * g.output_len()];
@@ -340,7 +317,7 @@ pub fn forward_gemm(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu:
     out
 }
 
-/// [`backward`] as im2col + `gemm`.
+/// [`super::host::backward`] as im2col + `gemm`.
 pub fn backward_gemm(
     x: &[f32],
     weight: &[f32],
@@ -523,7 +500,7 @@ mod tests {
             let want = direct(&x, &wt, &b, &g);
             // What runs here (the direct kernels where the CPU has AVX-512F), and the gemm path.
             for got in [
-                forward(&x, &wt, &b, &g, false),
+                super::super::host::forward(&x, &wt, &b, &g, false),
                 forward_gemm(&x, &wt, &b, &g, false),
             ] {
                 assert_eq!(got.len(), want.len());

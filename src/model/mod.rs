@@ -9,6 +9,7 @@ pub mod backend;
 mod cnn;
 pub mod conv;
 mod direct;
+mod host;
 mod im2col;
 mod mlp;
 

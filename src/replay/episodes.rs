@@ -197,13 +197,13 @@ impl<E: Element> EpisodeReplay<E> {
     fn evict(&mut self) {
         while self.transitions > self.capacity {
             // The oldest finished episode goes first (never one being played) ...
-            if let Some(i) = self.episodes.iter().position(|e| !e.open) {
-                if self.episodes.len() > 1 {
-                    let e = self.episodes.remove(i).unwrap();
-                    self.transitions -= e.steps();
-                    self.finished_transitions -= e.steps();
-                    continue;
-                }
+            if let Some(i) = self.episodes.iter().position(|e| !e.open)
+                && self.episodes.len() > 1
+            {
+                let e = self.episodes.remove(i).unwrap();
+                self.transitions -= e.steps();
+                self.finished_transitions -= e.steps();
+                continue;
             }
             // ... then, when one episode is longer than the memory (or only episodes being
             // played are left), the oldest loses its oldest steps.

@@ -103,7 +103,7 @@ impl SpinPool {
         let mut spins = 0u32;
         while s.pending.load(Ordering::Acquire) != 0 {
             spins = spins.wrapping_add(1);
-            if spins % 1024 == 0 {
+            if spins.is_multiple_of(1024) {
                 thread::yield_now();
             } else {
                 std::hint::spin_loop();
@@ -130,7 +130,7 @@ fn worker(s: &Shared, w: usize) {
                 break e;
             }
             spins = spins.wrapping_add(1);
-            if spins % 256 == 0 && start.elapsed() > SPIN {
+            if spins.is_multiple_of(256) && start.elapsed() > SPIN {
                 s.parked[w].store(true, Ordering::SeqCst);
                 if s.epoch.load(Ordering::SeqCst) == seen {
                     thread::park();

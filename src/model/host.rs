@@ -1,0 +1,137 @@
+//! The CNN's convolutions on host slices, whichever way this CPU runs them fastest: the direct
+//! AVX-512 kernels of [`super::direct`] where the CPU has AVX-512F and the layer suits them, else
+//! im2col + `gemm` ([`super::im2col`]). Every function here gives the same results either way, up
+//! to rounding (`the_direct_kernels_equal_the_gemm_convolution`).
+
+use super::im2col::{Geometry, backward_gemm, forward_gemm};
+
+/// Whether [`super::direct`] runs `g` here.
+fn direct(g: &Geometry) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return super::direct::supports(g);
+    #[cfg(not(target_arch = "x86_64"))]
+    return false;
+}
+
+/// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`, through a
+/// ReLU when `relu`.
+pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    if direct(g) {
+        return super::direct::forward(x, weight, bias, g, relu);
+    }
+    forward_gemm(x, weight, bias, g, relu)
+}
+
+/// The gradients given `dy [n, f, oh, ow]`: (input, weight, bias), the input's only when asked
+/// for. With `y` (the layer's ReLU output), `dy` first passes back through the ReLU.
+pub fn backward(
+    x: &[f32],
+    weight: &[f32],
+    dy: &[f32],
+    y: Option<&[f32]>,
+    g: &Geometry,
+    input_grad: bool,
+) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
+    #[cfg(target_arch = "x86_64")]
+    if direct(g) {
+        return super::direct::backward(x, weight, dy, y, g, input_grad);
+    }
+    backward_gemm(x, weight, dy, y, g, input_grad)
+}
+
+/// Two convolutions, each through a ReLU: `relu(relu(x * w1 + b1) * w2 + b2)`, `[n, f2, oh2,
+/// ow2]`; `g2`'s input is `g1`'s output. Fused per sample where the direct kernels run.
+pub fn trunk_forward(
+    x: &[f32],
+    layer1: (&[f32], &[f32]),
+    layer2: (&[f32], &[f32]),
+    g1: &Geometry,
+    g2: &Geometry,
+) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    if direct(g1) && direct(g2) {
+        return super::direct::trunk_forward(x, layer1, layer2, g1, g2);
+    }
+    let y1 = forward(x, layer1.0, layer1.1, g1, true);
+    forward(&y1, layer2.0, layer2.1, g2, true)
+}
+
+/// [`trunk_forward`]'s gradients given its output `y2` and `dy2`: the input's (when asked for),
+/// and `[w1, b1, w2, b2]`'s. The first layer's output is recomputed.
+#[allow(clippy::too_many_arguments)]
+pub fn trunk_backward(
+    x: &[f32],
+    layer1: (&[f32], &[f32]),
+    w2: &[f32],
+    y2: &[f32],
+    dy2: &[f32],
+    g1: &Geometry,
+    g2: &Geometry,
+    input_grad: bool,
+) -> (Option<Vec<f32>>, [Vec<f32>; 4]) {
+    #[cfg(target_arch = "x86_64")]
+    if direct(g1) && direct(g2) {
+        return super::direct::trunk_backward(x, layer1, w2, y2, dy2, g1, g2, input_grad);
+    }
+    let y1 = forward(x, layer1.0, layer1.1, g1, true);
+    let (dy1, dw2, db2) = backward(&y1, w2, dy2, Some(y2), g2, true);
+    let dy1 = dy1.expect("asked for");
+    let (dx, dw1, db1) = backward(x, layer1.0, &dy1, Some(&y1), g1, input_grad);
+    (dx, [dw1, db1, dw2, db2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(len: usize, seed: usize) -> Vec<f32> {
+        (0..len)
+            .map(|i| (((i + seed) * 7919) % 1000) as f32 / 1000.0 - 0.5)
+            .collect()
+    }
+
+    fn close(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}");
+        let scale = want.iter().fold(0f32, |m, w| m.max(w.abs()));
+        for (i, (a, b)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-4 * (1.0 + scale),
+                "{what}[{i}]: {a} vs {b}"
+            );
+        }
+    }
+
+    /// The fused trunk (direct kernels where the CPU has AVX-512F) against its two layers run
+    /// one after the other through im2col + `gemm`: the output and all five gradients.
+    #[test]
+    fn the_trunk_equals_its_two_layers_through_gemm() {
+        for (n, c, side, f1, f2, k) in [(5, 1, 80, 16, 32, 5), (2, 2, 21, 8, 16, 3)] {
+            let g1 = Geometry::new([n, c, side, side], [f1, c, k, k], 2);
+            let g2 = g1.then([f2, f1, k, k], 2);
+            let x = values(n * c * side * side, 1);
+            let (w1, b1) = (values(f1 * c * k * k, 2), values(f1, 3));
+            let (w2, b2) = (values(f2 * f1 * k * k, 4), values(f2, 5));
+            let dy2 = values(n * g2.output_len(), 6);
+            let y1 = forward_gemm(&x, &w1, &b1, &g1, true);
+            let want = forward_gemm(&y1, &w2, &b2, &g2, true);
+            let got = trunk_forward(&x, (&w1, &b1), (&w2, &b2), &g1, &g2);
+            close(&got, &want, "output");
+            let (dy1, dw2, db2) = backward_gemm(&y1, &w2, &dy2, Some(&want), &g2, true);
+            let (dx, dw1, db1) = backward_gemm(&x, &w1, &dy1.unwrap(), Some(&y1), &g1, true);
+            let (got_dx, got) = trunk_backward(&x, (&w1, &b1), &w2, &want, &dy2, &g1, &g2, true);
+            close(&got_dx.unwrap(), &dx.unwrap(), "input gradient");
+            for (what, got, want) in [("w1", &got[0], dw1), ("b1", &got[1], db1)] {
+                close(got, &want, what);
+            }
+            for (what, got, want) in [("w2", &got[2], dw2), ("b2", &got[3], db2)] {
+                close(got, &want, what);
+            }
+            let (none, again) = trunk_backward(&x, (&w1, &b1), &w2, &want, &dy2, &g1, &g2, false);
+            assert!(
+                none.is_none() && again == got,
+                "the gradients depend on input_grad"
+            );
+        }
+    }
+}
