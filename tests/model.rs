@@ -190,6 +190,54 @@ fn the_fused_trunk_equals_burns_two_conv2d_layers_forward_and_backward() {
     }
 }
 
+/// The whole CNN as one host operation (`conv::cnn_q`) against Burn's `Conv2d`, `relu`, flatten
+/// and `Linear`: the Q-values and the gradients of the input and of all six parameters.
+#[test]
+fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
+    use burn::nn::LinearConfig;
+    use burn::tensor::activation::relu;
+    for kind in [BackendKind::Ndarray, BackendKind::Flex] {
+        let Ok(dev) = device(kind) else { continue };
+        let ad = dev.autodiff();
+        for (n, c) in [(3, 1), (2, 2)] {
+            let what = format!("{kind:?} cnn [{n},{c},80,80]");
+            let (conv1, conv2) = (fixed_layer(c, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
+            let mut fc = LinearConfig::new(9248, 2).init(&ad);
+            fc.weight = Param::from_tensor(weights([9248, 2], &ad) * 0.02);
+            fc.bias = Some(Param::from_tensor(weights([2], &ad)));
+            let x = input([n, c, 80, 80], &ad).require_grad();
+            let hidden: Tensor<2> =
+                relu(conv2.forward(relu(conv1.forward(x.clone())))).flatten(1, 3);
+            let want = fc.forward(hidden);
+            let got = conv::cnn_q(&conv1, &conv2, &fc, x.clone(), 2);
+            assert_eq!(got.dims(), [n, 2], "{what}");
+            assert_close(
+                &values(got.clone()),
+                &values(want.clone()),
+                &format!("{what} Q-values"),
+            );
+            let r = input([n, 2], &ad) - 0.5;
+            let gw = (want * r.clone()).sum().backward();
+            let gg = (got * r).sum().backward();
+            let grads = |g: &burn::tensor::Gradients| {
+                [
+                    values(x.grad(g).unwrap()),
+                    values(conv1.weight.val().grad(g).unwrap()),
+                    values(conv1.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                    values(conv2.weight.val().grad(g).unwrap()),
+                    values(conv2.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                    values(fc.weight.val().grad(g).unwrap()),
+                    values(fc.bias.as_ref().unwrap().val().grad(g).unwrap()),
+                ]
+            };
+            let names = ["input", "w1", "b1", "w2", "b2", "fc weight", "fc bias"];
+            for ((name, got), want) in names.iter().zip(grads(&gg)).zip(grads(&gw)) {
+                assert_close(&got, &want, &format!("{what} {name} gradient"));
+            }
+        }
+    }
+}
+
 #[test]
 fn compiled_backends_agree_with_ndarray() {
     let nd = Device::ndarray();

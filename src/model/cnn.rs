@@ -5,7 +5,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
-use super::conv::conv_trunk;
+use super::conv::cnn_q;
 
 /// Both convolutions' stride (section 5.4.3).
 const STRIDE: usize = 2;
@@ -53,11 +53,9 @@ impl Cnn {
 
     /// `[batch, frames, 80, 80]` pixels in [0, 1] -> `[batch, 16, 38, 38]` ->
     /// `[batch, 32, 17, 17]` -> flatten `[batch, 9248]` -> `[batch, 2]`.
-    /// On the CPU backends both convolutions and their ReLUs run as one host operation with a
-    /// handwritten backward ([`super::conv::conv_trunk`]); elsewhere as Burn's `Conv2d` and `relu`.
+    /// On the CPU backends the whole network runs as one host operation with a handwritten
+    /// backward ([`super::conv::cnn_q`]); elsewhere as Burn's `Conv2d`, `relu` and `Linear`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = conv_trunk(&self.conv1, &self.conv2, x, STRIDE);
-        let x: Tensor<2> = x.flatten(1, 3);
-        self.fc.forward(x)
+        cnn_q(&self.conv1, &self.conv2, &self.fc, x, STRIDE)
     }
 }

@@ -26,7 +26,7 @@ use burn::backend::{
 use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
-use super::host::{backward, forward, trunk_backward, trunk_forward};
+use super::host::{backward, cnn_backward, cnn_forward, forward, trunk_backward, trunk_forward};
 use super::im2col::Geometry;
 
 #[cfg(feature = "flex")]
@@ -55,6 +55,20 @@ pub trait HostConv: burn::backend::Backend {
         b1: FloatTensor<Self>,
         w2: FloatTensor<Self>,
         b2: FloatTensor<Self>,
+        stride: usize,
+    ) -> FloatTensor<Self>;
+
+    /// The whole CNN as one operation: the trunk, flattened, then the dense layer `wf [d_in,
+    /// d_out]`, `bf [d_out]` -> `[n, d_out]`. Its backward pass keeps the trunk's output.
+    #[allow(clippy::too_many_arguments)]
+    fn host_cnn(
+        x: FloatTensor<Self>,
+        w1: FloatTensor<Self>,
+        b1: FloatTensor<Self>,
+        w2: FloatTensor<Self>,
+        b2: FloatTensor<Self>,
+        wf: FloatTensor<Self>,
+        bf: FloatTensor<Self>,
         stride: usize,
     ) -> FloatTensor<Self>;
 }
@@ -105,6 +119,40 @@ pub fn conv_trunk(conv1: &Conv2d, conv2: &Conv2d, x: Tensor<4>, stride: usize) -
         b1.into_dispatch(),
         w2.into_dispatch(),
         b2.into_dispatch(),
+        stride,
+    ))
+}
+
+/// The CNN's Q-values: `fc(flatten(relu(conv2(relu(conv1(x))))))`, `[n, c, h, w]` -> `[n, d_out]`,
+/// both convolutions with `stride`: one host operation on the CPU backends, [`conv_trunk`] and
+/// `fc` elsewhere.
+pub fn cnn_q(
+    conv1: &Conv2d,
+    conv2: &Conv2d,
+    fc: &burn::nn::Linear,
+    x: Tensor<4>,
+    stride: usize,
+) -> Tensor<2> {
+    if !runs_on(&x.device()) {
+        let hidden: Tensor<2> = conv_trunk(conv1, conv2, x, stride).flatten(1, 3);
+        return fc.forward(hidden);
+    }
+    let device = x.device();
+    let (w1, b1) = weight_and_bias(conv1, &device);
+    let (w2, b2) = weight_and_bias(conv2, &device);
+    let wf = fc.weight.val();
+    let bf = match &fc.bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([wf.dims()[1]], &device),
+    };
+    Tensor::from_dispatch(<Dispatch as HostConv>::host_cnn(
+        x.into_dispatch(),
+        w1.into_dispatch(),
+        b1.into_dispatch(),
+        w2.into_dispatch(),
+        b2.into_dispatch(),
+        wf.into_dispatch(),
+        bf.into_dispatch(),
         stride,
     ))
 }
@@ -232,6 +280,25 @@ fn trunk_geometry(x: &[usize], w1: &[usize], w2: &[usize], stride: usize) -> (Ge
     (g1, g2)
 }
 
+/// [`HostConv::host_cnn`] for any CPU backend: the Q-values, and the trunk's output.
+fn host_cnn_on<B: HostValues>(
+    x: FloatTensor<B>,
+    [w1, b1, w2, b2, wf, bf]: [FloatTensor<B>; 6],
+    stride: usize,
+) -> (FloatTensor<B>, Vec<f32>) {
+    let device = x.device();
+    let (x, xs) = B::host_values(x);
+    let (w1, w1s) = B::host_values(w1);
+    let (b1, _) = B::host_values(b1);
+    let (w2, w2s) = B::host_values(w2);
+    let (b2, _) = B::host_values(b2);
+    let (wf, _) = B::host_values(wf);
+    let (bf, _) = B::host_values(bf);
+    let (g1, g2) = trunk_geometry(&xs, &w1s, &w2s, stride);
+    let (q, hidden) = cnn_forward(&x, (&w1, &b1), (&w2, &b2), (&wf, &bf), &g1, &g2);
+    (to_backend::<B>(q, vec![g2.n, bf.len()], &device), hidden)
+}
+
 /// [`HostConv::host_trunk`] for any CPU backend.
 fn host_trunk_on<B: HostValues>(
     x: FloatTensor<B>,
@@ -272,6 +339,19 @@ macro_rules! host_conv_on_the_host {
                 stride: usize,
             ) -> FloatTensor<Self> {
                 host_trunk_on::<Self>(x, [w1, b1, w2, b2], stride)
+            }
+
+            fn host_cnn(
+                x: FloatTensor<Self>,
+                w1: FloatTensor<Self>,
+                b1: FloatTensor<Self>,
+                w2: FloatTensor<Self>,
+                b2: FloatTensor<Self>,
+                wf: FloatTensor<Self>,
+                bf: FloatTensor<Self>,
+                stride: usize,
+            ) -> FloatTensor<Self> {
+                host_cnn_on::<Self>(x, [w1, b1, w2, b2, wf, bf], stride).0
             }
         }
     )*};
@@ -358,7 +438,88 @@ impl<B: HostValues> Backward<B, 5> for HostTrunkBackward {
     }
 }
 
+/// The whole CNN's backward step: its input, `w1`, `b1`, `w2`, `wf`, the stride and the
+/// trunk's output.
+#[derive(Debug)]
+struct HostCnnBackward;
+
+type CnnState<B> = ([FloatTensor<B>; 5], usize, Vec<f32>);
+
+impl<B: HostValues> Backward<B, 7> for HostCnnBackward {
+    type State = CnnState<B>;
+
+    fn backward(self, ops: Ops<Self::State, 7>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let dq = grads.consume::<B>(&ops.node);
+        let ([x, w1, b1, w2, wf], stride, hidden) = ops.state;
+        let device = x.device();
+        let (x, xs) = B::host_values(x);
+        let (w1, w1s) = B::host_values(w1);
+        let (b1, b1s) = B::host_values(b1);
+        let (w2, w2s) = B::host_values(w2);
+        let (wf, wfs) = B::host_values(wf);
+        let (dq, _) = B::host_values(dq);
+        let (g1, g2) = trunk_geometry(&xs, &w1s, &w2s, stride);
+        let input_grad = ops.parents[0].is_some();
+        let (dx, [dw1, db1, dw2, db2, dwf, dbf]) =
+            cnn_backward(&x, (&w1, &b1), &w2, &wf, &hidden, &dq, &g1, &g2, input_grad);
+        let shapes = [xs, w1s, b1s, w2s, vec![g2.f], wfs.clone(), vec![wfs[1]]];
+        let values = [
+            dx,
+            Some(dw1),
+            Some(db1),
+            Some(dw2),
+            Some(db2),
+            Some(dwf),
+            Some(dbf),
+        ];
+        for ((node, values), shape) in ops.parents.into_iter().zip(values).zip(shapes) {
+            if let (Some(node), Some(values)) = (node, values) {
+                grads.register::<B>(node.id, to_backend::<B>(values, shape, &device));
+            }
+        }
+    }
+}
+
 impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C> {
+    fn host_cnn(
+        x: FloatTensor<Self>,
+        w1: FloatTensor<Self>,
+        b1: FloatTensor<Self>,
+        w2: FloatTensor<Self>,
+        b2: FloatTensor<Self>,
+        wf: FloatTensor<Self>,
+        bf: FloatTensor<Self>,
+        stride: usize,
+    ) -> FloatTensor<Self> {
+        let nodes = [&x, &w1, &b1, &w2, &b2, &wf, &bf].map(|t| t.node());
+        match HostCnnBackward
+            .prepare::<C>(nodes)
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let p = |t: &FloatTensor<Self>| t.primitive().clone();
+                let kept = [p(&x), p(&w1), p(&b1), p(&w2), p(&wf)];
+                let (q, hidden) = host_cnn_on::<B>(
+                    p(&x),
+                    [p(&w1), p(&b1), p(&w2), p(&b2), p(&wf), p(&bf)],
+                    stride,
+                );
+                prep.finish((kept, stride, hidden), q)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::host_cnn(
+                x.into_primitive(),
+                w1.into_primitive(),
+                b1.into_primitive(),
+                w2.into_primitive(),
+                b2.into_primitive(),
+                wf.into_primitive(),
+                bf.into_primitive(),
+                stride,
+            )),
+        }
+    }
+
     fn host_trunk(
         x: FloatTensor<Self>,
         w1: FloatTensor<Self>,

@@ -81,6 +81,87 @@ pub fn trunk_backward(
     (dx, [dw1, db1, dw2, db2])
 }
 
+/// A dense layer's `weight [d_in, d_out]` (Burn's `Linear` layout) and `bias [d_out]`.
+pub type Dense<'a> = (&'a [f32], &'a [f32]);
+
+/// The whole CNN: [`trunk_forward`] then `dense` on each sample's flattened output. Returns the
+/// outputs `[n, d_out]` and the trunk's output (what the backward pass needs).
+pub fn cnn_forward(
+    x: &[f32],
+    layer1: (&[f32], &[f32]),
+    layer2: (&[f32], &[f32]),
+    dense: Dense,
+    g1: &Geometry,
+    g2: &Geometry,
+) -> (Vec<f32>, Vec<f32>) {
+    use rayon::prelude::*;
+    let hidden = trunk_forward(x, layer1, layer2, g1, g2);
+    let (weight, bias) = dense;
+    let (d_in, d_out) = (g2.output_len(), bias.len());
+    assert_eq!(weight.len(), d_in * d_out, "cnn: the dense layer's weight");
+    let mut out = vec![0f32; g2.n * d_out];
+    let row = |(q, h): (&mut [f32], &[f32])| {
+        q.copy_from_slice(bias);
+        for (h, w) in h.iter().zip(weight.chunks_exact(d_out)) {
+            q.iter_mut().zip(w).for_each(|(q, w)| *q += h * w);
+        }
+    };
+    if g2.n > 1 {
+        out.par_chunks_mut(d_out)
+            .zip(hidden.par_chunks(d_in))
+            .for_each(row);
+    } else {
+        out.chunks_mut(d_out).zip(hidden.chunks(d_in)).for_each(row);
+    }
+    (out, hidden)
+}
+
+/// [`cnn_forward`]'s gradients given its trunk output `hidden` and `dq [n, d_out]`: the input's
+/// (when asked for), and `[w1, b1, w2, b2, dense weight, dense bias]`'s.
+#[allow(clippy::too_many_arguments)]
+pub fn cnn_backward(
+    x: &[f32],
+    layer1: (&[f32], &[f32]),
+    w2: &[f32],
+    dense_weight: &[f32],
+    hidden: &[f32],
+    dq: &[f32],
+    g1: &Geometry,
+    g2: &Geometry,
+    input_grad: bool,
+) -> (Option<Vec<f32>>, [Vec<f32>; 6]) {
+    use rayon::prelude::*;
+    let (n, d_in) = (g2.n, g2.output_len());
+    let d_out = dq.len() / n;
+    // The trunk output's gradient, sample by sample: dy2[i] = sum_a weight[i][a] dq[a].
+    let mut dy2 = vec![0f32; n * d_in];
+    dy2.par_chunks_mut(d_in)
+        .zip(dq.par_chunks(d_out))
+        .for_each(|(d, dq)| {
+            for (d, w) in d.iter_mut().zip(dense_weight.chunks_exact(d_out)) {
+                *d = w.iter().zip(dq).map(|(w, g)| w * g).sum();
+            }
+        });
+    // The dense weight's: dw[i][a] = sum over samples, in order, of hidden[s][i] dq[s][a].
+    let mut dw = vec![0f32; d_in * d_out];
+    dw.par_chunks_mut(d_out * 256)
+        .enumerate()
+        .for_each(|(block, dw)| {
+            for (s, dq) in dq.chunks(d_out).enumerate() {
+                let h = &hidden[s * d_in + block * 256..][..dw.len() / d_out];
+                for (dw, h) in dw.chunks_exact_mut(d_out).zip(h) {
+                    dw.iter_mut().zip(dq).for_each(|(w, g)| *w += h * g);
+                }
+            }
+        });
+    let db: Vec<f32> = (0..d_out)
+        .map(|a| dq.chunks(d_out).map(|q| q[a]).sum())
+        .collect();
+    let (dx, [dw1, db1, dw2, db2]) =
+        trunk_backward(x, layer1, w2, hidden, &dy2, g1, g2, input_grad);
+    (dx, [dw1, db1, dw2, db2, dw, db])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
