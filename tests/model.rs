@@ -198,7 +198,7 @@ fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
     use burn::tensor::activation::relu;
     for kind in [BackendKind::Ndarray, BackendKind::Flex] {
         let Ok(dev) = device(kind) else { continue };
-        let ad = dev.autodiff();
+        let ad = dev.clone().autodiff();
         for (n, c) in [(3, 1), (2, 2)] {
             let what = format!("{kind:?} cnn [{n},{c},80,80]");
             let (conv1, conv2) = (fixed_layer(c, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
@@ -215,6 +215,20 @@ fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
                 &values(got.clone()),
                 &values(want.clone()),
                 &format!("{what} Q-values"),
+            );
+            // Without autodiff (acting, the target network), and one sample at a time.
+            let (c1, c2, f) = (conv1.valid(), conv2.valid(), fc.valid());
+            let plain = input([n, c, 80, 80], &dev);
+            assert_close(
+                &values(conv::cnn_q(&c1, &c2, &f, plain.clone(), 2)),
+                &values(want.clone()),
+                &format!("{what} Q-values without autodiff"),
+            );
+            let first = plain.slice(s![0..1, .., .., ..]);
+            assert_close(
+                &values(conv::cnn_q(&c1, &c2, &f, first, 2)),
+                &values(want.clone().slice(s![0..1, ..])),
+                &format!("{what} Q-values of the first sample alone"),
             );
             let r = input([n, 2], &ad) - 0.5;
             let gw = (want * r.clone()).sum().backward();

@@ -280,12 +280,13 @@ fn trunk_geometry(x: &[usize], w1: &[usize], w2: &[usize], stride: usize) -> (Ge
     (g1, g2)
 }
 
-/// [`HostConv::host_cnn`] for any CPU backend: the Q-values, and the trunk's output.
+/// [`HostConv::host_cnn`] for any CPU backend: the Q-values, and the trunk's output if `keep`.
 fn host_cnn_on<B: HostValues>(
     x: FloatTensor<B>,
     [w1, b1, w2, b2, wf, bf]: [FloatTensor<B>; 6],
     stride: usize,
-) -> (FloatTensor<B>, Vec<f32>) {
+    keep: bool,
+) -> (FloatTensor<B>, Option<Vec<f32>>) {
     let device = x.device();
     let (x, xs) = B::host_values(x);
     let (w1, w1s) = B::host_values(w1);
@@ -295,7 +296,7 @@ fn host_cnn_on<B: HostValues>(
     let (wf, _) = B::host_values(wf);
     let (bf, _) = B::host_values(bf);
     let (g1, g2) = trunk_geometry(&xs, &w1s, &w2s, stride);
-    let (q, hidden) = cnn_forward(&x, (&w1, &b1), (&w2, &b2), (&wf, &bf), &g1, &g2);
+    let (q, hidden) = cnn_forward(&x, (&w1, &b1), (&w2, &b2), (&wf, &bf), &g1, &g2, keep);
     (to_backend::<B>(q, vec![g2.n, bf.len()], &device), hidden)
 }
 
@@ -351,7 +352,7 @@ macro_rules! host_conv_on_the_host {
                 bf: FloatTensor<Self>,
                 stride: usize,
             ) -> FloatTensor<Self> {
-                host_cnn_on::<Self>(x, [w1, b1, w2, b2, wf, bf], stride).0
+                host_cnn_on::<Self>(x, [w1, b1, w2, b2, wf, bf], stride, false).0
             }
         }
     )*};
@@ -504,7 +505,9 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
                     p(&x),
                     [p(&w1), p(&b1), p(&w2), p(&b2), p(&wf), p(&bf)],
                     stride,
+                    true,
                 );
+                let hidden = hidden.expect("kept");
                 prep.finish((kept, stride, hidden), q)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::host_cnn(

@@ -29,6 +29,8 @@ use std::arch::x86_64::*;
 
 use rayon::prelude::*;
 
+use super::host::dot;
+
 use super::im2col::{
     GROUP, Geometry, add, for_each_tap, narrow, parallel, split_phases, unsplit_phases,
 };
@@ -251,23 +253,58 @@ pub fn backward(
 }
 
 /// Two convolutions, each through a ReLU, in one pass per sample: `relu(relu(x * w1 + b1) * w2
-/// + b2)`, `[n, f2, oh2, ow2]`, with `g2` = `g1.then(..)`.
+/// + b2)`, `[n, f2, oh2, ow2]`, with `g2` = `g1.then(..)`; and, with a `head` (a dense layer's
+/// weight columns `[d_out][d_in]` and bias), its outputs `[n, d_out]` from each sample's output
+/// while it is still in cache. Returns (the trunk's outputs if `keep`, else nothing; the head's).
 pub fn trunk_forward(
     x: &[f32],
     (w1, b1): (&[f32], &[f32]),
     (w2, b2): (&[f32], &[f32]),
     g1: &Geometry,
     g2: &Geometry,
-) -> Vec<f32> {
+    head: Option<(&[f32], &[f32])>,
+    keep: bool,
+) -> (Vec<f32>, Vec<f32>) {
     let (p1, p2) = (Plan::new(*g1, w1), Plan::new(*g2, w2));
-    let mut out = vec![0f32; g2.n * g2.output_len()];
-    each_sample(g1, &mut out, g2.output_len(), x, |y, x| {
-        with_scratch(Slot::Trunk, g1.output_len(), |y1| {
+    let (n, mid_len, out_len) = (g1.n, g1.output_len(), g2.output_len());
+    let d_out = head.map_or(0, |(_, bias)| bias.len());
+    let mut trunk = vec![0f32; if keep { n * out_len } else { 0 }];
+    let mut q = vec![0f32; n * d_out];
+    let (ys, qs) = (slots(&mut trunk, out_len, n), slots(&mut q, d_out, n));
+    let work: Vec<_> = ys
+        .into_iter()
+        .zip(qs)
+        .zip(x.chunks(g1.input_len()))
+        .collect();
+    let run = |((y, q), x): ((Option<&mut [f32]>, Option<&mut [f32]>), &[f32])| {
+        let own = if y.is_none() { out_len } else { 0 };
+        with_scratch(Slot::Trunk, mid_len + own, |buf| {
+            let (y1, rest) = buf.split_at_mut(mid_len);
             p1.sample_forward(x, b1, true, y1);
+            let y = y.unwrap_or(rest);
             p2.sample_forward(y1, b2, true, y);
+            if let (Some(q), Some((columns, bias))) = (q, head) {
+                for ((q, b), w) in q.iter_mut().zip(bias).zip(columns.chunks_exact(out_len)) {
+                    *q = b + dot(y, w);
+                }
+            }
         })
-    });
-    out
+    };
+    if parallel(g1) {
+        work.into_par_iter().for_each(run);
+    } else {
+        work.into_iter().for_each(run);
+    }
+    (trunk, q)
+}
+
+/// `v`'s `n` chunks of `len` floats, or `n` times nothing when `v` is empty.
+fn slots(v: &mut [f32], len: usize, n: usize) -> Vec<Option<&mut [f32]>> {
+    if v.is_empty() {
+        (0..n).map(|_| None).collect()
+    } else {
+        v.chunks_mut(len).map(Some).collect()
+    }
 }
 
 /// The trunk's gradients given its output `y2` and `dy2`: (input, w1, b1, w2, b2), the input's

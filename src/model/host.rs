@@ -51,7 +51,7 @@ pub fn trunk_forward(
 ) -> Vec<f32> {
     #[cfg(target_arch = "x86_64")]
     if direct(g1) && direct(g2) {
-        return super::direct::trunk_forward(x, layer1, layer2, g1, g2);
+        return super::direct::trunk_forward(x, layer1, layer2, g1, g2, None, true).0;
     }
     let y1 = forward(x, layer1.0, layer1.1, g1, true);
     forward(&y1, layer2.0, layer2.1, g2, true)
@@ -85,7 +85,7 @@ pub fn trunk_backward(
 pub type Dense<'a> = (&'a [f32], &'a [f32]);
 
 /// The whole CNN: [`trunk_forward`] then `dense` on each sample's flattened output. Returns the
-/// outputs `[n, d_out]` and the trunk's output (what the backward pass needs).
+/// outputs `[n, d_out]`, and the trunk's output (what the backward pass needs) if `keep`.
 pub fn cnn_forward(
     x: &[f32],
     layer1: (&[f32], &[f32]),
@@ -93,27 +93,60 @@ pub fn cnn_forward(
     dense: Dense,
     g1: &Geometry,
     g2: &Geometry,
-) -> (Vec<f32>, Vec<f32>) {
+    keep: bool,
+) -> (Vec<f32>, Option<Vec<f32>>) {
     use rayon::prelude::*;
-    let hidden = trunk_forward(x, layer1, layer2, g1, g2);
     let (weight, bias) = dense;
     let (d_in, d_out) = (g2.output_len(), bias.len());
     assert_eq!(weight.len(), d_in * d_out, "cnn: the dense layer's weight");
-    let mut out = vec![0f32; g2.n * d_out];
-    let row = |(q, h): (&mut [f32], &[f32])| {
-        q.copy_from_slice(bias);
-        for (h, w) in h.iter().zip(weight.chunks_exact(d_out)) {
-            q.iter_mut().zip(w).for_each(|(q, w)| *q += h * w);
-        }
-    };
-    if g2.n > 1 {
-        out.par_chunks_mut(d_out)
-            .zip(hidden.par_chunks(d_in))
-            .for_each(row);
-    } else {
-        out.chunks_mut(d_out).zip(hidden.chunks(d_in)).for_each(row);
+    let columns = transpose(weight, d_out);
+    #[cfg(target_arch = "x86_64")]
+    if direct(g1) && direct(g2) {
+        let head = Some((&columns[..], bias));
+        let (hidden, q) = super::direct::trunk_forward(x, layer1, layer2, g1, g2, head, keep);
+        return (q, keep.then_some(hidden));
     }
-    (out, hidden)
+    let hidden = trunk_forward(x, layer1, layer2, g1, g2);
+    let mut out = vec![0f32; g2.n * d_out];
+    out.par_chunks_mut(d_out)
+        .zip(hidden.par_chunks(d_in))
+        .for_each(|(q, h)| {
+            for ((q, b), w) in q.iter_mut().zip(bias).zip(columns.chunks_exact(d_in)) {
+                *q = b + dot(h, w);
+            }
+        });
+    (out, keep.then_some(hidden))
+}
+
+/// `m [rows, cols]` (row-major) transposed: `[cols, rows]`.
+fn transpose(m: &[f32], cols: usize) -> Vec<f32> {
+    let rows = m.len() / cols;
+    let mut t = vec![0f32; m.len()];
+    for (r, row) in m.chunks_exact(cols).enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            t[c * rows + r] = *v;
+        }
+    }
+    t
+}
+
+/// `a . b`, summed in 16 lanes (which the compiler vectorizes: each lane is its own sum).
+#[inline]
+pub(super) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0f32; 16];
+    let (a16, b16) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: f32 = a16
+        .remainder()
+        .iter()
+        .zip(b16.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in a16.zip(b16) {
+        for ((l, a), b) in lanes.iter_mut().zip(a).zip(b) {
+            *l += a * b;
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
 }
 
 /// [`cnn_forward`]'s gradients given its trunk output `hidden` and `dq [n, d_out]`: the input's
@@ -133,27 +166,28 @@ pub fn cnn_backward(
     use rayon::prelude::*;
     let (n, d_in) = (g2.n, g2.output_len());
     let d_out = dq.len() / n;
+    let columns = transpose(dense_weight, d_out);
     // The trunk output's gradient, sample by sample: dy2[i] = sum_a weight[i][a] dq[a].
     let mut dy2 = vec![0f32; n * d_in];
     dy2.par_chunks_mut(d_in)
         .zip(dq.par_chunks(d_out))
         .for_each(|(d, dq)| {
-            for (d, w) in d.iter_mut().zip(dense_weight.chunks_exact(d_out)) {
-                *d = w.iter().zip(dq).map(|(w, g)| w * g).sum();
+            for (w, g) in columns.chunks_exact(d_in).zip(dq) {
+                d.iter_mut().zip(w).for_each(|(d, w)| *d += w * g);
             }
         });
-    // The dense weight's: dw[i][a] = sum over samples, in order, of hidden[s][i] dq[s][a].
-    let mut dw = vec![0f32; d_in * d_out];
-    dw.par_chunks_mut(d_out * 256)
+    // The dense weight's, per output column: dw[a][i] = sum over the samples, in order, of
+    // hidden[s][i] dq[s][a].
+    let mut dw_columns = vec![0f32; d_in * d_out];
+    dw_columns
+        .par_chunks_mut(d_in)
         .enumerate()
-        .for_each(|(block, dw)| {
-            for (s, dq) in dq.chunks(d_out).enumerate() {
-                let h = &hidden[s * d_in + block * 256..][..dw.len() / d_out];
-                for (dw, h) in dw.chunks_exact_mut(d_out).zip(h) {
-                    dw.iter_mut().zip(dq).for_each(|(w, g)| *w += h * g);
-                }
+        .for_each(|(a, dw)| {
+            for (h, dq) in hidden.chunks_exact(d_in).zip(dq.chunks(d_out)) {
+                dw.iter_mut().zip(h).for_each(|(w, h)| *w += h * dq[a]);
             }
         });
+    let dw = transpose(&dw_columns, d_in);
     let db: Vec<f32> = (0..d_out)
         .map(|a| dq.chunks(d_out).map(|q| q[a]).sum())
         .collect();
