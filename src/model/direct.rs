@@ -31,9 +31,7 @@ use rayon::prelude::*;
 
 use super::host::dot;
 
-use super::im2col::{
-    GROUP, Geometry, add, for_each_tap, narrow, parallel, split_phases, unsplit_phases,
-};
+use super::im2col::{GROUP, Geometry, add, for_each_tap, parallel, split_phases, unsplit_phases};
 
 /// Pixels per forward and input-gradient tile: 3 vectors of 16.
 const TILE: usize = 48;
@@ -276,7 +274,7 @@ pub fn trunk_forward(
         .zip(qs)
         .zip(x.chunks(g1.input_len()))
         .collect();
-    let run = |((y, q), x): ((Option<&mut [f32]>, Option<&mut [f32]>), &[f32])| {
+    let run = |((y, q), x): (SampleOutputs, &[f32])| {
         let own = if y.is_none() { out_len } else { 0 };
         with_scratch(Slot::Trunk, mid_len + own, |buf| {
             let (y1, rest) = buf.split_at_mut(mid_len);
@@ -297,6 +295,9 @@ pub fn trunk_forward(
     }
     (trunk, q)
 }
+
+/// A sample's places for its trunk output and its head's outputs, where kept.
+type SampleOutputs<'a> = (Option<&'a mut [f32]>, Option<&'a mut [f32]>);
 
 /// `v`'s `n` chunks of `len` floats, or `n` times nothing when `v` is empty.
 fn slots(v: &mut [f32], len: usize, n: usize) -> Vec<Option<&mut [f32]>> {
@@ -629,9 +630,24 @@ fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
         }
         i += 16;
     }
-    for i in i..pairs {
-        even[i] = row[2 * i];
-        odd[i] = row[2 * i + 1];
+    let rest = pairs - i;
+    if rest > 0 {
+        assert!(even.len() >= pairs && odd.len() >= pairs);
+        let (lo, hi) = (
+            first_lanes((2 * rest).min(16)),
+            first_lanes((2 * rest).saturating_sub(16)),
+        );
+        // Safety: the masks touch `row[2 i..2 pairs]`, `even[i..pairs]` and `odd[i..pairs]` (a
+        // masked-off access touches nothing; its address may lie past `row`).
+        unsafe {
+            let a = _mm512_maskz_loadu_ps(lo, row.as_ptr().add(2 * i));
+            let b = _mm512_maskz_loadu_ps(hi, row.as_ptr().wrapping_add(2 * i + 16));
+            let keep = first_lanes(rest);
+            let e = _mm512_permutex2var_ps(a, evens, b);
+            _mm512_mask_storeu_ps(even.as_mut_ptr().add(i), keep, e);
+            let o = _mm512_permutex2var_ps(a, odds, b);
+            _mm512_mask_storeu_ps(odd.as_mut_ptr().add(i), keep, o);
+        }
     }
     if row.len() % 2 == 1 {
         even[pairs] = row[2 * pairs];
@@ -672,9 +688,24 @@ unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
                 }
                 i += 16;
             }
-            for i in i..pairs {
-                row[2 * i] = even[i];
-                row[2 * i + 1] = odd[i];
+            let rest = pairs - i;
+            if rest > 0 {
+                let lo = first_lanes((2 * rest).min(16));
+                let hi = first_lanes((2 * rest).saturating_sub(16));
+                // Safety: the masks touch `even[i..pairs]`, `odd[i..pairs]`, `row[2 i..2 pairs]`
+                // (a masked-off access touches nothing; its address may lie past `row`).
+                unsafe {
+                    let keep = first_lanes(rest);
+                    let e = _mm512_maskz_loadu_ps(keep, even.as_ptr().add(i));
+                    let o = _mm512_maskz_loadu_ps(keep, odd.as_ptr().add(i));
+                    let out = row.as_mut_ptr().add(2 * i);
+                    _mm512_mask_storeu_ps(out, lo, _mm512_permutex2var_ps(e, lows, o));
+                    _mm512_mask_storeu_ps(
+                        out.wrapping_add(16),
+                        hi,
+                        _mm512_permutex2var_ps(e, highs, o),
+                    );
+                }
             }
             if w % 2 == 1 {
                 row[w - 1] = even[pairs];
@@ -683,7 +714,8 @@ unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
     }
 }
 
-/// [`narrow`] compiled for AVX-512.
+/// [`super::im2col::narrow`] in AVX-512, each output row as whole vectors and one masked one (the compiled
+/// `narrow` spent most of its time on the rows' scalar tails: 38 and 17 wide).
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
@@ -696,7 +728,35 @@ unsafe fn narrow_avx512(
     bias: &[f32],
     relu: bool,
 ) {
-    narrow(wide, row_len, g, y, bias, relu);
+    let (ow, phw) = (g.ow, g.phase_w());
+    assert!(y.len() == g.f * g.oh * ow && bias.len() == g.f);
+    assert!(wide.len() >= (g.f - 1) * row_len + (g.oh - 1) * phw + ow);
+    let (full, tail) = (ow / 16, first_lanes(ow % 16));
+    let zero = _mm512_setzero_ps();
+    let finish = |t: __m512| if relu { _mm512_max_ps(t, zero) } else { t };
+    for (fi, b) in bias.iter().enumerate() {
+        let b = _mm512_set1_ps(*b);
+        for oy in 0..g.oh {
+            // Safety: the row's `ow` floats lie inside `wide` and `y`, as asserted above.
+            unsafe {
+                let src = wide.as_ptr().add(fi * row_len + oy * phw);
+                let dst = y.as_mut_ptr().add((fi * g.oh + oy) * ow);
+                for v in 0..full {
+                    let t = _mm512_add_ps(_mm512_loadu_ps(src.add(16 * v)), b);
+                    _mm512_storeu_ps(dst.add(16 * v), finish(t));
+                }
+                if tail != 0 {
+                    let t = _mm512_add_ps(_mm512_maskz_loadu_ps(tail, src.add(16 * full)), b);
+                    _mm512_mask_storeu_ps(dst.add(16 * full), tail, finish(t));
+                }
+            }
+        }
+    }
+}
+
+/// The mask of a vector's first `n` lanes (`n <= 16`).
+fn first_lanes(n: usize) -> __mmask16 {
+    ((1u32 << n) - 1) as __mmask16
 }
 
 #[cfg(test)]
