@@ -9,8 +9,9 @@
 //! from the planes:
 //! - forward: `wide[f][p] = sum_tap w[f][tap] * planes[at(tap) + p]`, 8 filters x 48 pixels of
 //!   accumulators (24 of the 32 registers), one broadcast weight and 3 loads per 24 FMAs;
-//! - weight gradient: `dw[f][tap] = sum_samples sum_p dy[f][p] * planes[at(tap) + p]`, 4 filters
-//!   x 5 taps of 16-pixel accumulators summed over a group of samples, then across their lanes;
+//! - weight gradient: `dw[tap][f] = sum_samples sum_p planes[at(tap) + p] * dy[p][f]`, vectors
+//!   over the filters (`dy` transposed by gathers), so the sum over pixels and samples stays in
+//!   registers and needs no horizontal reduction (summing 16-pixel lanes instead cost 1.5x);
 //! - input gradient: `dplanes[at(tap) + p] += sum_f w[f][tap] * dy[f][p]`, 8 taps x 48 pixels,
 //!   added into the planes' gradient tap by tap (the adjoint of the forward's reads).
 //!
@@ -39,13 +40,10 @@ const TILE: usize = 48;
 const FILTERS: usize = 8;
 /// Taps per input-gradient tile.
 const DX_TAPS: usize = 8;
-/// Filters and taps per weight-gradient tile (5 divides the taps of every 5 x 5 kernel).
-const DW_FILTERS: usize = 4;
-const DW_TAPS: usize = 5;
 
-/// Whether the kernels run here for `g`: AVX-512F, and filters in whole forward tiles.
+/// Whether the kernels run here for `g`: AVX-512F, and 16 or 32 filters (one or two vectors).
 pub fn supports(g: &Geometry) -> bool {
-    g.f.is_multiple_of(FILTERS) && std::arch::is_x86_feature_detected!("avx512f")
+    (g.f == 16 || g.f == 32) && std::arch::is_x86_feature_detected!("avx512f")
 }
 
 /// Which per-thread buffer: a layer's (planes, wide rows), or the trunk's (the first layer's
@@ -127,28 +125,37 @@ impl<'a> Plan<'a> {
         dxs: Option<&mut [&mut [f32]]>,
     ) -> (Vec<f32>, Vec<f32>) {
         let (g, pl, pw) = (&self.g, self.pl, self.pw);
-        let per = pl + g.f * pw;
+        // Per sample: planes, dy [f][pw], dy transposed [oh * ow][f].
+        let per = pl + g.f * pw + g.pixels() * g.f;
         with_scratch(Slot::Layer, xs.len() * per + pl, |buf| {
             let (samples, dplanes) = buf.split_at_mut(xs.len() * per);
             let mut db = vec![0f32; g.f];
             for (i, s) in samples.chunks_mut(per).enumerate() {
-                let (planes, dyw) = s.split_at_mut(pl);
+                let (planes, rest) = s.split_at_mut(pl);
+                let (dyw, dyt) = rest.split_at_mut(g.f * pw);
                 // Safety: `Plan::new` checked AVX-512F.
                 unsafe {
                     split(xs[i], g, planes);
                     widen(dys[i], masks.map(|m| m[i]), g, pw, dyw, &mut db);
+                    transpose_grad(dyw, g, pw, dyt);
                 }
             }
-            let planes: Vec<&[f32]> = samples.chunks(per).map(|s| &s[..pl]).collect();
-            let dyws: Vec<&[f32]> = samples.chunks(per).map(|s| &s[pl..]).collect();
-            let mut dw = vec![0f32; g.f * g.taps()];
+            let mut dwt = vec![0f32; g.taps() * g.f];
             // Safety: as above; the kernels assert their bounds.
-            unsafe { weight_grad(&planes, &dyws, &self.at, g.f, pw, &mut dw) };
+            unsafe { weight_grad(samples, per, self, &mut dwt) };
+            let dyws: Vec<&[f32]> = samples.chunks(per).map(|s| &s[pl..][..g.f * pw]).collect();
             for (dyw, dx) in dyws.iter().zip(dxs.into_iter().flatten()) {
                 dplanes.fill(0.0);
                 unsafe {
                     input_grad_planes(dyw, self.weight, &self.at, g.f, pw, dplanes);
                     unsplit(dplanes, g, dx);
+                }
+            }
+            // dw [f, taps] from its transpose.
+            let mut dw = vec![0f32; g.f * g.taps()];
+            for (tap, row) in dwt.chunks_exact(g.f).enumerate() {
+                for (fi, v) in row.iter().enumerate() {
+                    dw[fi * g.taps() + tap] = *v;
                 }
             }
             (dw, db)
@@ -362,25 +369,50 @@ unsafe fn widen(
     dyw: &mut [f32],
     db: &mut [f32],
 ) {
-    dyw.fill(0.0);
-    let (phw, ow) = (g.phase_w(), g.ow);
+    let (phw, ow, oh) = (g.phase_w(), g.ow, g.oh);
+    assert!(dy.len() == g.output_len() && mask.is_none_or(|m| m.len() == dy.len()));
+    assert!(dyw.len() == g.f * pw && oh * phw <= pw && db.len() == g.f && phw >= ow);
+    // Each output row as whole vectors, then one masked vector that also writes the zeros of the
+    // extra columns (`phw - ow` of them).
+    let full = ow / 16;
+    let (valid, store) = (first_lanes(ow - 16 * full), first_lanes((phw - 16 * full).min(16)));
+    let wide_tail = phw - 16 * full > 16;
+    let zero = _mm512_setzero_ps();
     for fi in 0..g.f {
-        let mut sum = 0.0;
-        for oy in 0..g.oh {
-            let src = &dy[(fi * g.oh + oy) * ow..][..ow];
-            let dst = &mut dyw[fi * pw + oy * phw..][..ow];
-            match mask {
-                Some(m) => {
-                    let m = &m[(fi * g.oh + oy) * ow..][..ow];
-                    for ((d, v), m) in dst.iter_mut().zip(src).zip(m) {
-                        *d = if *m > 0.0 { *v } else { 0.0 };
+        let mut sum = zero;
+        let row = &mut dyw[fi * pw..][..pw];
+        row[oh * phw..].fill(0.0);
+        for oy in 0..oh {
+            let at = (fi * oh + oy) * ow;
+            // Safety: `ow` floats of `dy` (and of `mask`) from `at`, `phw` of `row` from
+            // `oy * phw`, all inside, as asserted above.
+            unsafe {
+                let (src, dst) = (dy.as_ptr().add(at), row.as_mut_ptr().add(oy * phw));
+                let m = mask.map(|m| m.as_ptr().add(at));
+                let load = |v: usize, lanes: __mmask16| {
+                    let d = _mm512_maskz_loadu_ps(lanes, src.add(16 * v));
+                    match m {
+                        Some(m) => {
+                            let y = _mm512_maskz_loadu_ps(lanes, m.add(16 * v));
+                            _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, zero), d)
+                        }
+                        None => d,
                     }
+                };
+                for v in 0..full {
+                    let d = load(v, u16::MAX);
+                    sum = _mm512_add_ps(sum, d);
+                    _mm512_storeu_ps(dst.add(16 * v), d);
                 }
-                None => dst.copy_from_slice(src),
+                let d = load(full, valid);
+                sum = _mm512_add_ps(sum, d);
+                _mm512_mask_storeu_ps(dst.add(16 * full), store, d);
             }
-            sum += dst.iter().sum::<f32>();
+            if wide_tail {
+                row[oy * phw + 16 * (full + 1)..(oy + 1) * phw].fill(0.0);
+            }
         }
-        db[fi] += sum;
+        db[fi] += _mm512_reduce_add_ps(sum);
     }
 }
 
@@ -493,67 +525,93 @@ unsafe fn input_grad_planes(
     }
 }
 
-/// `dw [f][tap] = sum over the samples and their pixels p < pw of dyws[s][f][p] *
-/// planes[s][at[tap] + p]` (each `dyw` zero outside the layer's outputs).
+/// `dyt [oh * ow][f]`: the output pixels' gradients of `dyw [f][pw]`, filters contiguous
+/// (gathered 16 filters at a time).
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
 #[target_feature(enable = "avx512f")]
-unsafe fn weight_grad(
-    planes: &[&[f32]],
-    dyws: &[&[f32]],
-    at: &[usize],
-    f: usize,
-    pw: usize,
-    dw: &mut [f32],
-) {
-    let taps = at.len();
-    assert!(f.is_multiple_of(DW_FILTERS) && pw.is_multiple_of(16) && dw.len() == f * taps);
-    assert!(planes.len() == dyws.len() && dyws.iter().all(|d| d.len() >= f * pw));
-    assert!(planes.iter().all(|x| at.iter().all(|&a| a + pw <= x.len())));
-    for f0 in (0..f).step_by(DW_FILTERS) {
-        let mut t0 = 0;
-        while t0 < taps {
-            // Safety: the asserts above bound every read; `dw` rows `f0..f0 + 4` exist.
-            t0 += if taps - t0 >= DW_TAPS {
-                unsafe { weight_tile::<DW_TAPS>(planes, dyws, at, (f0, t0), pw, dw) }
-            } else {
-                unsafe { weight_tile::<1>(planes, dyws, at, (f0, t0), pw, dw) }
-            };
+unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+    assert!(g.f.is_multiple_of(16) && dyw.len() == g.f * pw && dyt.len() == g.pixels() * g.f);
+    assert!((g.oh - 1) * g.phase_w() + g.ow <= pw);
+    let stride = i32::try_from(pw).expect("a row that fits an i32");
+    let rows = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(stride),
+    );
+    for oy in 0..g.oh {
+        for ox in 0..g.ow {
+            let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * g.f);
+            for v in 0..g.f / 16 {
+                // Safety: rows `16 v..16 v + 16` of `dyw` at column `p < pw`; `dyt[q + 16 v..]`
+                // holds 16 floats, as asserted above.
+                unsafe {
+                    let d = _mm512_i32gather_ps::<4>(rows, dyw.as_ptr().add(16 * v * pw + p));
+                    _mm512_storeu_ps(dyt.as_mut_ptr().add(q + 16 * v), d);
+                }
+            }
         }
     }
 }
 
-/// [`weight_grad`] for filters `f0..f0 + 4` and taps `t0..t0 + T`; returns `T`.
+/// `dwt [taps][f] = sum over the samples and their output pixels (oy, ox) of
+/// planes[at[tap] + oy * phase_w + ox] * dyt[oy * ow + ox][f]`; each of `samples`' chunks of `per`
+/// floats holds a sample's planes, `dyw` and `dyt`, as [`Plan::group_backward`] lays them out.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
 #[target_feature(enable = "avx512f")]
-unsafe fn weight_tile<const T: usize>(
-    planes: &[&[f32]],
-    dyws: &[&[f32]],
-    at: &[usize],
-    (f0, t0): (usize, usize),
-    pw: usize,
-    dw: &mut [f32],
+unsafe fn weight_grad(samples: &[f32], per: usize, plan: &Plan, dwt: &mut [f32]) {
+    let (g, taps) = (&plan.g, plan.at.len());
+    assert!(samples.len().is_multiple_of(per) && dwt.len() == taps * g.f);
+    assert!(per == plan.pl + g.f * plan.pw + g.pixels() * g.f);
+    assert!(plan.at.iter().all(|&a| a + g.wide() <= plan.pl));
+    let mut t0 = 0;
+    while t0 < taps {
+        // Safety: the asserts above bound every access.
+        t0 += unsafe {
+            match g.f {
+                16 if taps - t0 >= 24 => weight_tile::<1, 24>(samples, per, plan, t0, dwt),
+                16 => weight_tile::<1, 1>(samples, per, plan, t0, dwt),
+                32 if taps - t0 >= 12 => weight_tile::<2, 12>(samples, per, plan, t0, dwt),
+                32 => weight_tile::<2, 1>(samples, per, plan, t0, dwt),
+                f => unreachable!("direct convolution: {f} filters"),
+            }
+        };
+    }
+}
+
+/// [`weight_grad`] for taps `t0..t0 + T`, with `V` vectors of 16 filters; returns `T`.
+#[target_feature(enable = "avx512f")]
+unsafe fn weight_tile<const V: usize, const T: usize>(
+    samples: &[f32],
+    per: usize,
+    plan: &Plan,
+    t0: usize,
+    dwt: &mut [f32],
 ) -> usize {
-    let taps = at.len();
+    let (g, f) = (&plan.g, plan.g.f);
     let mut tap_at = [0usize; T];
-    tap_at.copy_from_slice(&at[t0..t0 + T]);
-    let mut acc = [[_mm512_setzero_ps(); T]; DW_FILTERS];
-    for (x, d) in planes.iter().zip(dyws) {
-        let (x, d) = (x.as_ptr(), d.as_ptr());
-        for p in (0..pw).step_by(16) {
-            // Safety: bounded by `weight_grad`'s asserts.
-            unsafe {
-                let mut dv = [_mm512_setzero_ps(); DW_FILTERS];
-                for (i, v) in dv.iter_mut().enumerate() {
-                    *v = _mm512_loadu_ps(d.add((f0 + i) * pw + p));
-                }
-                let mut xv = [_mm512_setzero_ps(); T];
-                for (j, v) in xv.iter_mut().enumerate() {
-                    *v = _mm512_loadu_ps(x.add(tap_at[j] + p));
-                }
-                for (acc, d) in acc.iter_mut().zip(&dv) {
-                    for (a, x) in acc.iter_mut().zip(&xv) {
-                        *a = _mm512_fmadd_ps(*d, *x, *a);
+    tap_at.copy_from_slice(&plan.at[t0..t0 + T]);
+    let mut acc = [[_mm512_setzero_ps(); V]; T];
+    for s in samples.chunks_exact(per) {
+        let x = s.as_ptr();
+        // Safety: `dyt` is the sample's last `pixels * f` floats; the reads of `x` at `at + p`,
+        // `p < wide`, stay inside its planes, as `weight_grad` asserted.
+        unsafe {
+            let dyt = x.add(plan.pl + f * plan.pw);
+            for oy in 0..g.oh {
+                for ox in 0..g.ow {
+                    let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * f);
+                    let mut d = [_mm512_setzero_ps(); V];
+                    for (j, d) in d.iter_mut().enumerate() {
+                        *d = _mm512_loadu_ps(dyt.add(q + 16 * j));
+                    }
+                    for (acc, a) in acc.iter_mut().zip(&tap_at) {
+                        let xi = _mm512_set1_ps(*x.add(a + p));
+                        for (acc, d) in acc.iter_mut().zip(&d) {
+                            *acc = _mm512_fmadd_ps(xi, *d, *acc);
+                        }
                     }
                 }
             }
@@ -561,7 +619,8 @@ unsafe fn weight_tile<const T: usize>(
     }
     for (i, acc) in acc.iter().enumerate() {
         for (j, a) in acc.iter().enumerate() {
-            dw[(f0 + i) * taps + t0 + j] = _mm512_reduce_add_ps(*a);
+            // Safety: row `t0 + i < taps` of `dwt [taps][f]`.
+            unsafe { _mm512_storeu_ps(dwt.as_mut_ptr().add((t0 + i) * f + 16 * j), *a) };
         }
     }
     T

@@ -221,7 +221,11 @@ mod tests {
     /// one after the other through im2col + `gemm`: the output and all five gradients.
     #[test]
     fn the_trunk_equals_its_two_layers_through_gemm() {
-        for (n, c, side, f1, f2, k) in [(5, 1, 80, 16, 32, 5), (2, 2, 21, 8, 16, 3)] {
+        for (n, c, side, f1, f2, k) in [
+            (5, 1, 80, 16, 32, 5),
+            (2, 2, 21, 16, 32, 3),
+            (3, 1, 13, 8, 16, 3),
+        ] {
             let g1 = Geometry::new([n, c, side, side], [f1, c, k, k], 2);
             let g2 = g1.then([f2, f1, k, k], 2);
             let x = values(n * c * side * side, 1);
