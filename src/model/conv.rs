@@ -1,16 +1,18 @@
-//! The CNN's convolutions on CPU backends as a Burn backend extension ([`HostConv`]): the host
-//! im2col + `gemm` convolution of [`super::im2col`], with its backward written by hand (Burn
-//! 0.22's `#[backend_extension]`; the autodiff step follows Burn's own `backend_extension_runtime`
-//! test).
+//! The CNN on CPU backends as a Burn backend extension ([`HostConv`]): one convolution, the two
+//! convolutions of the CNN's trunk, or the whole CNN as one operation each, computed on the host
+//! by [`super::host`] (the AVX-512 kernels of [`super::direct`], or im2col + `gemm`), with the
+//! backward written by hand (Burn 0.22's `#[backend_extension]`; the autodiff steps follow
+//! Burn's own `backend_extension_runtime` test).
 //!
-//! Why: on flex, `Conv2d` on the CNN's shapes runs at a fraction of the `gemm` crate's speed, and
+//! Why: on flex, `Conv2d` on the CNN's shapes runs at a fraction of the host kernels' speed, and
 //! its input gradient (a `conv_transpose2d`) costs 3x the forward pass (`cargo run --release
-//! --example convprobe`); on ndarray that gradient is a naive loop. A strided valid convolution
-//! is one matrix product per sample of its im2col patches, and so are both its gradients
-//! (`cargo run --release --example convprobe` times both paths).
+//! --example convprobe`); on ndarray that gradient is a naive loop. As one operation, the CNN's
+//! intermediate tensors (2.9 MB at batch 32 after the first layer) never leave the per-thread
+//! buffers, and none of its work runs on one thread through Burn's ops (README, Speed).
 //!
-//! [`conv2d`] is the entry point: on ndarray and flex it runs this extension, elsewhere (wgpu) Burn's
-//! own `Conv2d`. Only valid (unpadded) square-kernel convolutions with equal strides are handled.
+//! [`cnn_q`], [`conv_trunk`] and [`conv2d`] are the entry points: on ndarray and flex they run
+//! this extension, elsewhere (wgpu) Burn's own `Conv2d`, `relu` and `Linear`. Only valid
+//! (unpadded) square-kernel convolutions with equal strides are handled.
 
 #![allow(deprecated)] // NdArray is deprecated in Burn 0.22 (flex replaces it); every test runs on it
 

@@ -375,7 +375,10 @@ unsafe fn widen(
     // Each output row as whole vectors, then one masked vector that also writes the zeros of the
     // extra columns (`phw - ow` of them).
     let full = ow / 16;
-    let (valid, store) = (first_lanes(ow - 16 * full), first_lanes((phw - 16 * full).min(16)));
+    let (valid, store) = (
+        first_lanes(ow - 16 * full),
+        first_lanes((phw - 16 * full).min(16)),
+    );
     let wide_tail = phw - 16 * full > 16;
     let zero = _mm512_setzero_ps();
     for fi in 0..g.f {

@@ -1,4 +1,5 @@
-//! A valid (unpadded) strided convolution and its gradients on host slices, one sample at a time:
+//! The host convolution's layout ([`Geometry`], the phase planes) and its portable path: a valid
+//! (unpadded) strided convolution and its gradients on host slices, one sample at a time:
 //! the sample's im2col patches `[taps, oh * phase_w]` (in L2: 517 KB for the CNN's conv2), each
 //! patch row one contiguous copy out of the input's phase planes (see "The layout" below), then
 //! one `gemm` call each for the output, the weight gradient and the patch gradient, samples spread
@@ -6,7 +7,8 @@
 //!
 //! Measured on the CNN's conv2 at batch 32 (`cargo run --release --example convprobe`): one big
 //! `[n * pixels, taps]` patch matrix (15 MB) spent more time faulting in and copying its pages
-//! than multiplying; per-sample patches stay in cache.
+//! than multiplying; per-sample patches stay in cache. Where the CPU has AVX-512F,
+//! [`super::direct`]'s kernels replace the patches and `gemm` calls (2.5x faster train steps).
 
 use rayon::prelude::*;
 
