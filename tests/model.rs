@@ -142,59 +142,18 @@ fn fixed_layer(c: usize, f: usize, k: usize, dev: &Device) -> burn::nn::conv::Co
     layer
 }
 
-/// The CNN's fused trunk (`conv::conv_trunk`: both convolutions and ReLUs as one operation)
-/// against Burn's `Conv2d` and `relu`: the output and the gradients of the input and of both
-/// layers' weights and biases, on the CNN's shapes (1 and 2 frames) and a small odd one.
-#[test]
-fn the_fused_trunk_equals_burns_two_conv2d_layers_forward_and_backward() {
-    use burn::tensor::activation::relu;
-    for kind in [BackendKind::Ndarray, BackendKind::Flex] {
-        let Ok(dev) = device(kind) else { continue };
-        let ad = dev.autodiff();
-        for (n, c, side, k) in [(3, 1, 80, 5), (2, 2, 80, 5), (2, 3, 15, 3)] {
-            let what = format!("{kind:?} trunk [{n},{c},{side},{side}] k{k}");
-            let (conv1, conv2) = (fixed_layer(c, 16, k, &ad), fixed_layer(16, 32, k, &ad));
-            let x = input([n, c, side, side], &ad).require_grad();
-            let pre1 = values(conv1.forward(x.clone()));
-            let pre2 = values(conv2.forward(relu(conv1.forward(x.clone()))));
-            let kink = pre1
-                .iter()
-                .chain(&pre2)
-                .fold(f32::INFINITY, |m, v| m.min(v.abs()));
-            assert!(kink > 1e-6, "{what}: an output {kink} from the ReLU's kink");
-            let want = relu(conv2.forward(relu(conv1.forward(x.clone()))));
-            let got = conv::conv_trunk(&conv1, &conv2, x.clone(), 2);
-            assert_eq!(got.dims(), want.dims(), "{what}");
-            assert_close(
-                &values(got.clone()),
-                &values(want.clone()),
-                &format!("{what} output"),
-            );
-            let r = input(want.dims(), &ad) - 0.5;
-            let gw = (want * r.clone()).sum().backward();
-            let gg = (got * r).sum().backward();
-            let grads = |g: &burn::tensor::Gradients| {
-                [
-                    values(x.grad(g).unwrap()),
-                    values(conv1.weight.val().grad(g).unwrap()),
-                    values(conv1.bias.as_ref().unwrap().val().grad(g).unwrap()),
-                    values(conv2.weight.val().grad(g).unwrap()),
-                    values(conv2.bias.as_ref().unwrap().val().grad(g).unwrap()),
-                ]
-            };
-            let names = ["input", "w1", "b1", "w2", "b2"];
-            for ((name, got), want) in names.iter().zip(grads(&gg)).zip(grads(&gw)) {
-                assert_close(&got, &want, &format!("{what} {name} gradient"));
-            }
-        }
-    }
+/// The CNN's dense layer 9248 -> 2 with fixed weights.
+fn fixed_dense(dev: &Device) -> burn::nn::Linear {
+    let mut fc = burn::nn::LinearConfig::new(9248, 2).init(dev);
+    fc.weight = Param::from_tensor(weights([9248, 2], dev) * 0.02);
+    fc.bias = Some(Param::from_tensor(weights([2], dev)));
+    fc
 }
 
 /// The whole CNN as one host operation (`conv::cnn_q`) against Burn's `Conv2d`, `relu`, flatten
 /// and `Linear`: the Q-values and the gradients of the input and of all six parameters.
 #[test]
 fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
-    use burn::nn::LinearConfig;
     use burn::tensor::activation::relu;
     for kind in [BackendKind::Ndarray, BackendKind::Flex] {
         let Ok(dev) = device(kind) else { continue };
@@ -202,9 +161,7 @@ fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
         for (n, c) in [(3, 1), (2, 2)] {
             let what = format!("{kind:?} cnn [{n},{c},80,80]");
             let (conv1, conv2) = (fixed_layer(c, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
-            let mut fc = LinearConfig::new(9248, 2).init(&ad);
-            fc.weight = Param::from_tensor(weights([9248, 2], &ad) * 0.02);
-            fc.bias = Some(Param::from_tensor(weights([2], &ad)));
+            let fc = fixed_dense(&ad);
             let x = input([n, c, 80, 80], &ad).require_grad();
             let hidden: Tensor<2> =
                 relu(conv2.forward(relu(conv1.forward(x.clone())))).flatten(1, 3);
@@ -302,7 +259,7 @@ fn a_backend_not_compiled_in_is_a_clear_error() {
     }
 }
 
-/// The host convolution's gradients repeat bit for bit (weight gradients are summed per fixed
+/// The host convolution's and the whole CNN's gradients repeat bit for bit (weight gradients are summed per fixed
 /// group of samples, whatever rayon's scheduling): what lets a resumed CNN run equal an
 /// uninterrupted one.
 #[test]
@@ -330,22 +287,25 @@ fn the_host_convolutions_gradients_repeat_bit_for_bit() {
             assert!(run() == first, "{kind:?}: gradients differ between runs");
         }
         let (conv1, conv2) = (fixed_layer(1, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
+        let fc = fixed_dense(&ad);
         let frames = input([32, 1, 80, 80], &ad);
-        let trunk = || {
-            let g = (conv::conv_trunk(&conv1, &conv2, frames.clone(), 2) * r.clone())
+        let q = input([32, 2], &ad) - 0.5;
+        let cnn = || {
+            let g = (conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2) * q.clone())
                 .sum()
                 .backward();
             let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
             (
                 bits(values(conv1.weight.val().grad(&g).unwrap())),
                 bits(values(conv2.weight.val().grad(&g).unwrap())),
+                bits(values(fc.weight.val().grad(&g).unwrap())),
             )
         };
-        let first = trunk();
+        let first = cnn();
         for _ in 0..5 {
             assert!(
-                trunk() == first,
-                "{kind:?}: trunk gradients differ between runs"
+                cnn() == first,
+                "{kind:?}: the CNN's gradients differ between runs"
             );
         }
     }

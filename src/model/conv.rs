@@ -1,5 +1,5 @@
-//! The CNN on CPU backends as a Burn backend extension ([`HostConv`]): one convolution, the two
-//! convolutions of the CNN's trunk, or the whole CNN as one operation each, computed on the host
+//! The CNN on CPU backends as a Burn backend extension ([`HostConv`]): one convolution, or the
+//! whole CNN as one operation, computed on the host
 //! by [`super::host`] (the AVX-512 kernels of [`super::direct`], or im2col + `gemm`), with the
 //! backward written by hand (Burn 0.22's `#[backend_extension]`; the autodiff steps follow
 //! Burn's own `backend_extension_runtime` test).
@@ -10,7 +10,7 @@
 //! intermediate tensors (2.9 MB at batch 32 after the first layer) never leave the per-thread
 //! buffers, and none of its work runs on one thread through Burn's ops (README, Speed).
 //!
-//! [`cnn_q`], [`conv_trunk`] and [`conv2d`] are the entry points: on ndarray and flex they run
+//! [`cnn_q`] and [`conv2d`] (with [`conv2d_relu`]) are the entry points: on ndarray and flex they run
 //! this extension, elsewhere (wgpu) Burn's own `Conv2d`, `relu` and `Linear`. Only valid
 //! (unpadded) square-kernel convolutions with equal strides are handled.
 
@@ -28,7 +28,7 @@ use burn::backend::{
 use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
-use super::host::{backward, cnn_backward, cnn_forward, forward, trunk_backward, trunk_forward};
+use super::host::{backward, cnn_backward, cnn_forward, forward};
 use super::im2col::Geometry;
 
 #[cfg(feature = "flex")]
@@ -46,18 +46,6 @@ pub trait HostConv: burn::backend::Backend {
         bias: FloatTensor<Self>,
         stride: usize,
         relu: bool,
-    ) -> FloatTensor<Self>;
-
-    /// Two convolutions, each through a ReLU, as one operation (the CNN's trunk):
-    /// `relu(relu(x * w1 + b1) * w2 + b2)`, both with `stride`. Its backward pass recomputes the
-    /// first layer's output instead of keeping it.
-    fn host_trunk(
-        x: FloatTensor<Self>,
-        w1: FloatTensor<Self>,
-        b1: FloatTensor<Self>,
-        w2: FloatTensor<Self>,
-        b2: FloatTensor<Self>,
-        stride: usize,
     ) -> FloatTensor<Self>;
 
     /// The whole CNN as one operation: the trunk, flattened, then the dense layer `wf [d_in,
@@ -106,28 +94,9 @@ fn host_or_burn(layer: &Conv2d, x: Tensor<4>, stride: usize, relu: bool) -> Tens
     ))
 }
 
-/// `relu(conv2(relu(conv1(x))))`, `[n, c, h, w]` -> `[n, f2, o2, o2]`, both with `stride`: one
-/// host operation on the CPU backends (the first layer's output never leaves the cores' caches),
-/// [`conv2d_relu`] twice elsewhere.
-pub fn conv_trunk(conv1: &Conv2d, conv2: &Conv2d, x: Tensor<4>, stride: usize) -> Tensor<4> {
-    if !runs_on(&x.device()) {
-        return conv2d_relu(conv2, conv2d_relu(conv1, x, stride), stride);
-    }
-    let (w1, b1) = weight_and_bias(conv1, &x.device());
-    let (w2, b2) = weight_and_bias(conv2, &x.device());
-    Tensor::from_dispatch(<Dispatch as HostConv>::host_trunk(
-        x.into_dispatch(),
-        w1.into_dispatch(),
-        b1.into_dispatch(),
-        w2.into_dispatch(),
-        b2.into_dispatch(),
-        stride,
-    ))
-}
-
 /// The CNN's Q-values: `fc(flatten(relu(conv2(relu(conv1(x))))))`, `[n, c, h, w]` -> `[n, d_out]`,
-/// both convolutions with `stride`: one host operation on the CPU backends, [`conv_trunk`] and
-/// `fc` elsewhere.
+/// both convolutions with `stride`: one host operation on the CPU backends, Burn's `Conv2d`, `relu`
+/// and `Linear` elsewhere.
 pub fn cnn_q(
     conv1: &Conv2d,
     conv2: &Conv2d,
@@ -136,7 +105,8 @@ pub fn cnn_q(
     stride: usize,
 ) -> Tensor<2> {
     if !runs_on(&x.device()) {
-        let hidden: Tensor<2> = conv_trunk(conv1, conv2, x, stride).flatten(1, 3);
+        let trunk = conv2d_relu(conv2, conv2d_relu(conv1, x, stride), stride);
+        let hidden: Tensor<2> = trunk.flatten(1, 3);
         return fc.forward(hidden);
     }
     let device = x.device();
@@ -302,23 +272,6 @@ fn host_cnn_on<B: HostValues>(
     (to_backend::<B>(q, vec![g2.n, bf.len()], &device), hidden)
 }
 
-/// [`HostConv::host_trunk`] for any CPU backend.
-fn host_trunk_on<B: HostValues>(
-    x: FloatTensor<B>,
-    [w1, b1, w2, b2]: [FloatTensor<B>; 4],
-    stride: usize,
-) -> FloatTensor<B> {
-    let device = x.device();
-    let (x, xs) = B::host_values(x);
-    let (w1, w1s) = B::host_values(w1);
-    let (b1, _) = B::host_values(b1);
-    let (w2, w2s) = B::host_values(w2);
-    let (b2, _) = B::host_values(b2);
-    let (g1, g2) = trunk_geometry(&xs, &w1s, &w2s, stride);
-    let y = trunk_forward(&x, (&w1, &b1), (&w2, &b2), &g1, &g2);
-    to_backend::<B>(y, vec![g2.n, g2.f, g2.oh, g2.ow], &device)
-}
-
 /// The CPU backends run [`host_conv_on`].
 macro_rules! host_conv_on_the_host {
     ($($backend:ty),*) => {$(
@@ -331,17 +284,6 @@ macro_rules! host_conv_on_the_host {
                 relu: bool,
             ) -> FloatTensor<Self> {
                 host_conv_on::<Self>(x, weight, bias, stride, relu)
-            }
-
-            fn host_trunk(
-                x: FloatTensor<Self>,
-                w1: FloatTensor<Self>,
-                b1: FloatTensor<Self>,
-                w2: FloatTensor<Self>,
-                b2: FloatTensor<Self>,
-                stride: usize,
-            ) -> FloatTensor<Self> {
-                host_trunk_on::<Self>(x, [w1, b1, w2, b2], stride)
             }
 
             fn host_cnn(
@@ -397,46 +339,6 @@ impl<B: HostValues> Backward<B, 3> for HostConvBackward {
         }
         if let Some(node) = node_b {
             grads.register::<B>(node.id, to_backend::<B>(db, vec![g.f], &device));
-        }
-    }
-}
-
-/// The trunk's backward step: its input, `w1`, `b1`, `w2`, the stride and its output (the first
-/// layer's output is recomputed from the first three).
-#[derive(Debug)]
-struct HostTrunkBackward;
-
-type TrunkState<B> = ([FloatTensor<B>; 4], usize, FloatTensor<B>);
-
-impl<B: HostValues> Backward<B, 5> for HostTrunkBackward {
-    type State = TrunkState<B>;
-
-    fn backward(self, ops: Ops<Self::State, 5>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [node_x, node_w1, node_b1, node_w2, node_b2] = ops.parents;
-        let dy = grads.consume::<B>(&ops.node);
-        let ([x, w1, b1, w2], stride, y) = ops.state;
-        let device = x.device();
-        let (x, xs) = B::host_values(x);
-        let (w1, w1s) = B::host_values(w1);
-        let (b1, b1s) = B::host_values(b1);
-        let (w2, w2s) = B::host_values(w2);
-        let (y, _) = B::host_values(y);
-        let (dy, _) = B::host_values(dy);
-        let (g1, g2) = trunk_geometry(&xs, &w1s, &w2s, stride);
-        let (dx, [dw1, db1, dw2, db2]) =
-            trunk_backward(&x, (&w1, &b1), &w2, &y, &dy, &g1, &g2, node_x.is_some());
-        let b2s = vec![g2.f];
-        let dx = dx.map(|dx| (dx, xs));
-        for (node, grad) in [
-            (node_x, dx),
-            (node_w1, Some((dw1, w1s))),
-            (node_b1, Some((db1, b1s))),
-            (node_w2, Some((dw2, w2s))),
-            (node_b2, Some((db2, b2s))),
-        ] {
-            if let (Some(node), Some((values, shape))) = (node, grad) {
-                grads.register::<B>(node.id, to_backend::<B>(values, shape, &device));
-            }
         }
     }
 }
@@ -520,43 +422,6 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
                 b2.into_primitive(),
                 wf.into_primitive(),
                 bf.into_primitive(),
-                stride,
-            )),
-        }
-    }
-
-    fn host_trunk(
-        x: FloatTensor<Self>,
-        w1: FloatTensor<Self>,
-        b1: FloatTensor<Self>,
-        w2: FloatTensor<Self>,
-        b2: FloatTensor<Self>,
-        stride: usize,
-    ) -> FloatTensor<Self> {
-        match HostTrunkBackward
-            .prepare::<C>([x.node(), w1.node(), b1.node(), w2.node(), b2.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let p = |t: &FloatTensor<Self>| t.primitive().clone();
-                let (x, w1, b1, w2) = (p(&x), p(&w1), p(&b1), p(&w2));
-                let y = B::host_trunk(
-                    x.clone(),
-                    w1.clone(),
-                    b1.clone(),
-                    w2.clone(),
-                    b2.into_primitive(),
-                    stride,
-                );
-                prep.finish(([x, w1, b1, w2], stride, y.clone()), y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::host_trunk(
-                x.into_primitive(),
-                w1.into_primitive(),
-                b1.into_primitive(),
-                w2.into_primitive(),
-                b2.into_primitive(),
                 stride,
             )),
         }

@@ -32,7 +32,9 @@ use rayon::prelude::*;
 
 use super::host::dot;
 
-use super::im2col::{GROUP, Geometry, add, for_each_tap, parallel, split_phases, unsplit_phases};
+use super::im2col::{
+    GROUP, Geometry, add, each_sample, for_each_tap, parallel, split_phases, unsplit_phases,
+};
 
 /// Pixels per forward and input-gradient tile: 3 vectors of 16.
 const TILE: usize = 48;
@@ -160,27 +162,6 @@ impl<'a> Plan<'a> {
             }
             (dw, db)
         })
-    }
-}
-
-/// `f(y, x)` for each sample's output and input chunk, on rayon's threads when `g` is
-/// [`parallel`].
-fn each_sample(
-    g: &Geometry,
-    out: &mut [f32],
-    out_len: usize,
-    x: &[f32],
-    f: impl Fn(&mut [f32], &[f32]) + Sync,
-) {
-    let pairs = |(y, x): (&mut [f32], &[f32])| f(y, x);
-    if parallel(g) {
-        out.par_chunks_mut(out_len)
-            .zip(x.par_chunks(g.input_len()))
-            .for_each(pairs);
-    } else {
-        out.chunks_mut(out_len)
-            .zip(x.chunks(g.input_len()))
-            .for_each(pairs);
     }
 }
 
@@ -824,23 +805,8 @@ fn first_lanes(n: usize) -> __mmask16 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::im2col::test_data::{close, values};
     use crate::model::im2col::{backward_gemm, forward_gemm};
-
-    fn values(len: usize, seed: usize) -> Vec<f32> {
-        (0..len)
-            .map(|i| (((i + seed) * 7919) % 1000) as f32 / 1000.0 - 0.5)
-            .collect()
-    }
-
-    fn close(got: &[f32], want: &[f32], what: &str, g: &Geometry) {
-        assert_eq!(got.len(), want.len(), "{what} in {g:?}");
-        for (i, (a, b)) in got.iter().zip(want).enumerate() {
-            assert!(
-                (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
-                "{what}[{i}]: {a} vs {b} in {g:?}"
-            );
-        }
-    }
 
     /// The CNN's two layers (1 and 2 frames), odd sides, several groups and a batch of one.
     const CASES: [(usize, usize, usize, usize, usize, usize, usize); 6] = [
@@ -867,13 +833,17 @@ mod tests {
             for relu in [false, true] {
                 let want = forward_gemm(&x, &wt, &b, &g, relu);
                 let got = forward(&x, &wt, &b, &g, relu);
-                close(&got, &want, "output", &g);
+                close(&got, &want, &format!("output in {g:?}"));
                 let mask = relu.then_some(&want[..]);
                 let (dx, dw, db) = backward(&x, &wt, &dy, mask, &g, true);
                 let (dx_want, dw_want, db_want) = backward_gemm(&x, &wt, &dy, mask, &g, true);
-                close(&dx.unwrap(), &dx_want.unwrap(), "input gradient", &g);
-                close(&dw, &dw_want, "weight gradient", &g);
-                close(&db, &db_want, "bias gradient", &g);
+                close(
+                    &dx.unwrap(),
+                    &dx_want.unwrap(),
+                    &format!("input gradient in {g:?}"),
+                );
+                close(&dw, &dw_want, &format!("weight gradient in {g:?}"));
+                close(&db, &db_want, &format!("bias gradient in {g:?}"));
                 let (none, dw2, _) = backward(&x, &wt, &dy, mask, &g, false);
                 assert!(none.is_none());
                 assert_eq!(dw2, dw, "the weight gradient depends on input_grad");

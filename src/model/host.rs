@@ -199,23 +199,7 @@ pub fn cnn_backward(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn values(len: usize, seed: usize) -> Vec<f32> {
-        (0..len)
-            .map(|i| (((i + seed) * 7919) % 1000) as f32 / 1000.0 - 0.5)
-            .collect()
-    }
-
-    fn close(got: &[f32], want: &[f32], what: &str) {
-        assert_eq!(got.len(), want.len(), "{what}");
-        let scale = want.iter().fold(0f32, |m, w| m.max(w.abs()));
-        for (i, (a, b)) in got.iter().zip(want).enumerate() {
-            assert!(
-                (a - b).abs() <= 1e-4 * (1.0 + scale),
-                "{what}[{i}]: {a} vs {b}"
-            );
-        }
-    }
+    use crate::model::im2col::test_data::{close, values};
 
     /// The fused trunk (direct kernels where the CPU has AVX-512F) against its two layers run
     /// one after the other through im2col + `gemm`: the output and all five gradients.

@@ -290,7 +290,7 @@ pub(super) fn parallel(g: &Geometry) -> bool {
 pub fn forward_gemm(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
     let taps = g.taps();
     let mut out = vec![0f32; g.n * g.output_len()];
-    let sample = |(y, x): (&mut [f32], &[f32])| {
+    each_sample(g, &mut out, g.output_len(), x, |y, x| {
         with_scratch(g, |cols, phases, wide| {
             im2col(x, g, cols, phases);
             // wide [f, W] = weight [f, taps] x cols [taps, W]
@@ -306,17 +306,29 @@ pub fn forward_gemm(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu:
             );
             narrow(wide, g.wide(), g, y, bias, relu);
         });
-    };
-    if parallel(g) {
-        out.par_chunks_mut(g.output_len())
-            .zip(x.par_chunks(g.input_len()))
-            .for_each(sample);
-    } else {
-        out.chunks_mut(g.output_len())
-            .zip(x.chunks(g.input_len()))
-            .for_each(sample);
-    }
+    });
     out
+}
+
+/// `f(y, x)` for each sample's output chunk (`out_len` floats) and input chunk, on rayon's
+/// threads when `g` is [`parallel`].
+pub(super) fn each_sample(
+    g: &Geometry,
+    out: &mut [f32],
+    out_len: usize,
+    x: &[f32],
+    f: impl Fn(&mut [f32], &[f32]) + Sync,
+) {
+    let pairs = |(y, x): (&mut [f32], &[f32])| f(y, x);
+    if parallel(g) {
+        out.par_chunks_mut(out_len)
+            .zip(x.par_chunks(g.input_len()))
+            .for_each(pairs);
+    } else {
+        out.chunks_mut(out_len)
+            .zip(x.chunks(g.input_len()))
+            .for_each(pairs);
+    }
 }
 
 /// [`super::host::backward`] as im2col + `gemm`.
@@ -448,8 +460,32 @@ pub(super) fn add(mut a: Vec<f32>, b: Vec<f32>) -> Vec<f32> {
     a
 }
 
+/// Test data shared by the host convolution's unit tests.
+#[cfg(test)]
+pub(super) mod test_data {
+    /// `len` values in [-0.5, 0.5), a fixed pattern shifted by `seed`.
+    pub fn values(len: usize, seed: usize) -> Vec<f32> {
+        (0..len)
+            .map(|i| (((i + seed) * 7919) % 1000) as f32 / 1000.0 - 0.5)
+            .collect()
+    }
+
+    /// `got` equals `want` within 1e-4, relative to `want`'s largest magnitude.
+    pub fn close(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}");
+        let scale = want.iter().fold(0f32, |m, w| m.max(w.abs()));
+        for (i, (a, b)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-4 * (1.0 + scale),
+                "{what}[{i}]: {a} vs {b}"
+            );
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_data::values;
     use super::*;
 
     /// A direct convolution, the definition.
@@ -477,12 +513,6 @@ mod tests {
             }
         }
         y
-    }
-
-    fn values(len: usize, seed: usize) -> Vec<f32> {
-        (0..len)
-            .map(|i| (((i + seed) * 7919) % 1000) as f32 / 1000.0 - 0.5)
-            .collect()
     }
 
     #[test]
