@@ -1,6 +1,7 @@
 //! The convolution and its gradients as AVX-512 kernels that read the input's phase planes
 //! directly (the layout of [`super::im2col`]): no patch matrix, no packing, no `gemm` call; and
-//! the CNN's two convolutions fused into one pass per sample (the [`trunk_forward`]).
+//! the CNN's two convolutions, and optionally its dense layer, fused into one pass per sample
+//! ([`trunk_forward`]).
 //!
 //! Why: with im2col + `gemm`, a CNN train step spent more time building, packing and scattering
 //! patch matrices (im2col, `gemm`'s packing, col2im, memmove: about 30% of the step) than the
@@ -11,7 +12,8 @@
 //!   accumulators (24 of the 32 registers), one broadcast weight and 3 loads per 24 FMAs;
 //! - weight gradient: `dw[tap][f] = sum_samples sum_p planes[at(tap) + p] * dy[p][f]`, vectors
 //!   over the filters (`dy` transposed by gathers), so the sum over pixels and samples stays in
-//!   registers and needs no horizontal reduction (summing 16-pixel lanes instead cost 1.5x);
+//!   registers and needs no horizontal reduction (16-pixel lanes summed at the end, the gathers'
+//!   alternative, took 15% more of a train step: `perf record`);
 //! - input gradient: `dplanes[at(tap) + p] += sum_f w[f][tap] * dy[f][p]`, 8 taps x 48 pixels,
 //!   added into the planes' gradient tap by tap (the adjoint of the forward's reads).
 //!
@@ -20,8 +22,8 @@
 //! backward pass recomputes that output (the first layer is 14% of the forward's multiply-adds)
 //! instead of keeping it.
 //!
-//! Used where the CPU has AVX-512F and the filters come in multiples of 8 (the CNN's 16 and 32);
-//! elsewhere [`super::im2col`] runs its `gemm` path. `cargo run --release --example convprobe`
+//! Used where the CPU has AVX-512F and a layer has 16 or 32 filters (the CNN's); elsewhere
+//! [`super::im2col`] runs its `gemm` path. `cargo run --release --example convprobe`
 //! times both.
 
 #![cfg(target_arch = "x86_64")]
