@@ -1,5 +1,7 @@
 //! Where the CNN's time goes on a CPU backend: each layer's forward, and forward + backward, as
-//! Burn's `Conv2d`, as flapai's gemm convolution, and as the variants tried and rejected.
+//! Burn's `Conv2d`, as flapai's host convolution (the AVX-512 kernels where the CPU has them,
+//! else im2col + gemm), and as the variants tried and rejected; then the whole CNN as flapai's
+//! one fused operation (`conv::cnn_q`) against Burn's layers.
 //! `cargo run --release --example convprobe [flex|ndarray] [batch]`
 #![allow(deprecated)]
 use std::time::Instant;
@@ -77,13 +79,13 @@ fn main() {
             let y = conv.forward(xc.clone()).sum();
             let _g = y.backward();
         });
-        // What flapai runs on the CPU backends: the gemm convolution (`model::conv`).
+        // One layer through flapai's host convolution (`model::conv`).
         let plain = conv.valid();
-        time(&format!("{name} gemm conv fwd"), || {
+        time(&format!("{name} host conv fwd"), || {
             let _ = conv2d(&plain, x.clone(), 2).into_data();
         });
         let input = if cin == 2 { xc.clone() } else { xa.clone() };
-        time(&format!("{name} gemm conv fwd+bwd"), || {
+        time(&format!("{name} host conv fwd+bwd"), || {
             let g = conv2d(&conv, input.clone(), 2).sum().backward();
             let _ = conv.weight.val().grad(&g).map(|t| t.into_data());
         });
@@ -148,5 +150,38 @@ fn main() {
     let w = Tensor::<2>::random([9248, 2], Distribution::Default, &dev);
     time("fc 9248->2 fwd", || {
         let _ = x.clone().matmul(w.clone()).into_data();
+    });
+    // The whole CNN on 2 frames: what flapai runs (one operation) against Burn's layers.
+    use burn::nn::LinearConfig;
+    use burn::tensor::activation::relu;
+    let conv = |c, f| {
+        Conv2dConfig::new([c, f], [5, 5])
+            .with_stride([2, 2])
+            .init(&ad)
+    };
+    let (conv1, conv2, fc) = (
+        conv(2, 16),
+        conv(16, 32),
+        LinearConfig::new(9248, 2).init(&ad),
+    );
+    let burn_cnn = |x: Tensor<4>| {
+        let h: Tensor<2> = relu(conv2.forward(relu(conv1.forward(x)))).flatten(1, 3);
+        fc.forward(h)
+    };
+    let frames = Tensor::<4>::random([b, 2, 80, 80], Distribution::Default, &ad);
+    let (c1, c2, f) = (conv1.valid(), conv2.valid(), fc.valid());
+    let plain = Tensor::<4>::random([b, 2, 80, 80], Distribution::Default, &dev);
+    time("whole CNN, fused (flapai) fwd", || {
+        let _ = flapai::model::conv::cnn_q(&c1, &c2, &f, plain.clone(), 2).into_data();
+    });
+    time("whole CNN, fused (flapai) fwd+bwd", || {
+        let g = flapai::model::conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2)
+            .sum()
+            .backward();
+        let _ = conv1.weight.val().grad(&g).map(|t| t.into_data());
+    });
+    time("whole CNN, Burn's layers fwd+bwd", || {
+        let g = burn_cnn(frames.clone()).sum().backward();
+        let _ = conv1.weight.val().grad(&g).map(|t| t.into_data());
     });
 }
