@@ -113,10 +113,7 @@ pub fn cnn_q(
     let (w1, b1) = weight_and_bias(conv1, &device);
     let (w2, b2) = weight_and_bias(conv2, &device);
     let wf = fc.weight.val();
-    let bf = match &fc.bias {
-        Some(b) => b.val(),
-        None => Tensor::zeros([wf.dims()[1]], &device),
-    };
+    let bf = bias_or_zeros(&fc.bias, wf.dims()[1], &device);
     Tensor::from_dispatch(<Dispatch as HostConv>::host_cnn(
         x.into_dispatch(),
         w1.into_dispatch(),
@@ -129,14 +126,23 @@ pub fn cnn_q(
     ))
 }
 
-/// A layer's weight, and its bias or zeros.
+/// A convolution's weight, and its bias or zeros.
 fn weight_and_bias(layer: &Conv2d, device: &Device) -> (Tensor<4>, Tensor<1>) {
     let weight = layer.weight.val();
-    let bias = match &layer.bias {
-        Some(b) => b.val(),
-        None => Tensor::zeros([weight.dims()[0]], device),
-    };
+    let bias = bias_or_zeros(&layer.bias, weight.dims()[0], device);
     (weight, bias)
+}
+
+/// A layer's bias, or `len` zeros for a layer without one.
+fn bias_or_zeros(
+    bias: &Option<burn::module::Param<Tensor<1>>>,
+    len: usize,
+    device: &Device,
+) -> Tensor<1> {
+    match bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([len], device),
+    }
 }
 
 /// Whether [`HostConv`] runs on `device` (ndarray and flex, with or without autodiff).

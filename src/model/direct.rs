@@ -32,7 +32,7 @@ use std::arch::x86_64::*;
 
 use rayon::prelude::*;
 
-use super::host::dot;
+use super::host::{dense_row, transpose};
 
 use super::im2col::{
     GROUP, Geometry, add, each_sample, for_each_tap, parallel, split_phases, unsplit_phases,
@@ -155,14 +155,7 @@ impl<'a> Plan<'a> {
                     unsplit(dplanes, g, dx);
                 }
             }
-            // dw [f, taps] from its transpose.
-            let mut dw = vec![0f32; g.f * g.taps()];
-            for (tap, row) in dwt.chunks_exact(g.f).enumerate() {
-                for (fi, v) in row.iter().enumerate() {
-                    dw[fi * g.taps() + tap] = *v;
-                }
-            }
-            (dw, db)
+            (transpose(&dwt, g.f), db)
         })
     }
 }
@@ -272,9 +265,7 @@ pub fn trunk_forward(
             let y = y.unwrap_or(rest);
             p2.sample_forward(y1, b2, true, y);
             if let (Some(q), Some((columns, bias))) = (q, head) {
-                for ((q, b), w) in q.iter_mut().zip(bias).zip(columns.chunks_exact(out_len)) {
-                    *q = b + dot(y, w);
-                }
+                dense_row(y, columns, bias, q);
             }
         })
     };

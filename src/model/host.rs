@@ -110,16 +110,19 @@ pub fn cnn_forward(
     let mut out = vec![0f32; g2.n * d_out];
     out.par_chunks_mut(d_out)
         .zip(hidden.par_chunks(d_in))
-        .for_each(|(q, h)| {
-            for ((q, b), w) in q.iter_mut().zip(bias).zip(columns.chunks_exact(d_in)) {
-                *q = b + dot(h, w);
-            }
-        });
+        .for_each(|(q, h)| dense_row(h, &columns, bias, q));
     (out, keep.then_some(hidden))
 }
 
+/// `q = bias + columns x h`: one sample's dense layer, given its weight as columns `[d_out][d_in]`.
+pub(super) fn dense_row(h: &[f32], columns: &[f32], bias: &[f32], q: &mut [f32]) {
+    for ((q, b), w) in q.iter_mut().zip(bias).zip(columns.chunks_exact(h.len())) {
+        *q = b + dot(h, w);
+    }
+}
+
 /// `m [rows, cols]` (row-major) transposed: `[cols, rows]`.
-fn transpose(m: &[f32], cols: usize) -> Vec<f32> {
+pub(super) fn transpose(m: &[f32], cols: usize) -> Vec<f32> {
     let rows = m.len() / cols;
     let mut t = vec![0f32; m.len()];
     for (r, row) in m.chunks_exact(cols).enumerate() {
@@ -132,7 +135,7 @@ fn transpose(m: &[f32], cols: usize) -> Vec<f32> {
 
 /// `a . b`, summed in 16 lanes (which the compiler vectorizes: each lane is its own sum).
 #[inline]
-pub(super) fn dot(a: &[f32], b: &[f32]) -> f32 {
+fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut lanes = [0f32; 16];
     let (a16, b16) = (a.chunks_exact(16), b.chunks_exact(16));
     let tail: f32 = a16
