@@ -175,12 +175,10 @@ pub struct TabularBench {
 pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
     let dir = std::env::temp_dir().join(format!("flapai-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let config = crate::config::TrainConfig {
-        episodes,
-        checkpoint_every: episodes,
-        eval_episodes: 10,
-        ..Default::default()
-    };
+    let mut config = crate::config::RunConfig::default();
+    config.schedule.episodes = episodes;
+    config.checkpoints.every = episodes;
+    config.evaluation.episodes = 10;
     let out = crate::train::train_new(&config, &dir, false);
     let _ = std::fs::remove_dir_all(&dir);
     let out = out?;
@@ -204,10 +202,10 @@ pub struct NetBench {
 /// The DQN train step (batch 32: target forward on s' without autodiff, online forward,
 /// gather, Huber loss, backward, Adam; the loss read back, as the trainer does) and acting
 /// (forward, Q-values read back) at batch 1 (and 32 for the CNN, in rows/s), of the FFNN and
-/// the CNN (1 frame, as `cnn_step.py`, and 2 frames), through [`crate::learner::Learner`], on every compiled CPU backend. The batches are
+/// the CNN (1 frame, as `cnn_step.py`, and 2 frames), through [`crate::agents::net::Learner`], on every compiled CPU backend. The batches are
 /// built beforehand (16, cycled), as in `ffnn_step.py` and `cnn_step.py`.
 pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
-    use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn};
+    use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn, QNetwork};
     let min = Duration::from_secs_f64(seconds);
     let mut out = Vec::new();
     for backend in BackendKind::compiled() {
@@ -221,7 +219,8 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
                 per_s,
             })
         };
-        let (train, act1, _) = net_case(Ffnn::new, 3, backend, min, false)?;
+        let ffnn = |d: &burn::prelude::Device| QNetwork::Ffnn(Ffnn::new(d));
+        let (train, act1, _) = net_case(ffnn, 3, backend, min, false)?;
         push("ffnn_train_b32", train);
         push("ffnn_act_b1", act1);
         for (frames, names) in [
@@ -232,7 +231,7 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
                 frames,
                 side: crate::sim::FRAME_SIDE,
             };
-            let cnn = move |d: &burn::prelude::Device| Cnn::new(shape, d);
+            let cnn = move |d: &burn::prelude::Device| QNetwork::Cnn(Cnn::new(shape, d));
             let len = frames * crate::sim::FRAME_LEN;
             let (train, act1, act32) = net_case(cnn, len, backend, min, true)?;
             push(names[0], train);
@@ -244,14 +243,14 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
 }
 
 /// Train steps/s at batch 32, acting forward passes/s at batch 1, and rows/s at batch 32.
-fn net_case<M: crate::learner::QNet>(
-    init: impl Fn(&burn::prelude::Device) -> M,
+fn net_case(
+    init: impl Fn(&burn::prelude::Device) -> crate::model::QNetwork,
     input_len: usize,
     backend: crate::model::BackendKind,
     min: Duration,
     batched: bool,
 ) -> crate::Result<(f64, f64, Option<f64>)> {
-    use crate::learner::{Batch, Learner, LearnerConfig};
+    use crate::agents::net::{Batch, Learner, LearnerConfig};
     let mut rng = Pcg64Mcg::seed_from_u64(0);
     let mut uniform = move || (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
     let batches: Vec<Batch> = (0..16)

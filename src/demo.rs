@@ -1,7 +1,11 @@
-//! A hand-written controller that shows the simulator at work (`flapai demo`).
+//! A hand-written controller that shows the simulator at work (`flapai demo`): a [`Policy`] on
+//! the raw features, played by the same rollout as a trained agent.
 
-use crate::sim::{Action, Env, EnvConfig, Features, PictureOptions, render_picture};
 use image::RgbImage;
+
+use crate::agents::{Policy, View};
+use crate::eval::rollout;
+use crate::sim::{Action, Env, EnvConfig, Features, PictureOptions, render_picture};
 
 /// Flap when the bird would sink to within `margin` px of the lower pipe's top in the next
 /// frame (a PLE death is tested on the previous frame's position, so look one frame ahead).
@@ -16,6 +20,42 @@ pub fn heuristic(f: Features, margin: f32) -> Action {
     }
 }
 
+/// [`heuristic`] as a policy: its action valued 1, the other 0 (never a tie).
+pub struct Heuristic {
+    pub margin: f32,
+}
+
+impl Policy for Heuristic {
+    fn view(&self) -> View {
+        View::Features
+    }
+
+    fn q_values(&self, rows: &[f32], n: usize) -> Vec<[f64; 2]> {
+        rows.chunks_exact(3)
+            .take(n)
+            .map(|f| {
+                let f = Features {
+                    x_diff: f[0],
+                    y_diff: f[1],
+                    y_vel: f[2],
+                };
+                match heuristic(f, self.margin) {
+                    Action::Flap => [1.0, 0.0],
+                    Action::Idle => [0.0, 1.0],
+                }
+            })
+            .collect()
+    }
+
+    fn flap_prob(&self) -> f64 {
+        0.0
+    }
+
+    fn parallel(&self) -> bool {
+        true
+    }
+}
+
 /// One episode of the heuristic: its score, steps, and (if `record`) every picture.
 pub struct DemoRun {
     pub score: u32,
@@ -26,25 +66,21 @@ pub struct DemoRun {
 
 /// Plays one episode of [`heuristic`] on a random course from `seed`.
 pub fn play(config: EnvConfig, seed: u64, record: bool) -> DemoRun {
-    let mut env = Env::new(config, seed);
     let mut pictures = Vec::new();
-    let mut obs = env.reset(Some(seed));
-    loop {
+    if record {
+        let first = Env::new(config.clone(), seed);
+        pictures.push(render_picture(first.game(), PictureOptions::default()));
+    }
+    let policy = Heuristic { margin: 30.0 };
+    let outcome = rollout(&policy, &config, seed..seed + 1, |_, _, _, game| {
         if record {
-            pictures.push(render_picture(env.game(), PictureOptions::default()));
+            pictures.push(render_picture(game, PictureOptions::default()));
         }
-        let s = env.step(heuristic(obs, 30.0));
-        obs = s.observation;
-        if s.terminated || s.truncated {
-            if record {
-                pictures.push(render_picture(env.game(), PictureOptions::default()));
-            }
-            return DemoRun {
-                score: s.score,
-                steps: env.steps(),
-                terminated: s.terminated,
-                pictures,
-            };
-        }
+    })[0];
+    DemoRun {
+        score: outcome.score,
+        steps: outcome.steps,
+        terminated: outcome.terminated,
+        pictures,
     }
 }

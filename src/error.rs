@@ -5,17 +5,14 @@ use std::path::{Path, PathBuf};
 /// Errors of the flapai library.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{}: {source}", path.display())]
+    // The cause is part of the message, not a `source()`: a report that prints the chain
+    // (anyhow's `{:#}`) would print it twice.
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
+    #[error("{}: {error}", path.display())]
     Image {
         path: PathBuf,
-        #[source]
-        source: image::ImageError,
+        error: image::ImageError,
     },
     /// Input that could not be understood (a list, a number, a file's contents).
     #[error("{0}")]
@@ -29,14 +26,14 @@ impl Error {
     pub fn io(path: &Path, source: std::io::Error) -> Error {
         Error::Io {
             path: path.to_owned(),
-            source,
+            error: source,
         }
     }
 
     pub fn image(path: &Path, source: image::ImageError) -> Error {
         Error::Image {
             path: path.to_owned(),
-            source,
+            error: source,
         }
     }
 

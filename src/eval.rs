@@ -1,17 +1,18 @@
-//! The evaluation protocol: the greedy policy (epsilon 0) on N fixed courses whose seeds are
-//! disjoint from training's, each capped at a score; mean, std, median, max and the share capped.
-//! The paper's protocol (1000 greedy games every 250 episodes) is `--eval-every 250
-//! --eval-episodes 1000`.
+//! Greedy play and the evaluation protocol. [`rollout`] is the one loop of greedy play (what
+//! evaluation, `watch`, `demo` and the deaths example call): any [`Policy`] on fixed courses,
+//! one batched decision per step over the games still running. [`evaluate`] is the protocol:
+//! the greedy policy (epsilon 0) on N fixed courses whose seeds are disjoint from training's,
+//! each capped at a score; mean, std, median, max and the share capped. The paper's protocol
+//! (1000 greedy games every 250 episodes) is `--eval-every 250 --eval-episodes 1000`.
 
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::agent::Agent;
-use crate::config::TrainConfig;
+use crate::agents::{Observer, Policy, epsilon_greedy};
 use crate::metrics::EvalRow;
-use crate::sim::Env;
+use crate::sim::{Action, Env, EnvConfig, Game, Step};
 
 /// Evaluation course k is seeded with `EVAL_SEED_BASE + k`. Training courses use the run's
 /// `--seed` (one stream per run), so keep training seeds below this.
@@ -114,62 +115,126 @@ impl EvalReport {
     }
 }
 
-/// The run's own evaluation: `--eval-episodes` courses capped at `--eval-max-score`.
-pub fn evaluate_run(agent: &Agent, config: &TrainConfig) -> EvalReport {
-    evaluate(agent, config, config.eval_episodes, config.eval_max_score)
+/// How one course of a rollout ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Outcome {
+    pub score: u32,
+    pub steps: u64,
+    /// Ended by a death (otherwise by the score cap or the course's end).
+    pub terminated: bool,
 }
 
-/// Plays `episodes` greedy episodes, in parallel, one fixed course each: the protocol's courses.
-pub fn evaluate(agent: &Agent, config: &TrainConfig, episodes: u32, max_score: u32) -> EvalReport {
-    evaluate_courses(agent, config, EVAL_SEED_BASE, episodes, max_score)
+/// Plays the greedy `policy` on the courses seeded `courses` (one game each, all at once: one
+/// batched decision per step over the games still running) until each ends, calling
+/// `on_step(k, action, step, game)` after every step of course `k` (its index in `courses`).
+/// Exact ties are broken with a generator of each course's own, so a course plays the same
+/// alone or in any batch.
+pub fn rollout(
+    policy: &dyn Policy,
+    env: &EnvConfig,
+    courses: std::ops::Range<u64>,
+    mut on_step: impl FnMut(usize, Action, &Step, &Game),
+) -> Vec<Outcome> {
+    let seeds: Vec<u64> = courses.collect();
+    let n = seeds.len();
+    let mut envs: Vec<Env> = seeds.iter().map(|&s| Env::new(env.clone(), s)).collect();
+    let mut rngs: Vec<Pcg64Mcg> = seeds
+        .iter()
+        .map(|&s| Pcg64Mcg::seed_from_u64(s ^ 0x5eed_7135))
+        .collect();
+    let mut observer = Observer::new(policy.view(), n);
+    for (i, e) in envs.iter().enumerate() {
+        observer.reset(i, e.game());
+    }
+    let mut outcomes = vec![
+        Outcome {
+            score: 0,
+            steps: 0,
+            terminated: false,
+        };
+        n
+    ];
+    let mut live: Vec<usize> = (0..n).collect();
+    let mut rows = Vec::new();
+    while !live.is_empty() {
+        rows.clear();
+        for &i in &live {
+            rows.extend_from_slice(observer.row(i));
+        }
+        let q = policy.q_values(&rows, live.len());
+        let mut k = 0;
+        live.retain(|&i| {
+            let a = epsilon_greedy(q[k], 0.0, policy.flap_prob(), &mut rngs[i]);
+            k += 1;
+            let s = envs[i].step(a);
+            observer.push(i, envs[i].game());
+            on_step(i, a, &s, envs[i].game());
+            outcomes[i] = Outcome {
+                score: s.score,
+                steps: envs[i].steps(),
+                terminated: s.terminated,
+            };
+            !(s.terminated || s.truncated)
+        });
+    }
+    outcomes
 }
 
-/// [`evaluate`] on the courses seeded `first_course`, `first_course + 1`, ...: another block of
-/// courses (e.g. [`VALIDATION_SEED_BASE`]) lets checkpoints be compared without touching the
-/// protocol's.
-pub fn evaluate_courses(
-    agent: &Agent,
-    config: &TrainConfig,
+/// Plays `episodes` greedy episodes on the courses seeded `first_course`, `first_course + 1`,
+/// ..., each capped at `max_score` (`env`'s own cap is replaced): the protocol's courses
+/// ([`EVAL_SEED_BASE`]), or another block (e.g. [`VALIDATION_SEED_BASE`]) that lets checkpoints
+/// be compared without touching the protocol's. A policy that allows it plays blocks of courses
+/// on every core.
+pub fn evaluate(
+    policy: &dyn Policy,
+    env: &EnvConfig,
     first_course: u64,
     episodes: u32,
     max_score: u32,
 ) -> EvalReport {
-    if let Agent::Net(policy) = agent {
-        return crate::netagent::evaluate(policy, config, first_course, episodes, max_score);
-    }
-    let env_config = config.eval_env(max_score);
-    let scores: Vec<u32> = (0..episodes as u64)
-        .into_par_iter()
-        .map(|k| {
-            let seed = first_course + k;
-            let mut env = Env::new(env_config.clone(), seed);
-            // Ties are broken at random: from a generator of this episode's own.
-            let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_7135);
-            loop {
-                let (_, a) = agent.act(env.game(), 0.0, config.flap_prob, &mut rng);
-                let s = env.step(a);
-                if s.terminated || s.truncated {
-                    return s.score;
-                }
-            }
-        })
-        .collect();
-    EvalReport::from_scores(scores, max_score, config.physics.name(), first_course)
+    let env = EnvConfig {
+        max_score: Some(max_score),
+        ..env.clone()
+    };
+    let end = first_course + u64::from(episodes);
+    let scores: Vec<u32> = if policy.parallel() {
+        let block = (u64::from(episodes) / (4 * rayon::current_num_threads() as u64)).max(1);
+        let blocks: Vec<u64> = (first_course..end).step_by(block as usize).collect();
+        blocks
+            .into_par_iter()
+            .flat_map_iter(|b| rollout(policy, &env, b..(b + block).min(end), |_, _, _, _| ()))
+            .map(|o| o.score)
+            .collect()
+    } else {
+        rollout(policy, &env, first_course..end, |_, _, _, _| ())
+            .iter()
+            .map(|o| o.score)
+            .collect()
+    };
+    EvalReport::from_scores(scores, max_score, env.physics.name(), first_course)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::agents::tabular::{QTable, TabularConfig, TabularPolicy};
 
     #[test]
     fn a_block_of_courses_is_played_and_named_by_its_seeds() {
-        let config = TrainConfig::default();
-        let protocol = evaluate(&Agent::Random, &config, 30, 10);
-        assert_eq!(
-            protocol,
-            evaluate_courses(&Agent::Random, &config, EVAL_SEED_BASE, 30, 10)
-        );
-        let other = evaluate_courses(&Agent::Random, &config, VALIDATION_SEED_BASE, 30, 10);
+        let config = crate::config::RunConfig::default();
+        let random = TabularPolicy {
+            coder: TabularConfig::default().coder(),
+            table: QTable::new(),
+            flap_prob: 0.1,
+        };
+        let env = config.train_env();
+        let protocol = evaluate(&random, &env, EVAL_SEED_BASE, 30, 10);
+        // The same courses one at a time (a course plays the same in any batch).
+        let alone: Vec<u32> = (0..30)
+            .map(|k| rollout(&random, &config.env.eval_env(10), EVAL_SEED_BASE + k..EVAL_SEED_BASE + k + 1, |_, _, _, _| ())[0].score)
+            .collect();
+        assert_eq!(protocol.scores, alone);
+        let other = evaluate(&random, &env, VALIDATION_SEED_BASE, 30, 10);
         assert_eq!(
             (other.seed_first, other.seed_last),
             (VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + 29)
@@ -177,7 +242,7 @@ mod tests {
         // The random agent's scores are mostly 0; the courses' gaps differ.
         let gaps = |first: u64| {
             (0..30)
-                .map(|k| Env::new(config.eval_env(10), first + k).game().pipes[0].gap)
+                .map(|k| Env::new(config.env.eval_env(10), first + k).game().pipes[0].gap)
                 .collect::<Vec<_>>()
         };
         assert_ne!(gaps(EVAL_SEED_BASE), gaps(VALIDATION_SEED_BASE));

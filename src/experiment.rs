@@ -8,8 +8,9 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::baseline::Discretization;
-use crate::config::{AgentKind, TrainConfig};
+use crate::agents::AgentKind;
+use crate::agents::tabular::Discretization;
+use crate::config::{AgentConfig, RunConfig};
 use crate::error::{Error, Result};
 use crate::eval::EvalReport;
 use crate::metrics::{EpisodeRow, read_rows};
@@ -23,13 +24,13 @@ use crate::train::train_new;
 pub struct PaperRow {
     pub label: String,
     pub slug: String,
-    pub config: TrainConfig,
+    pub config: RunConfig,
     /// The paper's mean, standard deviation and max score.
     pub paper: (f64, f64, u32),
 }
 
 /// The 13 rows of Table 1, each trained for `episodes` from `seed`.
-pub fn paper_rows(base: &TrainConfig) -> Vec<PaperRow> {
+pub fn paper_rows(base: &RunConfig) -> Vec<PaperRow> {
     use AgentKind::{Qlearning, Random, Sarsa};
     use Order::{Backward, Forward};
     let rows: [(AgentKind, Option<u32>, Order, f64, (f64, f64, u32)); 13] = [
@@ -64,12 +65,12 @@ pub fn paper_rows(base: &TrainConfig) -> Vec<PaperRow> {
                     format!("{}-r{d}-{}-eps{epsilon}", agent.name(), order.name()),
                 )
             };
-            let config = TrainConfig {
+            let mut tabular = base.tabular().cloned().unwrap_or_default();
+            (tabular.discretization, tabular.order, tabular.epsilon) = (d, order, epsilon);
+            let config = RunConfig {
                 agent,
-                discretization: d,
-                order,
-                epsilon,
                 flap_prob: if agent == Random { 0.5 } else { base.flap_prob },
+                family: AgentConfig::Tabular(tabular),
                 ..base.clone()
             };
             PaperRow {
@@ -117,7 +118,7 @@ Differences from the paper's protocol:
 - One seeded run per row; the paper's numbers are from one run each as well.";
 
 /// Trains and evaluates every row into `out`, in parallel, and writes the table and figures.
-pub fn run_paper(base: &TrainConfig, out: &Path) -> Result<Vec<RowResult>> {
+pub fn run_paper(base: &RunConfig, out: &Path) -> Result<Vec<RowResult>> {
     if out.exists()
         && std::fs::read_dir(out)
             .map_err(|e| Error::io(out, e))?
@@ -154,13 +155,14 @@ pub fn run_paper(base: &TrainConfig, out: &Path) -> Result<Vec<RowResult>> {
                 started.elapsed().as_secs_f64()
             );
             let c = &row.config;
+            let t = c.tabular().expect("Table 1's agents are tabular");
             Ok((
                 RowResult {
                     row: row.label.clone(),
                     agent: c.agent.name(),
-                    discretization: c.discretization.to_string(),
-                    order: c.order.name(),
-                    epsilon: c.epsilon,
+                    discretization: t.discretization.to_string(),
+                    order: t.order.name(),
+                    epsilon: t.epsilon,
                     train_episodes: outcome.episodes,
                     train_seconds: outcome.wall_s,
                     mean: report.mean,
@@ -190,7 +192,7 @@ pub fn run_paper(base: &TrainConfig, out: &Path) -> Result<Vec<RowResult>> {
 fn write_outputs(
     table: &[RowResult],
     curves: &[(String, Vec<EpisodeRow>)],
-    base: &TrainConfig,
+    base: &RunConfig,
     out: &Path,
 ) -> Result<()> {
     let csv_path = out.join("paper-table.csv");
@@ -211,18 +213,18 @@ fn write_outputs(
 }
 
 /// The table beside the paper's numbers.
-pub fn markdown(table: &[RowResult], base: &TrainConfig) -> String {
+pub fn markdown(table: &[RowResult], base: &RunConfig) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
         "# The paper's Table 1, rerun by flapai\n\n{} training episodes per row, seed {}, physics {}, \
          learning rate {}; evaluation: {} greedy episodes capped at {}.\n",
-        base.episodes,
+        base.schedule.episodes,
         base.seed,
-        base.physics.name(),
-        base.lr,
-        base.eval_episodes,
-        base.eval_max_score
+        base.env.physics.name(),
+        base.tabular().map_or(f64::NAN, |t| t.lr),
+        base.evaluation.episodes,
+        base.evaluation.max_score
     );
     let _ = writeln!(
         s,

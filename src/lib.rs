@@ -1,23 +1,26 @@
 //! flapai: a fast reinforcement-learning trainer for Flappy Bird.
 //!
 //! It reimplements the system of "FlapAI Bird: Training an Agent to Play Flappy Bird Using
-//! Reinforcement Learning Techniques" (Vu & Tran) and goes past it. The pieces:
+//! Reinforcement Learning Techniques" (Vu & Tran) and goes past it. The layers, each using only
+//! those before it (`docs/design.md`):
 //!
-//! - [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
-//!   (the paper's features, 80 x 80 frames), pictures and vectorized envs;
-//! - [`baseline`]: the tabular agents (random, SARSA, Q-learning); [`train`]: their trainer,
-//!   run folders and resume, shared with the networks;
-//! - [`model`]: the Q-networks on Burn (linear, FFNN, CNN) and backends; [`learner`]: online and
-//!   target networks, optimizer, one gradient step; [`netagent`]: what the networks see, their
-//!   policy, and the training loop of the paper, DQN and EBU modes over `--envs` games;
-//! - [`replay`]: the episode memory and the replay memory of whole episodes;
-//! - [`checkpoint`], [`run`], [`metrics`], [`eval`]: files, folders, rows and the evaluation
-//!   protocol; [`plot`], [`watch`], [`experiment`]: curves, GIFs, the paper's Table 1;
-//! - [`trace`]: step-by-step JSON traces for comparing the simulator with other implementations;
-//! - [`bench`]: throughput measurements; [`demo`]: a hand-written controller.
+//! 1. [`error`], [`checkpoint`], [`metrics`]: the error type, checkpoint files, metric rows;
+//! 2. [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
+//!    (the paper's features, 80 x 80 frames), pictures and vectorized envs;
+//! 3. [`replay`]: the episode memory and the replay memory of whole episodes;
+//! 4. [`model`]: the Q-networks on Burn (linear, FFNN, CNN), backends and CPU kernels;
+//! 5. [`agents`]: the roles as types ([`agents::Policy`], [`agents::Agent`]) and their two
+//!    families, tabular and Q-networks;
+//! 6. [`config`]: a run's resolved config in parts;
+//! 7. [`eval`]: the one rollout of greedy play and the evaluation protocol;
+//! 8. [`run`]: run folders, loading a policy from one, exports;
+//! 9. [`train`]: the one training loop; [`experiment`], [`bench`]: reruns and measurements;
+//!    [`plot`], [`watch`], [`demo`], [`trace`]: curves, GIFs, a hand-written controller,
+//!    step-by-step traces.
+//!
+//! The command line (`src/cli/`) parses flags into a [`config::RunConfig`] and calls these.
 
-pub mod agent;
-pub mod baseline;
+pub mod agents;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
@@ -25,11 +28,8 @@ pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod experiment;
-pub mod learner;
-pub mod malloc;
 pub mod metrics;
 pub mod model;
-pub mod netagent;
 pub mod plot;
 pub mod replay;
 pub mod run;

@@ -13,6 +13,11 @@ use serde::{Deserialize, Serialize};
 use crate::checkpoint::write_atomic;
 use crate::error::{Error, Result};
 
+/// The file of a run folder with one row per training episode.
+pub const METRICS_FILE: &str = "metrics.csv";
+/// The file of a run folder with one row per evaluation.
+pub const EVAL_FILE: &str = "eval.csv";
+
 /// One training episode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRow {
@@ -59,7 +64,7 @@ pub type DeterministicRow = (u64, u64, u32, u64, u64, u64, u64, bool, Option<u64
 
 /// The deterministic columns of every whole row of a run folder's `metrics.csv`.
 pub fn deterministic_rows(run: &Path) -> Result<Vec<DeterministicRow>> {
-    let rows: Vec<EpisodeRow> = read_rows(&run.join(crate::run::METRICS_FILE))?;
+    let rows: Vec<EpisodeRow> = read_rows(&run.join(METRICS_FILE))?;
     Ok(rows.iter().map(EpisodeRow::deterministic).collect())
 }
 

@@ -3,22 +3,6 @@
 use burn::nn::{Linear, LinearConfig, Relu};
 use burn::prelude::*;
 
-use crate::sim::Features;
-
-/// Scales that bring the features to about [-1, 1]: x_diff (0..367 px) / 288, y_diff
-/// (-255..292 px) / 512... as px over the screen size, and y_vel (-9..10 px/frame) / 10.
-pub const FEATURE_SCALE: [f32; 3] = [1.0 / 288.0, 1.0 / 512.0, 1.0 / 10.0];
-
-/// The network input of one observation: the features times [`FEATURE_SCALE`].
-pub fn normalize_features(f: Features) -> [f32; 3] {
-    let a = f.to_array();
-    [
-        a[0] * FEATURE_SCALE[0],
-        a[1] * FEATURE_SCALE[1],
-        a[2] * FEATURE_SCALE[2],
-    ]
-}
-
 /// Q(s, .) = W s + b: the paper's linear regression (section 5.4.1), with one output per action
 /// instead of the action appended to the input (the same model class per action, and one
 /// forward pass gives both values).
@@ -34,7 +18,7 @@ impl LinearQ {
         }
     }
 
-    /// `[batch, 3]` normalized features -> `[batch, 2]` Q-values.
+    /// `[batch, 3]` normalized features (`agents::FEATURE_SCALE`) -> `[batch, 2]` Q-values.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         self.out.forward(x)
     }

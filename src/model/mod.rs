@@ -4,6 +4,9 @@
 //! Every network maps a batch of observations to one Q-value per action, `[batch, 2]`, with
 //! output 0 = flap and 1 = idle (the paper's action encoding). No activation on the output: the
 //! paper's code put a ReLU there, which makes the negative values of dying impossible.
+//!
+//! All of the crate's unsafe code and CPU kernels live here: the fused CNN operation
+//! ([`conv`], `host`, `direct`, `im2col`) and the allocator settings ([`malloc`]).
 
 pub mod backend;
 mod cnn;
@@ -11,8 +14,11 @@ pub mod conv;
 mod direct;
 mod host;
 mod im2col;
+pub mod malloc;
 mod mlp;
+mod qnet;
 
 pub use backend::{BackendKind, device};
 pub use cnn::{Cnn, CnnConfig, conv_out};
-pub use mlp::{FEATURE_SCALE, Ffnn, LinearQ, normalize_features};
+pub use mlp::{Ffnn, LinearQ};
+pub use qnet::QNetwork;

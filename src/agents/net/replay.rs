@@ -1,113 +1,12 @@
-//! What a Q-network sees: the three normalized features or a stack of 80 x 80 frames; the
-//! stacks of the games being played, and the replay memory of either kind of observation.
+//! The replay memory of a network agent: features as `f32`, frames as `u8` (each stored once),
+//! over [`EpisodeReplay`]; what it stores of a game is the network's [`Input`].
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
-use crate::model::normalize_features;
+use crate::agents::observe::{Input, normalize_features};
 use crate::replay::{EpisodeReplay, Slot};
 use crate::sim::{Action, FRAME_LEN, Game, render_frame};
-
-/// A network's input.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Input {
-    /// The paper's three features, normalized ([`crate::model::FEATURE_SCALE`]).
-    Features,
-    /// The `k` most recent frames, oldest first, pixels in [0, 1].
-    Frames(usize),
-}
-
-impl Input {
-    pub fn of(config: &TrainConfig) -> Input {
-        if config.agent.sees_frames() {
-            Input::Frames(config.frames)
-        } else {
-            Input::Features
-        }
-    }
-
-    /// Values of one observation.
-    pub fn obs_len(self) -> usize {
-        match self {
-            Input::Features => 3,
-            Input::Frames(_) => FRAME_LEN,
-        }
-    }
-
-    /// Observations per input.
-    pub fn stack(self) -> usize {
-        match self {
-            Input::Features => 1,
-            Input::Frames(k) => k,
-        }
-    }
-
-    /// Values of one input row.
-    pub fn input_len(self) -> usize {
-        self.obs_len() * self.stack()
-    }
-
-    /// The game's current observation as input values.
-    fn observe(self, game: &Game, out: &mut [f32]) {
-        match self {
-            Input::Features => out.copy_from_slice(&normalize_features(game.features())),
-            Input::Frames(_) => {
-                let mut px = [0u8; FRAME_LEN];
-                render_frame(game, &mut px);
-                for (o, p) in out.iter_mut().zip(px) {
-                    *o = p as f32 * (1.0 / 255.0);
-                }
-            }
-        }
-    }
-}
-
-/// The inputs of `n` games being played: each one's `k` most recent observations.
-#[derive(Clone, Debug)]
-pub struct Stacks {
-    input: Input,
-    data: Vec<f32>,
-}
-
-impl Stacks {
-    pub fn new(input: Input, n: usize) -> Stacks {
-        Stacks {
-            input,
-            data: vec![0.0; n * input.input_len()],
-        }
-    }
-
-    fn row_mut(&mut self, i: usize) -> &mut [f32] {
-        let len = self.input.input_len();
-        &mut self.data[i * len..(i + 1) * len]
-    }
-
-    /// Starts game `i`'s episode: every slot of its stack holds the first observation.
-    pub fn reset(&mut self, i: usize, game: &Game) {
-        let (input, obs) = (self.input, self.input.obs_len());
-        let row = self.row_mut(i);
-        input.observe(game, &mut row[..obs]);
-        for j in 1..input.stack() {
-            row.copy_within(..obs, j * obs);
-        }
-    }
-
-    /// Adds game `i`'s newest observation, dropping its oldest.
-    pub fn push(&mut self, i: usize, game: &Game) {
-        let (input, obs) = (self.input, self.input.obs_len());
-        let row = self.row_mut(i);
-        row.copy_within(obs.., 0);
-        let len = row.len();
-        input.observe(game, &mut row[len - obs..]);
-    }
-
-    /// The input row of game `i`.
-    pub fn row(&self, i: usize) -> &[f32] {
-        let len = self.input.input_len();
-        &self.data[i * len..(i + 1) * len]
-    }
-}
 
 /// The replay memory of a network agent: features as `f32`, frames as `u8` (each stored once).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -131,6 +30,16 @@ impl Replay {
             Input::Features => Replay::Features(EpisodeReplay::new(capacity, 3, 1)),
             Input::Frames(k) => Replay::Frames(EpisodeReplay::new(capacity, FRAME_LEN, k)),
         }
+    }
+
+    /// Bytes of memory a replay of `capacity` transitions needs when full (observations, actions
+    /// and rewards; episode bookkeeping aside).
+    pub fn bytes_when_full(input: Input, capacity: usize) -> u64 {
+        let obs = match input {
+            Input::Features => 3 * 4,
+            Input::Frames(_) => FRAME_LEN,
+        };
+        capacity as u64 * (obs as u64 + 1 + 4)
     }
 
     /// The same memory, emptied.

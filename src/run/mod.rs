@@ -1,7 +1,7 @@
 //! A run folder: the resolved config, the metrics, the evaluations and the checkpoints.
 //!
 //! ```text
-//! DIR/config.json            {"flapai": version, "format": 1, "config": {...}}
+//! DIR/config.json            {"flapai": version, "format": 2, "config": {...}}
 //! DIR/metrics.csv            one row per training episode
 //! DIR/eval.csv               one row per evaluation
 //! DIR/checkpoints/episode-00008000.ckpt   the last few checkpoints, named by episode
@@ -14,23 +14,32 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::write_atomic;
-use crate::config::TrainConfig;
+use crate::config::{LegacyConfig, RunConfig};
 use crate::error::{Error, Result};
+pub use crate::metrics::{EVAL_FILE, METRICS_FILE};
+
+mod load;
+pub use load::{Loaded, checkpoint_in, export, load_policy};
 
 pub const CONFIG_FILE: &str = "config.json";
-pub const METRICS_FILE: &str = "metrics.csv";
-pub const EVAL_FILE: &str = "eval.csv";
 pub const CHECKPOINT_DIR: &str = "checkpoints";
 /// Checkpoints kept besides the newest.
 const KEEP_OLD_CHECKPOINTS: usize = 2;
-/// The run-folder format this build writes.
-const RUN_FORMAT: u32 = 1;
+/// The run-folder format this build writes: 2 has the config in parts; 1 (read) a flat one.
+const RUN_FORMAT: u32 = 2;
 
-#[derive(Serialize, Deserialize)]
-struct Manifest {
-    flapai: String,
+#[derive(Serialize)]
+struct Manifest<'a> {
+    flapai: &'a str,
     format: u32,
-    config: TrainConfig,
+    config: &'a RunConfig,
+}
+
+/// A manifest of any format, its config not yet read.
+#[derive(Deserialize)]
+struct AnyManifest {
+    format: u32,
+    config: serde_json::Value,
 }
 
 fn is_empty_dir(path: &Path) -> Result<bool> {
@@ -59,7 +68,7 @@ pub struct RunDir {
 impl RunDir {
     /// Creates a new run folder and saves the config in it. A folder that already exists and is
     /// not empty is refused: nothing in it is touched.
-    pub fn create(path: &Path, config: &TrainConfig) -> Result<RunDir> {
+    pub fn create(path: &Path, config: &RunConfig) -> Result<RunDir> {
         if path.exists() {
             let empty = is_empty_dir(path)? || only_holds_empty_checkpoints(path)?;
             if !empty {
@@ -77,9 +86,9 @@ impl RunDir {
             path: path.to_owned(),
         };
         let manifest = Manifest {
-            flapai: env!("CARGO_PKG_VERSION").into(),
+            flapai: env!("CARGO_PKG_VERSION"),
             format: RUN_FORMAT,
-            config: config.clone(),
+            config,
         };
         let json = serde_json::to_vec_pretty(&manifest).expect("a config always serializes");
         write_atomic(&run.config_path(), &json)?;
@@ -89,7 +98,7 @@ impl RunDir {
     }
 
     /// Opens an existing run and reads its config.
-    pub fn open(path: &Path) -> Result<(RunDir, TrainConfig)> {
+    pub fn open(path: &Path) -> Result<(RunDir, RunConfig)> {
         let run = RunDir {
             path: path.to_owned(),
         };
@@ -110,20 +119,24 @@ impl RunDir {
             }
             Err(e) => return Err(Error::io(&cfg, e)),
         };
-        let manifest: Manifest = serde_json::from_str(&text)
-            .map_err(|e| Error::invalid(format!("{}: {e}", cfg.display())))?;
-        if manifest.format > RUN_FORMAT {
-            return Err(Error::invalid(format!(
-                "{}: run format {} is newer than this flapai reads ({RUN_FORMAT})",
-                cfg.display(),
-                manifest.format
-            )));
-        }
-        manifest
-            .config
-            .validate()
-            .map_err(|e| Error::invalid(format!("{}: {e}", cfg.display())))?;
-        Ok((run, manifest.config))
+        let bad = |e: String| Error::invalid(format!("{}: {e}", cfg.display()));
+        let manifest: AnyManifest = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let config: RunConfig = match manifest.format {
+            1 => serde_json::from_value::<LegacyConfig>(manifest.config)
+                .map(RunConfig::from)
+                .map_err(|e| bad(e.to_string()))?,
+            RUN_FORMAT => {
+                serde_json::from_value(manifest.config).map_err(|e| bad(e.to_string()))?
+            }
+            n => {
+                return Err(bad(format!(
+                    "run format {n} is {} this flapai reads (1 to {RUN_FORMAT})",
+                    if n > RUN_FORMAT { "newer than" } else { "not one" }
+                )));
+            }
+        };
+        config.validate().map_err(|e| bad(e.to_string()))?;
+        Ok((run, config))
     }
 
     pub fn path(&self) -> &Path {
@@ -148,22 +161,10 @@ impl RunDir {
             .join(format!("episode-{episode:08}.ckpt"))
     }
 
-    /// Writes a checkpoint atomically: the one of `episode` (then prunes the oldest), or with
-    /// `best` the best model so far.
-    pub fn save_checkpoint<T: serde::Serialize>(
-        &self,
-        kind: crate::checkpoint::Kind,
-        value: &T,
-        episode: u64,
-        best: bool,
-    ) -> Result<()> {
+    /// Makes sure the checkpoint folder exists (a user may have deleted it).
+    pub fn ensure_checkpoint_dir(&self) -> Result<()> {
         let dir = self.path.join(CHECKPOINT_DIR);
-        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        if best {
-            return crate::checkpoint::save(&self.best_checkpoint_path(), kind, value);
-        }
-        crate::checkpoint::save(&self.checkpoint_path(episode), kind, value)?;
-        self.prune_checkpoints()
+        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))
     }
 
     /// The best model so far by periodic evaluation (not counted among the episode checkpoints).

@@ -14,40 +14,7 @@ use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::model::{BackendKind, Cnn, Ffnn, LinearQ, device};
-use crate::sim::{FRAME_LEN, FRAME_SIDE};
-
-/// A network from a batch of flat inputs `[batch, input_len]` (features, or stacked frames
-/// row-major) to Q-values `[batch, 2]`.
-pub trait QNet: Module + Clone + std::fmt::Debug {
-    /// The tensor data of `n` inputs of `input_len` values each (by default, `[n, input_len]`).
-    fn rows(inputs: &[f32], n: usize, input_len: usize) -> TensorData {
-        TensorData::new(inputs.to_vec(), [n, input_len])
-    }
-
-    /// Q-values `[n, 2]` of `n` inputs given as [`QNet::rows`] made them.
-    fn q(&self, x: Tensor<2>, n: usize) -> Tensor<2>;
-}
-
-impl QNet for Cnn {
-    /// `[n, k * 6400]` stacks of k frames, row-major, are the CNN's `[n, k, 80, 80]` input.
-    fn q(&self, x: Tensor<2>, n: usize) -> Tensor<2> {
-        let k = x.dims()[1] / FRAME_LEN;
-        self.forward(x.reshape([n, k, FRAME_SIDE, FRAME_SIDE]))
-    }
-}
-
-impl QNet for LinearQ {
-    fn q(&self, x: Tensor<2>, _n: usize) -> Tensor<2> {
-        self.forward(x)
-    }
-}
-
-impl QNet for Ffnn {
-    fn q(&self, x: Tensor<2>, _n: usize) -> Tensor<2> {
-        self.forward(x)
-    }
-}
+use crate::model::{BackendKind, QNetwork, device};
 
 /// How a gradient step is taken.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -105,9 +72,9 @@ impl Batch {
 static INIT: Mutex<()> = Mutex::new(());
 
 /// Online network, target network, optimizer.
-pub struct Learner<M: QNet> {
-    online: M,
-    target: M,
+pub struct Learner {
+    online: QNetwork,
+    target: QNetwork,
     optim: ModuleOptimizer,
     config: LearnerConfig,
     /// Elements of one input row.
@@ -117,11 +84,11 @@ pub struct Learner<M: QNet> {
     ad: Device,
 }
 
-impl<M: QNet> Learner<M> {
+impl Learner {
     /// A learner whose networks `init` builds, on `backend`, from `seed`, for inputs of
     /// `input_len` elements.
     pub fn new(
-        init: impl Fn(&Device) -> M,
+        init: impl Fn(&Device) -> QNetwork,
         input_len: usize,
         backend: BackendKind,
         config: LearnerConfig,
@@ -134,8 +101,8 @@ impl<M: QNet> Learner<M> {
             ad.seed(seed);
             let m = init(&ad);
             // Burn initializes parameters lazily, on first use: use them now, under the lock.
-            let zeros = M::rows(&vec![0.0; input_len], 1, input_len);
-            let _ = m.q(Tensor::from_data(zeros, &ad), 1).into_data();
+            let zeros = TensorData::new(vec![0.0f32; input_len], [1, input_len]);
+            let _ = m.forward(Tensor::from_data(zeros, &ad)).into_data();
             m
         };
         let target = online.valid();
@@ -166,12 +133,12 @@ impl<M: QNet> Learner<M> {
     }
 
     /// A copy of the online network without autodiff, for acting, and its device.
-    pub fn online(&self) -> (M, Device) {
+    pub fn online(&self) -> (QNetwork, Device) {
         (self.online.valid(), self.plain.clone())
     }
 
     /// The target network and its device.
-    pub fn target(&self) -> (M, Device) {
+    pub fn target(&self) -> (QNetwork, Device) {
         (self.target.clone(), self.plain.clone())
     }
 
@@ -180,7 +147,7 @@ impl<M: QNet> Learner<M> {
     }
 
     fn inputs(&self, data: &[f32], n: usize, dev: &Device) -> Tensor<2> {
-        Tensor::from_data(M::rows(data, n, self.input_len), dev)
+        self.tensor(data, n, self.input_len, dev)
     }
 
     /// Q-values of the online network for `n` inputs (`[n, input_len]` flat): `[n, 2]` flat.
@@ -188,7 +155,7 @@ impl<M: QNet> Learner<M> {
         let x = self.inputs(obs, n, &self.plain);
         self.online
             .valid()
-            .q(x, n)
+            .forward(x)
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 Q-values")
@@ -198,7 +165,7 @@ impl<M: QNet> Learner<M> {
     pub fn target_q_values(&self, obs: &[f32], n: usize) -> Vec<f32> {
         let x = self.inputs(obs, n, &self.plain);
         self.target
-            .q(x, n)
+            .forward(x)
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 Q-values")
@@ -209,9 +176,9 @@ impl<M: QNet> Learner<M> {
     pub fn train_dqn(&mut self, b: &Batch) -> f32 {
         let n = b.len();
         let next = self.inputs(&b.next_obs, n, &self.plain);
-        let q_next = self.target.q(next.clone(), n);
+        let q_next = self.target.forward(next.clone());
         let best = if self.config.double {
-            let pick = self.online.valid().q(next, n).argmax(1);
+            let pick = self.online.valid().forward(next).argmax(1);
             q_next.gather(1, pick)
         } else {
             q_next.max_dim(1)
@@ -232,7 +199,7 @@ impl<M: QNet> Learner<M> {
         let n = actions.len();
         let s = self.inputs(obs, n, &self.ad);
         let a = Tensor::<2, Int>::from_data(TensorData::new(actions.to_vec(), [n, 1]), &self.ad);
-        let q_sa = self.online.q(s, n).gather(1, a);
+        let q_sa = self.online.forward(s).gather(1, a);
         let y = y.autodiff(); // a constant of the graph: no gradient flows into the target
         let loss = if self.config.huber {
             HuberLossConfig::new(1.0)
@@ -271,52 +238,35 @@ impl<M: QNet> Learner<M> {
 
     /// The online network, target network and optimizer state as bytes (Burn's records).
     pub fn to_record(&self) -> Result<LearnerRecord> {
-        let bytes = |b: std::result::Result<Bytes, _>, what: &str| {
-            b.map(|b| b.to_vec())
-                .map_err(|e| Error::invalid(format!("cannot encode the {what}: {e:?}")))
+        let bytes = |net: &QNetwork, what: &str| {
+            net.to_bytes()
+                .map_err(|e| Error::invalid(format!("cannot encode the {what}: {e}")))
         };
         Ok(LearnerRecord {
-            online: bytes(
-                self.online.clone().into_record().into_bytes(),
-                "online network",
-            )?,
-            target: bytes(
-                self.target.clone().into_record().into_bytes(),
-                "target network",
-            )?,
-            optim: bytes(self.optim.into_bytes(), "optimizer state")?,
+            online: bytes(&self.online, "online network")?,
+            target: bytes(&self.target, "target network")?,
+            optim: self
+                .optim
+                .into_bytes()
+                .map(|b| b.to_vec())
+                .map_err(|e| Error::invalid(format!("cannot encode the optimizer state: {e:?}")))?,
         })
     }
 
     /// Restores a record written by [`Learner::to_record`] over this learner's networks (which
     /// must have the same shapes).
     pub fn load_record(&mut self, record: &LearnerRecord) -> Result<()> {
-        let module = |bytes: &[u8], what: &str| {
-            burn::store::ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
-                .map_err(|e| Error::invalid(format!("the {what} record is unreadable: {e:?}")))
+        let apply = |net: &QNetwork, bytes: &[u8], what: &str| {
+            net.with_bytes(bytes)
+                .map_err(|e| Error::invalid(format!("the {what} record {e}")))
         };
-        let apply = |m: &M, r, what: &str| {
-            m.clone().try_load_record(r).map_err(|e| {
-                Error::invalid(format!(
-                    "the {what} record does not fit this network: {e:?}"
-                ))
-            })
-        };
-        self.online = apply(
-            &self.online,
-            module(&record.online, "online network")?,
-            "online network",
-        )?;
+        self.online = apply(&self.online, &record.online, "online network")?;
         // A record without a target network or optimizer state (an exported policy) starts
         // them afresh: the target as a copy of the online network, Adam with no moments.
         self.target = if record.target.is_empty() {
             self.online.valid()
         } else {
-            apply(
-                &self.target,
-                module(&record.target, "target network")?,
-                "target network",
-            )?
+            apply(&self.target, &record.target, "target network")?
         };
         let optim = Self::optimizer(&self.config);
         self.optim = if record.optim.is_empty() {
@@ -328,6 +278,15 @@ impl<M: QNet> Learner<M> {
                 .map_err(|e| Error::invalid(format!("the optimizer record is unreadable: {e}")))?
         };
         Ok(())
+    }
+
+    /// After each update: a soft update with `tau > 0`, else a hard copy every `every` updates.
+    pub fn update_target(&mut self, updates: u64, tau: f64, every: u64) {
+        if tau > 0.0 {
+            self.soft_update_target(tau as f32)
+        } else if updates.is_multiple_of(every) {
+            self.sync_target()
+        }
     }
 }
 

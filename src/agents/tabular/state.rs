@@ -74,9 +74,21 @@ pub struct StateCoder {
 }
 
 impl StateCoder {
-    /// The state key of the game as it is now: up to four 16-bit cells packed into a u64.
+    /// The state key of the game as it is now: its four cells packed into a u64.
     #[inline]
     pub fn key(&self, game: &Game) -> u64 {
+        pack(self.cells(game))
+    }
+
+    /// The state key of cells given as an observation row ([`crate::agents::View::Cells`]).
+    #[inline]
+    pub fn key_of_row(row: &[f32]) -> u64 {
+        pack([row[0] as i32, row[1] as i32, row[2] as i32, row[3] as i32])
+    }
+
+    /// The game's cells: x_diff and y_diff discretized, y_vel, and the lookahead (0 without it).
+    #[inline]
+    pub fn cells(&self, game: &Game) -> [i32; 4] {
         let f = game.features();
         let d = self.discretization;
         let x = d.index(f.x_diff as f64);
@@ -91,7 +103,7 @@ impl StateCoder {
             }
             TabularFeatures::Lookahead => 0,
         };
-        pack([x, y, v, extra])
+        [x, y, v, extra]
     }
 }
 

@@ -7,13 +7,14 @@ use std::path::Path;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use super::input::{Input, Replay};
-use super::learn::EbuCursor;
-use super::{Ended, Player};
+use super::LearnMode;
+use super::agent::Player;
+use super::ebu::EbuCursor;
+use super::learner::LearnerRecord;
+use super::replay::Replay;
+use crate::agents::{AgentKind, Ended, Input};
 use crate::checkpoint::{self, Kind};
-use crate::config::{AgentKind, LearnMode};
-use crate::error::Result;
-use crate::learner::LearnerRecord;
+use crate::error::{Error, Result};
 use crate::replay::Transition;
 use crate::sim::Course;
 
@@ -175,4 +176,40 @@ pub fn load(path: &Path) -> Result<NetCheckpoint> {
             legacy_course: Some(old.course),
         })
     })
+}
+
+/// Rewrites the network checkpoint `src` as `dst` with one network only, the online one or with
+/// `target_network` the target: no replay memory, other network or optimizer state (a few KB
+/// for the FFNN, ~130 KB for the CNN). It evaluates and plays like the original's policy; a
+/// resume from it starts with an empty memory, the target as a copy of the online network, and
+/// fresh Adam moments.
+pub fn write_policy_only(src: &Path, dst: &Path, target_network: bool) -> Result<()> {
+    let ck = load(src)?;
+    let learner = if target_network {
+        ck.learner.target_as_policy().ok_or_else(|| {
+            Error::invalid(format!(
+                "{}: the checkpoint holds no target network",
+                src.display()
+            ))
+        })?
+    } else {
+        ck.learner.policy_only()
+    };
+    let (replay, ebu) = (ck.replay.emptied(), EbuCursor::default());
+    let small = NetCheckpointRef {
+        agent: ck.agent,
+        mode: ck.mode,
+        input: ck.input,
+        episode: ck.episode,
+        total_steps: ck.total_steps,
+        updates: ck.updates,
+        wall_s: ck.wall_s,
+        learner,
+        rng: &ck.rng,
+        replay: &replay,
+        ebu: &ebu,
+        players: &ck.players,
+        pending: &ck.pending,
+    };
+    checkpoint::save(dst, Kind::Network, &small)
 }

@@ -1,13 +1,9 @@
-//! SARSA and Q-learning after each episode (the paper's algorithms 1 and 2), and the
-//! epsilon-greedy policy they act with.
+//! SARSA and Q-learning after each episode (the paper's algorithms 1 and 2).
 
-use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
 use super::qtable::QTable;
-use super::state::StateCoder;
 use crate::replay::{EpisodeMemory, Order, Transition};
-use crate::sim::Action;
 
 /// Which target the update uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -18,45 +14,17 @@ pub enum Algorithm {
     QLearning,
 }
 
-/// Flap with probability `flap_prob`, otherwise idle (the paper's random policy).
-#[inline]
-pub fn random_action(flap_prob: f64, rng: &mut impl Rng) -> Action {
-    if rng.random::<f64>() < flap_prob {
-        Action::Flap
-    } else {
-        Action::Idle
-    }
-}
-
-/// With probability `epsilon` a random action, otherwise the greedy one; exact ties are broken
-/// at random with the flap probability (as the paper's agents do for unvisited states).
-#[inline]
-pub fn epsilon_greedy(q: [f64; 2], epsilon: f64, flap_prob: f64, rng: &mut impl Rng) -> Action {
-    if epsilon > 0.0 && rng.random::<f64>() < epsilon {
-        return random_action(flap_prob, rng);
-    }
-    if q[0] > q[1] {
-        Action::Flap
-    } else if q[1] > q[0] {
-        Action::Idle
-    } else {
-        random_action(flap_prob, rng)
-    }
-}
-
-/// A tabular agent: its table, how it sees the game, and how it learns.
+/// A Q-table and the update that learns it.
 #[derive(Clone, Debug, PartialEq)]
-pub struct TabularAgent {
+pub struct TableLearner {
     pub algorithm: Algorithm,
-    pub coder: StateCoder,
     pub table: QTable,
 }
 
-impl TabularAgent {
-    pub fn new(algorithm: Algorithm, coder: StateCoder) -> Self {
-        TabularAgent {
+impl TableLearner {
+    pub fn new(algorithm: Algorithm) -> Self {
+        TableLearner {
             algorithm,
-            coder,
             table: QTable::new(),
         }
     }
@@ -91,16 +59,9 @@ impl TabularAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::baseline::{Discretization, TabularFeatures};
-    use rand::SeedableRng;
-    use rand_pcg::Pcg64Mcg;
 
-    fn agent(algorithm: Algorithm) -> TabularAgent {
-        let coder = StateCoder {
-            features: TabularFeatures::Paper,
-            discretization: Discretization(Some(10)),
-        };
-        TabularAgent::new(algorithm, coder)
+    fn agent(algorithm: Algorithm) -> TableLearner {
+        TableLearner::new(algorithm)
     }
 
     fn chain() -> EpisodeMemory<u64> {
@@ -155,20 +116,5 @@ mod tests {
         m.push(last);
         a.learn(&m, Order::Forward, 0.5, 1.0);
         assert_eq!(a.table.get(2)[1], 0.5 * -1000.0 + 0.5 * (-1000.0 + 7.0));
-    }
-
-    #[test]
-    fn ties_are_broken_with_the_flap_probability() {
-        let mut rng = Pcg64Mcg::seed_from_u64(0);
-        let flaps = (0..10_000)
-            .filter(|_| epsilon_greedy([0.0, 0.0], 0.0, 0.1, &mut rng) == Action::Flap)
-            .count();
-        assert!((800..1200).contains(&flaps), "{flaps}");
-        assert_eq!(epsilon_greedy([1.0, 0.0], 0.0, 0.1, &mut rng), Action::Flap);
-        assert_eq!(epsilon_greedy([0.0, 1.0], 0.0, 0.9, &mut rng), Action::Idle);
-        let random = (0..10_000)
-            .filter(|_| epsilon_greedy([1.0, 0.0], 1.0, 0.5, &mut rng) == Action::Idle)
-            .count();
-        assert!((4500..5500).contains(&random), "{random}");
     }
 }

@@ -1,0 +1,158 @@
+//! The subcommands for reproducing and measuring: `experiment`, `trace`, `bench`.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use flapai::config::RunConfig;
+use flapai::sim::{EnvConfig, Physics};
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum Experiment {
+    /// Every row of the paper's Table 1 (tabular agents and the baseline).
+    Paper,
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentArgs {
+    /// Which experiment.
+    #[arg(value_enum)]
+    which: Experiment,
+    /// Output folder (must not exist or be empty).
+    #[arg(long, default_value_os_t = flapai::experiment::default_out())]
+    out: PathBuf,
+    /// Training episodes per row.
+    #[arg(long, default_value_t = 8000)]
+    episodes: u64,
+    /// Seed of every row.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Evaluation episodes per row.
+    #[arg(long, default_value_t = 100)]
+    eval_episodes: u32,
+    /// Learning rate of every row (the paper does not state its eta).
+    #[arg(long, default_value_t = 0.95)]
+    lr: f64,
+}
+
+pub fn experiment(args: ExperimentArgs) -> Result<()> {
+    match args.which {
+        Experiment::Paper => {
+            let mut base = RunConfig::default();
+            base.schedule.episodes = args.episodes;
+            base.seed = args.seed;
+            base.evaluation.episodes = args.eval_episodes;
+            base.tabular_mut().expect("a tabular default").lr = args.lr;
+            base.validate()?;
+            eprintln!(
+                "training the 13 rows of Table 1 ({} episodes each) on {} threads into {}",
+                args.episodes,
+                rayon::current_num_threads(),
+                args.out.display()
+            );
+            let table = flapai::experiment::run_paper(&base, &args.out)?;
+            println!("{}", flapai::experiment::markdown(&table, &base));
+            println!(
+                "wrote paper-table.md, paper-table.csv and curves.png to {}",
+                args.out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct TraceArgs {
+    /// Physics preset: ple (PyGame-Learning-Environment) or classic (flappy-bird-gymnasium 0.4).
+    #[arg(long, value_enum, default_value_t = Physics::Ple)]
+    physics: Physics,
+    /// Gap tops of the course, comma or whitespace separated: the three initial pipes in x
+    /// order, then one per recycled pipe. Without gaps, a random course from --seed.
+    #[arg(long, conflicts_with = "gaps_file")]
+    gaps: Option<String>,
+    /// File holding the gap tops (comma or whitespace separated).
+    #[arg(long)]
+    gaps_file: Option<PathBuf>,
+    /// Seed of the random course (used when no gaps are given).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Actions, comma or whitespace separated: 1 = flap, 0 = idle.
+    #[arg(
+        long,
+        conflicts_with = "actions_file",
+        required_unless_present = "actions_file"
+    )]
+    actions: Option<String>,
+    /// File holding the actions (1 = flap, 0 = idle; comma or whitespace separated).
+    #[arg(long)]
+    actions_file: Option<PathBuf>,
+}
+
+fn read_text(inline: Option<String>, file: Option<PathBuf>) -> Result<Option<String>> {
+    match (inline, file) {
+        (Some(s), _) => Ok(Some(s)),
+        (None, Some(path)) => std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))
+            .map(Some),
+        (None, None) => Ok(None),
+    }
+}
+
+pub fn trace(args: TraceArgs) -> Result<()> {
+    let gaps = read_text(args.gaps, args.gaps_file)?
+        .map(|t| flapai::trace::parse_gaps(&t))
+        .transpose()?;
+    let actions = read_text(args.actions, args.actions_file)?.unwrap_or_default();
+    let actions = flapai::trace::parse_actions(&actions)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    flapai::trace::run(args.physics, gaps, args.seed, &actions, &mut out)?;
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Physics preset to measure.
+    #[arg(long, value_enum, default_value_t = Physics::Ple)]
+    physics: Physics,
+    /// Seconds of work per case (at least).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_f64)]
+    seconds: f64,
+    /// Instead: the tabular trainer's frames per second (default training for N episodes).
+    #[arg(long, value_name = "EPISODES", conflicts_with = "nets")]
+    tabular: Option<u64>,
+    /// Instead: the FFNN's and the CNN's DQN train step (batch 32) and acting on each CPU
+    /// backend.
+    #[arg(long)]
+    nets: bool,
+}
+
+fn positive_f64(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a positive number of seconds")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+pub fn bench(args: BenchArgs) -> Result<()> {
+    if args.nets {
+        for case in flapai::bench::nets(args.seconds)? {
+            println!("{}", serde_json::to_string(&case)?);
+        }
+        return Ok(());
+    }
+    if let Some(episodes) = args.tabular {
+        let result = flapai::bench::tabular(episodes)?;
+        println!("{}", serde_json::to_string(&result)?);
+        return Ok(());
+    }
+    let config = EnvConfig {
+        physics: args.physics,
+        ..EnvConfig::default()
+    };
+    let result = flapai::bench::run(&config, args.seconds);
+    println!("{}", serde_json::to_string(&result)?);
+    Ok(())
+}

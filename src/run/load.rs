@@ -1,0 +1,112 @@
+//! What `eval`, `watch`, `export` and the examples load from a run folder: the greedy policy of
+//! one of its checkpoints, with the run's config.
+
+use std::path::{Path, PathBuf};
+
+use super::{CHECKPOINT_DIR, RunDir};
+use crate::agents::net::{self, NetAgent, PolicyNet};
+use crate::agents::{Agent, AnyPolicy, tabular};
+use crate::checkpoint;
+use crate::config::{AgentConfig, RunConfig};
+use crate::error::{Error, Result};
+
+/// A policy loaded from a run folder.
+pub struct Loaded {
+    pub policy: AnyPolicy,
+    /// The run's config (its `policy_net` says which network plays).
+    pub config: RunConfig,
+    /// Training episodes of the checkpoint.
+    pub episode: u64,
+    /// The checkpoint it came from.
+    pub checkpoint: PathBuf,
+}
+
+/// The run folder, its config and the checkpoint that `run_or_checkpoint` names: a run folder
+/// (its newest checkpoint) or one checkpoint file in one (`RUN/checkpoints/NAME.ckpt`).
+pub fn checkpoint_in(run_or_checkpoint: &Path) -> Result<(RunDir, RunConfig, PathBuf)> {
+    let path = run_or_checkpoint;
+    if path.is_file() {
+        let in_run = path.extension().is_some_and(|x| x == "ckpt")
+            && path
+                .parent()
+                .is_some_and(|d| d.file_name().is_some_and(|n| n == CHECKPOINT_DIR));
+        let dir = path.parent().and_then(Path::parent).filter(|_| in_run);
+        let Some(dir) = dir else {
+            return Err(Error::invalid(format!(
+                "{}: not a run folder, nor a checkpoint file in one (RUN/{CHECKPOINT_DIR}/*.ckpt)",
+                path.display()
+            )));
+        };
+        let (run, config) = RunDir::open(dir)?;
+        return Ok((run, config, path.to_owned()));
+    }
+    let (run, config) = RunDir::open(path)?;
+    match run.latest_checkpoint()? {
+        Some((_, p)) => Ok((run, config, p)),
+        None => Err(Error::invalid(format!(
+            "{}: the run has no checkpoint yet",
+            path.display()
+        ))),
+    }
+}
+
+/// The greedy policy of a run folder's newest checkpoint, or of one checkpoint file in a run
+/// folder. `net` overrides the run's `policy_net` (the config returned says which was used).
+pub fn load_policy(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<Loaded> {
+    let (_, mut config, path) = checkpoint_in(run_or_checkpoint)?;
+    let (agent, seed, flap_prob, env) = (config.agent, config.seed, config.flap_prob, config.train_env());
+    let (policy, episode) = match &mut config.family {
+        AgentConfig::Tabular(t) => {
+            let (p, episode) = tabular::load_policy(&path, agent, t, flap_prob)?;
+            (AnyPolicy::Tabular(p), episode)
+        }
+        AgentConfig::Network(n) => {
+            if let Some(net) = net {
+                n.policy_net = net;
+            }
+            let (me, counters, _) = NetAgent::load(&path, agent, n, &env, seed, flap_prob)?;
+            (me.policy(), counters.episode)
+        }
+    };
+    Ok(Loaded {
+        policy,
+        config,
+        episode,
+        checkpoint: path,
+    })
+}
+
+/// Copies a run's config and one checkpoint (the newest, or the one given) into a new run folder
+/// `out`, without the replay memory of a network checkpoint: a small folder to ship or share,
+/// that `eval`, `watch` and `--resume` accept. A network's policy is the one `net` names (default:
+/// the run's `policy_net`), written as the exported checkpoint's only network.
+pub fn export(run_or_checkpoint: &Path, out: &Path, net: Option<PolicyNet>) -> Result<PathBuf> {
+    let loaded = load_policy(run_or_checkpoint, None)?;
+    let (config, src) = (loaded.config, loaded.checkpoint);
+    let target_network = match config.net() {
+        Some(n) => net.unwrap_or(n.policy_net) == PolicyNet::Target,
+        None if net == Some(PolicyNet::Target) => {
+            return Err(Error::invalid(format!(
+                "{}: a {} agent has no target network",
+                src.display(),
+                config.agent.name()
+            )));
+        }
+        None => false,
+    };
+    let dst_run = RunDir::create(out, &config)?;
+    let dst = dst_run.checkpoint_path(loaded.episode);
+    let written = if config.net().is_some() {
+        net::checkpoint::write_policy_only(&src, &dst, target_network)
+    } else {
+        std::fs::read(&src)
+            .map_err(|e| Error::io(&src, e))
+            .and_then(|bytes| checkpoint::write_atomic(&dst, &bytes))
+    };
+    if let Err(e) = written {
+        // The folder was created (or found empty) just above: leave nothing half-made.
+        let _ = std::fs::remove_dir_all(out);
+        return Err(e);
+    }
+    Ok(dst)
+}

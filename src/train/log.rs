@@ -1,0 +1,172 @@
+//! What the training loop does around its episodes: the stop flag of Ctrl-C, the metrics and
+//! evaluation files, the recent scores, when to evaluate and checkpoint, and the progress shown.
+
+use std::io::IsTerminal;
+use std::sync::Once;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::config::RunConfig;
+use crate::error::Result;
+use crate::eval::EvalReport;
+use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows};
+use crate::run::RunDir;
+
+/// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
+pub static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Installs the Ctrl-C handler once per process. A second Ctrl-C exits at once (the last
+/// checkpoint on disk stays good: checkpoints are replaced atomically).
+pub fn install_stop_handler() {
+    static ONCE: Once = Once::new();
+    static HITS: AtomicU32 = AtomicU32::new(0);
+    ONCE.call_once(|| {
+        let _ = ctrlc::set_handler(|| {
+            if HITS.fetch_add(1, Ordering::SeqCst) > 0 {
+                std::process::exit(130);
+            }
+            STOP.store(true, Ordering::SeqCst);
+        });
+    });
+}
+
+/// How a call to [`train`] ended.
+#[derive(Debug)]
+pub struct TrainOutcome {
+    /// Episodes completed in total.
+    pub episodes: u64,
+    /// Stopped by Ctrl-C before reaching the target.
+    pub interrupted: bool,
+    /// The final evaluation (None when interrupted).
+    pub eval: Option<EvalReport>,
+    /// Training seconds in total.
+    pub wall_s: f64,
+    /// Frames played in all training episodes.
+    pub total_steps: u64,
+}
+
+/// The metrics and evaluation files of a run, the recent scores, and when to evaluate and
+/// checkpoint.
+pub(super) struct EpisodeLog {
+    metrics: CsvLog,
+    evals: CsvLog,
+    eval_path: std::path::PathBuf,
+    pub recent: Recent,
+    /// The best periodic evaluation's mean so far (its model is `checkpoints/best.ckpt`).
+    best_mean: Option<f64>,
+    /// When the last checkpoint of this session was written (for `--checkpoint-minutes`).
+    last_save: Instant,
+}
+
+impl EpisodeLog {
+    pub fn open(run: &RunDir) -> Result<EpisodeLog> {
+        // A resumed run's recent figures go on from the episodes already recorded.
+        let mut recent = Recent::new(100);
+        let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
+        for r in rows.iter().rev().take(100).rev() {
+            recent.push(r.score);
+        }
+        Ok(EpisodeLog {
+            metrics: CsvLog::append(&run.metrics_path())?,
+            evals: CsvLog::append(&run.eval_path())?,
+            eval_path: run.eval_path(),
+            recent,
+            best_mean: read_rows::<EvalRow>(&run.eval_path())?
+                .iter()
+                .map(|r| r.mean)
+                .reduce(f64::max),
+            last_save: Instant::now(),
+        })
+    }
+
+    /// Writes a finished episode's row.
+    pub fn record(&mut self, row: &EpisodeRow) -> Result<()> {
+        self.metrics.write(row)?;
+        self.recent.push(row.score);
+        Ok(())
+    }
+
+    /// After the rows of episodes `from + 1 ..= to` were recorded: evaluates and checkpoints
+    /// when an interval was crossed (or at the end, or on time).
+    pub fn after(
+        &mut self,
+        from: u64,
+        to: u64,
+        config: &RunConfig,
+        evaluate: impl FnOnce() -> EvalReport,
+        save: impl Fn(bool) -> Result<()>,
+    ) -> Result<()> {
+        let crossed = |every: u64| to / every > from / every;
+        let done = to == config.schedule.episodes;
+        if config.evaluation.every > 0 && crossed(config.evaluation.every) && !done {
+            let report = evaluate();
+            self.evals.write(&report.row(to))?;
+            self.evals.sync()?;
+            if self.best_mean.is_none_or(|b| report.mean > b) {
+                self.best_mean = Some(report.mean);
+                self.metrics.sync()?;
+                save(true)?;
+            }
+        }
+        let minutes = config.checkpoints.minutes;
+        let timed = minutes > 0.0 && self.last_save.elapsed().as_secs_f64() >= 60.0 * minutes;
+        if crossed(config.checkpoints.every) || done || timed {
+            self.metrics.sync()?;
+            save(false)?;
+            self.last_save = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Ends a session: on an interrupt, checkpoints; otherwise evaluates and records the final
+    /// evaluation (once: a resume of a finished run evaluates again without a second row).
+    pub fn finish(
+        mut self,
+        progress: (u64, f64, u64),
+        interrupted: bool,
+        evaluate: impl FnOnce() -> EvalReport,
+        save: impl FnOnce() -> Result<()>,
+    ) -> Result<TrainOutcome> {
+        let (episodes, wall_s, total_steps) = progress;
+        self.metrics.sync()?;
+        let eval = if interrupted {
+            save()?;
+            None
+        } else {
+            let report = evaluate();
+            let recorded: Vec<EvalRow> = read_rows(&self.eval_path)?;
+            if recorded.last().is_none_or(|r| r.episode != episodes) {
+                self.evals.write(&report.row(episodes))?;
+                self.evals.sync()?;
+            }
+            Some(report)
+        };
+        Ok(TrainOutcome {
+            episodes,
+            interrupted,
+            eval,
+            wall_s,
+            total_steps,
+        })
+    }
+}
+
+
+/// The progress bar of a training run (hidden when not shown or stderr is not a terminal).
+pub(super) fn progress_bar(target: u64, start: u64, show: bool) -> ProgressBar {
+    if !show || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(target);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} episodes ({per_sec}) {msg}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(start);
+    bar
+}

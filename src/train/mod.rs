@@ -1,0 +1,277 @@
+//! The one training loop, for every agent (CleanRL's `dqn.py` read top to bottom): play to the
+//! agent's next stopping point, record the episodes that ended, evaluate and checkpoint when
+//! due, show progress; on Ctrl-C, checkpoint and stop. Starting a run ([`train_new`]) and
+//! continuing one ([`train_resume`]) differ only in where the agent and its counters come from.
+
+mod log;
+
+use std::io::IsTerminal;
+use std::path::Path;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use indicatif::ProgressBar;
+
+pub use log::{STOP, TrainOutcome, install_stop_handler};
+
+use crate::agents::net::{NetAgent, Replay};
+use crate::agents::tabular::TabularAgent;
+use crate::agents::{Agent, Counters, Ended};
+use crate::config::{AgentConfig, RunConfig};
+use crate::error::{Error, Result};
+use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
+use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
+use crate::run::RunDir;
+use log::{EpisodeLog, progress_bar};
+
+/// Starts a new run in `dir` (refused if it exists and is not empty).
+pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
+    config.validate()?;
+    check_memory(config)?;
+    let agent = new_agent(config)?;
+    let run = RunDir::create(dir, config)?;
+    run_loop(&run, config, agent, Counters::default(), Vec::new(), show_progress)
+}
+
+/// Continues the run in `dir` up to `episodes` in total (or its config's target).
+pub fn train_resume(
+    dir: &Path,
+    episodes: Option<u64>,
+    show_progress: bool,
+) -> Result<TrainOutcome> {
+    let (run, mut config) = RunDir::open(dir)?;
+    if let Some(n) = episodes {
+        config.schedule.episodes = n;
+        config.validate()?;
+    }
+    check_memory(&config)?;
+    run.remove_interrupted_writes()?;
+    let (agent, counters, pending) = match run.latest_checkpoint()? {
+        Some((_, path)) => load_agent(&path, &config)?,
+        None => (new_agent(&config)?, Counters::default(), Vec::new()),
+    };
+    // Rows written after the checkpoint belong to episodes that will be played again.
+    let n = counters.episode;
+    let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
+    // Metrics reach the disk before the checkpoint that covers them: fewer is damage.
+    let before = rows.iter().filter(|r| r.episode <= n).count() as u64;
+    if before < n {
+        return Err(Error::invalid(format!(
+            "{}: {before} rows for the {n} episodes of the newest checkpoint: the metrics \
+             file was deleted, truncated or replaced; restore it, or start a new run",
+            run.metrics_path().display()
+        )));
+    }
+    if rows.iter().any(|r| r.episode > n) || rows.len() as u64 != n {
+        let kept: Vec<EpisodeRow> = rows.into_iter().filter(|r| r.episode <= n).collect();
+        rewrite_rows(&run.metrics_path(), &kept)?;
+    }
+    let evals: Vec<EvalRow> = read_rows(&run.eval_path())?;
+    if evals.iter().any(|r| r.episode > n) {
+        let kept: Vec<EvalRow> = evals.into_iter().filter(|r| r.episode <= n).collect();
+        rewrite_rows(&run.eval_path(), &kept)?;
+    }
+    run_loop(&run, &config, agent, counters, pending, show_progress)
+}
+
+/// A fresh agent for the config.
+fn new_agent(config: &RunConfig) -> Result<Box<dyn Agent>> {
+    let (agent, env, seed, p) = (config.agent, config.train_env(), config.seed, config.flap_prob);
+    Ok(match &config.family {
+        AgentConfig::Tabular(t) => Box::new(TabularAgent::new(agent, t, &env, seed, p)?),
+        AgentConfig::Network(n) => Box::new(NetAgent::new(agent, n, &env, seed, p)?),
+    })
+}
+
+/// The agent of the checkpoint at `path`, its counters and pending rows.
+fn load_agent(path: &Path, config: &RunConfig) -> Result<(Box<dyn Agent>, Counters, Vec<Ended>)> {
+    let (agent, env, seed, p) = (config.agent, config.train_env(), config.seed, config.flap_prob);
+    Ok(match &config.family {
+        AgentConfig::Tabular(t) => {
+            let (a, counters) = TabularAgent::load(path, agent, t, &env, p)?;
+            (Box::new(a), counters, Vec::new())
+        }
+        AgentConfig::Network(n) => {
+            let (a, counters, pending) = NetAgent::load(path, agent, n, &env, seed, p)?;
+            (Box::new(a), counters, pending)
+        }
+    })
+}
+
+/// Refuses a run whose replay memory, when full, cannot fit in this machine's memory (it would
+/// die hours later), with the figures.
+fn check_memory(config: &RunConfig) -> Result<()> {
+    let Some(n) = config.net() else {
+        return Ok(());
+    };
+    let need = Replay::bytes_when_full(n.input(config.agent), n.replay_capacity);
+    let Some(have) = memory_bytes() else {
+        return Ok(());
+    };
+    if need > have {
+        let gb = |b: u64| b as f64 / (1u64 << 30) as f64;
+        return Err(Error::invalid(format!(
+            "--replay-capacity {} needs {:.1} GiB of memory when full, and this machine has {:.1} \
+             GiB: choose a smaller --replay-capacity",
+            n.replay_capacity,
+            gb(need),
+            gb(have)
+        )));
+    }
+    Ok(())
+}
+
+/// This machine's memory (`MemTotal` in `/proc/meminfo`), where it can be read.
+fn memory_bytes() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// The run's own evaluation of a policy: `evaluation.episodes` of the protocol's courses capped
+/// at `evaluation.max_score`.
+fn evaluate_now(agent: &dyn Agent, config: &RunConfig) -> EvalReport {
+    let e = &config.evaluation;
+    let env = config.train_env();
+    evaluate(&agent.policy(), &env, EVAL_SEED_BASE, e.episodes, e.max_score)
+}
+
+/// Writes the agent's checkpoint of this moment (and prunes old ones), or with `best` the run's
+/// best model so far (`checkpoints/best.ckpt`, kept beside the latest).
+fn save(
+    run: &RunDir,
+    agent: &dyn Agent,
+    counters: &Counters,
+    pending: &[Ended],
+    best: bool,
+) -> Result<()> {
+    run.ensure_checkpoint_dir()?;
+    if best {
+        return agent.save(&run.best_checkpoint_path(), counters, pending, true);
+    }
+    agent.save(&run.checkpoint_path(counters.episode), counters, pending, false)?;
+    run.prune_checkpoints()
+}
+
+/// The loop.
+fn run_loop(
+    run: &RunDir,
+    config: &RunConfig,
+    mut agent: Box<dyn Agent>,
+    mut counters: Counters,
+    mut pending: Vec<Ended>,
+    show_progress: bool,
+) -> Result<TrainOutcome> {
+    install_stop_handler();
+    let target = config.schedule.episodes;
+    let mut log = EpisodeLog::open(run)?;
+    let mut progress = Progress::new(target, &counters, show_progress);
+    let (session_start, wall_before) = (Instant::now(), counters.wall_s);
+    let mut interrupted = false;
+
+    while counters.episode < target {
+        if STOP.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        // Play to the agent's next stopping point (episodes that ended in the step that reached
+        // an earlier target come first).
+        counters.wall_s = wall_before + session_start.elapsed().as_secs_f64();
+        let mut ended = std::mem::take(&mut pending);
+        if ended.is_empty() {
+            ended = agent.play(&mut counters)?;
+        }
+        counters.wall_s = wall_before + session_start.elapsed().as_secs_f64();
+
+        // Record the episodes that ended.
+        let first = counters.episode;
+        for e in ended {
+            if counters.episode == target {
+                pending.push(e);
+                continue;
+            }
+            counters.episode += 1;
+            let row = EpisodeRow {
+                episode: counters.episode,
+                wall_s: counters.wall_s,
+                sps: e.row.steps as f64 / (counters.wall_s - e.wall_start).max(1e-9),
+                ..e.row
+            };
+            log.record(&row)?;
+        }
+
+        // Evaluate and checkpoint when due.
+        if counters.episode > first {
+            log.after(
+                first,
+                counters.episode,
+                config,
+                || evaluate_now(agent.as_ref(), config),
+                |best| save(run, agent.as_ref(), &counters, &pending, best),
+            )?;
+        }
+        progress.show(&counters, &log.recent, || agent.status(&counters));
+    }
+
+    progress.bar.finish_and_clear();
+    log.finish(
+        (counters.episode, counters.wall_s, counters.total_steps),
+        interrupted,
+        || evaluate_now(agent.as_ref(), config),
+        || save(run, agent.as_ref(), &counters, &pending, false),
+    )
+}
+
+/// The progress bar (on a terminal) or a progress line every 10 s (otherwise).
+struct Progress {
+    bar: ProgressBar,
+    target: u64,
+    plain: bool,
+    last: Instant,
+    last_line: Instant,
+    /// Env steps and updates at `last`.
+    at_last: (u64, u64),
+}
+
+impl Progress {
+    fn new(target: u64, counters: &Counters, show: bool) -> Progress {
+        Progress {
+            bar: progress_bar(target, counters.episode, show),
+            target,
+            plain: show && !std::io::stderr().is_terminal(),
+            last: Instant::now(),
+            last_line: Instant::now(),
+            at_last: (counters.total_steps, counters.updates),
+        }
+    }
+
+    /// Updates the display, at most 4 times a second (and at the end).
+    fn show(&mut self, c: &Counters, recent: &crate::metrics::Recent, status: impl Fn() -> String) {
+        let secs = self.last.elapsed().as_secs_f64();
+        let done = c.episode == self.target;
+        if secs < 0.25 && !done {
+            return;
+        }
+        let (steps, updates) = (c.total_steps - self.at_last.0, c.updates - self.at_last.1);
+        let updates = if c.updates > 0 {
+            format!(" | {:.0} updates/s", updates as f64 / secs)
+        } else {
+            String::new()
+        };
+        let msg = format!(
+            "{:.0} env steps/s{updates} | last-100 mean {:.1} max {} | {}",
+            steps as f64 / secs,
+            recent.mean(),
+            recent.max(),
+            status()
+        );
+        self.bar.set_position(c.episode);
+        self.bar.set_message(msg.clone());
+        if self.plain && (self.last_line.elapsed() > Duration::from_secs(10) || done) {
+            eprintln!("episode {}/{}: {msg}", c.episode, self.target);
+            self.last_line = Instant::now();
+        }
+        (self.last, self.at_last) = (Instant::now(), (c.total_steps, c.updates));
+    }
+}
