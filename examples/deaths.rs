@@ -1,51 +1,36 @@
-//! Where a trained agent dies: `cargo run --release --example deaths RUN [episodes]`. A network
-//! sees its frame stack as in evaluation.
-use flapai::sim::*;
-use rand::SeedableRng;
+//! Where a trained agent dies: `cargo run --release --example deaths RUN [episodes]`. Each
+//! course is played by the evaluation's rollout; the last six decisions before a death are
+//! printed with the state they were taken in.
+use std::collections::VecDeque;
+
+use flapai::sim::{Action, Env, GameState};
+
 fn main() {
     let dir = std::env::args().nth(1).expect("run folder");
     let n: u64 = std::env::args().nth(2).map_or(20, |s| s.parse().unwrap());
-    let (agent, config, _) = flapai::train::load_agent(dir.as_ref(), None).unwrap();
+    let loaded = flapai::run::load_policy(dir.as_ref(), None).unwrap();
+    let env = loaded.config.env.eval_env(10_000);
     for k in 0..n {
         let seed = flapai::eval::EVAL_SEED_BASE + k;
-        let mut env = Env::new(config.eval_env(10_000), seed);
-        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
-        let mut prev_gap = env.game().state().next_pipe_top_y;
-        let mut cur_gap = prev_gap;
-        let mut hist = std::collections::VecDeque::new();
-        let mut stack = match &agent {
-            flapai::agent::Agent::Net(p) => {
-                let mut st = flapai::netagent::Stacks::new(p.input, 1);
-                st.reset(0, env.game());
-                Some((p, st))
-            }
-            _ => None,
-        };
-        loop {
-            let st = env.game().state();
-            if st.next_pipe_top_y != cur_gap {
+        let mut state: GameState = Env::new(env.clone(), seed).game().state();
+        let (mut prev_gap, mut cur_gap) = (state.next_pipe_top_y, state.next_pipe_top_y);
+        let mut hist = VecDeque::new();
+        flapai::eval::rollout(&loaded.policy, &env, seed..seed + 1, |_, a, s, g| {
+            if state.next_pipe_top_y != cur_gap {
                 prev_gap = cur_gap;
-                cur_gap = st.next_pipe_top_y;
+                cur_gap = state.next_pipe_top_y;
             }
-            let a = match &stack {
-                Some((p, st)) => p.act_on(st.row(0), 0.0, config.flap_prob, &mut rng),
-                None => agent.act(env.game(), 0.0, config.flap_prob, &mut rng).1,
-            };
             hist.push_back((
-                st.next_pipe_dist_to_player,
-                st.next_pipe_bottom_y - st.player_y,
-                st.player_vel,
+                state.next_pipe_dist_to_player,
+                state.next_pipe_bottom_y - state.player_y,
+                state.player_vel,
                 a == Action::Flap,
             ));
             if hist.len() > 6 {
                 hist.pop_front();
             }
-            let s = env.step(a);
-            if let Some((_, st)) = &mut stack {
-                st.push(0, env.game());
-            }
+            state = g.state();
             if s.terminated || s.truncated {
-                let g = env.game();
                 println!(
                     "ep {k} score {} {} y {} vel {} gap {} prev gap {} delta {:+} last: {:?}",
                     s.score,
@@ -57,8 +42,7 @@ fn main() {
                     cur_gap - prev_gap,
                     hist
                 );
-                break;
             }
-        }
+        });
     }
 }

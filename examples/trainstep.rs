@@ -2,12 +2,12 @@
 //! `perf record -g target/release/examples/trainstep ndarray 5 [ffnn|cnn]`
 //! (the CNN on one 80 x 80 frame, as `cnn_step.py`); `... cnn infer` runs batch-32 inference
 //! (`Learner::q_values`) instead.
-use flapai::learner::{Batch, Learner, LearnerConfig};
-use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn};
+use flapai::agents::net::{Batch, Learner, LearnerConfig};
+use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, QNetwork};
 use flapai::sim::FRAME_LEN;
 
 fn main() {
-    flapai::malloc::keep_freed_memory();
+    flapai::model::malloc::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let backend = match args.get(1).map(String::as_str) {
         Some("flex") => BackendKind::Flex,
@@ -32,7 +32,8 @@ fn main() {
             side: 80,
         };
         let mut l =
-            Learner::new(|d: &_| Cnn::new(shape, d), input_len, backend, config, 0).unwrap();
+            Learner::new(|d: &_| QNetwork::Cnn(Cnn::new(shape, d)), input_len, backend, config, 0)
+                .unwrap();
         let infer = args.get(4).is_some_and(|a| a == "infer");
         while t.elapsed().as_secs_f64() < seconds {
             if infer {
@@ -43,7 +44,8 @@ fn main() {
             n += 1;
         }
     } else {
-        let mut l = Learner::new(Ffnn::new, input_len, backend, config, 0).unwrap();
+        let mut l = Learner::new(|d: &_| QNetwork::Ffnn(Ffnn::new(d)), input_len, backend, config, 0)
+            .unwrap();
         while t.elapsed().as_secs_f64() < seconds {
             std::hint::black_box(l.train_dqn(&b));
             n += 1;

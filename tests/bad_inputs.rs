@@ -341,12 +341,12 @@ fn a_loss_that_blows_up_stops_the_run_and_keeps_the_last_good_checkpoint() {
         "{err}"
     );
     // The newest checkpoint predates the blow-up: its network gives finite Q-values.
-    let (agent, _, episode) = flapai::train::load_agent(&run, None).unwrap();
-    assert!(episode > 0);
-    let flapai::agent::Agent::Net(policy) = agent else {
+    let loaded = flapai::run::load_policy(&run, None).unwrap();
+    assert!(loaded.episode > 0);
+    let flapai::agents::AnyPolicy::Net(policy) = loaded.policy else {
         panic!("a network agent")
     };
-    let q = policy.q_values(&[0.5, 0.1, -0.2, 0.0, 0.0, 0.0], 2);
+    let q = policy.q_values_f32(&[0.5, 0.1, -0.2, 0.0, 0.0, 0.0], 2);
     assert!(q.iter().all(|v| v.is_finite()), "{q:?}");
 }
 
@@ -376,6 +376,6 @@ fn a_disk_that_refuses_a_checkpoint_is_a_clear_error_and_the_previous_one_stays(
         std::fs::read(ckdir.join("episode-00000010.ckpt")).unwrap(),
         good
     );
-    flapai::train::load_agent(&run, None).unwrap();
+    flapai::run::load_policy(&run, None).unwrap();
     resumes(&run, 20);
 }

@@ -60,7 +60,7 @@ fn load_copy(agent: &str, bytes: &[u8]) -> Result<(), TestCaseError> {
     std::fs::create_dir_all(run.join("checkpoints")).unwrap();
     std::fs::copy(dir.join("config.json"), run.join("config.json")).unwrap();
     std::fs::write(run.join("checkpoints/episode-00000006.ckpt"), bytes).unwrap();
-    match flapai::train::load_agent(&run, None) {
+    match flapai::run::load_policy(&run, None) {
         Ok(_) => Ok(()),
         Err(e) => {
             let msg = e.to_string();

@@ -134,7 +134,7 @@ fn survive_one(
         let latest = run.latest_checkpoint().unwrap();
         let checkpointed = latest.as_ref().map_or(0, |c| c.0);
         if latest.is_some() {
-            flapai::train::load_agent(&dir, None)
+            flapai::run::load_policy(&dir, None)
                 .unwrap_or_else(|e| panic!("after kill {}: {e}", tally.kills));
         }
         let written = rows(&dir);

@@ -2,8 +2,17 @@
 //! task with a known answer is learned, a record round trip continues exactly, same seed same
 //! network.
 
-use flapai::learner::{Batch, Learner, LearnerConfig};
-use flapai::model::{BackendKind, Ffnn, LinearQ};
+use burn::prelude::Device;
+use flapai::agents::net::{Batch, Learner, LearnerConfig};
+use flapai::model::{BackendKind, Ffnn, LinearQ, QNetwork};
+
+fn ffnn(d: &Device) -> QNetwork {
+    QNetwork::Ffnn(Ffnn::new(d))
+}
+
+fn linear(d: &Device) -> QNetwork {
+    QNetwork::Linear(LinearQ::new(d))
+}
 
 fn config() -> LearnerConfig {
     LearnerConfig {
@@ -32,7 +41,7 @@ fn bandit(n: usize) -> Batch {
     b
 }
 
-fn learns_the_bandit<M: flapai::learner::QNet>(init: impl Fn(&burn::prelude::Device) -> M) {
+fn learns_the_bandit(init: impl Fn(&Device) -> QNetwork) {
     let mut l = Learner::new(init, 3, BackendKind::Ndarray, config(), 7).unwrap();
     let b = bandit(32);
     let first = l.train_dqn(&b);
@@ -48,22 +57,22 @@ fn learns_the_bandit<M: flapai::learner::QNet>(init: impl Fn(&burn::prelude::Dev
 
 #[test]
 fn the_ffnn_learns_a_task_with_a_known_answer() {
-    learns_the_bandit(Ffnn::new);
+    learns_the_bandit(ffnn);
 }
 
 #[test]
 fn the_linear_model_learns_a_task_with_a_known_answer() {
-    learns_the_bandit(LinearQ::new);
+    learns_the_bandit(linear);
 }
 
 #[test]
 fn same_seed_same_network_and_a_record_round_trip_continues_exactly() {
     let b = bandit(32);
-    let mut a = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 3).unwrap();
-    let mut c = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 3).unwrap();
+    let mut a = Learner::new(ffnn, 3, BackendKind::Ndarray, config(), 3).unwrap();
+    let mut c = Learner::new(ffnn, 3, BackendKind::Ndarray, config(), 3).unwrap();
     let obs = [0.3, -0.2, 0.5];
     assert_eq!(a.q_values(&obs, 1), c.q_values(&obs, 1));
-    let other = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 4).unwrap();
+    let other = Learner::new(ffnn, 3, BackendKind::Ndarray, config(), 4).unwrap();
     assert_ne!(a.q_values(&obs, 1), other.q_values(&obs, 1));
     for _ in 0..20 {
         a.train_dqn(&b);
@@ -71,7 +80,7 @@ fn same_seed_same_network_and_a_record_round_trip_continues_exactly() {
     }
     // Save a, restore into a fresh learner, and train both on: identical from here on.
     let record = a.to_record().unwrap();
-    let mut restored = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 99).unwrap();
+    let mut restored = Learner::new(ffnn, 3, BackendKind::Ndarray, config(), 99).unwrap();
     restored.load_record(&record).unwrap();
     assert_eq!(restored.q_values(&obs, 1), a.q_values(&obs, 1));
     for _ in 0..20 {
@@ -126,7 +135,7 @@ fn the_cnn_learns_a_task_with_a_known_answer_from_pixels() {
         lr: 1e-3,
         ..config()
     };
-    let init = move |d: &burn::prelude::Device| Cnn::new(shape, d);
+    let init = move |d: &Device| QNetwork::Cnn(Cnn::new(shape, d));
     let mut l = Learner::new(init, len, BackendKind::Ndarray, config, 7).unwrap();
     let b = pixel_bandit(8);
     let first = l.train_dqn(&b);
@@ -142,7 +151,7 @@ fn the_cnn_learns_a_task_with_a_known_answer_from_pixels() {
 
 #[test]
 fn soft_target_updates_move_the_target_by_tau() {
-    let mut l = Learner::new(Ffnn::new, 3, BackendKind::Ndarray, config(), 5).unwrap();
+    let mut l = Learner::new(ffnn, 3, BackendKind::Ndarray, config(), 5).unwrap();
     let obs = [0.3, -0.2, 0.1];
     let before = l.target_q_values(&obs, 1);
     for _ in 0..50 {

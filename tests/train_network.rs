@@ -4,26 +4,41 @@
 
 use std::path::Path;
 
-use flapai::config::{AgentKind, LearnMode, TrainConfig};
+use flapai::agents::AgentKind;
+use flapai::agents::net::{LearnMode, NetConfig};
+use flapai::config::RunConfig;
 use flapai::metrics::{DeterministicRow, deterministic_rows};
 use flapai::model::BackendKind;
 use flapai::train::{train_new, train_resume};
 
-fn small(agent: AgentKind, mode: LearnMode, episodes: u64) -> TrainConfig {
-    TrainConfig {
-        agent,
+fn small(agent: AgentKind, mode: LearnMode, episodes: u64) -> RunConfig {
+    let mut c = RunConfig::new(agent);
+    *c.net_mut().unwrap() = NetConfig {
         mode,
         backend: BackendKind::Ndarray,
-        episodes,
         gamma: 0.99,
         learning_starts: 100,
         target_every: 50,
         epsilon_steps: 2_000,
-        checkpoint_every: 10,
-        eval_episodes: 4,
-        eval_max_score: 5,
-        ..TrainConfig::default()
-    }
+        ..NetConfig::default()
+    };
+    c.schedule.episodes = episodes;
+    c.checkpoints.every = 10;
+    c.evaluation.episodes = 4;
+    c.evaluation.max_score = 5;
+    c
+}
+
+/// `config` with its network part changed by `f`.
+fn net(mut config: RunConfig, f: impl FnOnce(&mut NetConfig)) -> RunConfig {
+    f(config.net_mut().unwrap());
+    config
+}
+
+/// `config` trained for `n` episodes.
+fn episodes(mut config: RunConfig, n: u64) -> RunConfig {
+    config.schedule.episodes = n;
+    config
 }
 
 fn rows(dir: &Path) -> Vec<DeterministicRow> {
@@ -40,11 +55,10 @@ fn every_mode_trains_and_resumes_exactly() {
         let tmp = tempfile::tempdir().unwrap();
         let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
         // With a learning-rate schedule, which a resume must pick up where it was.
-        let config = TrainConfig {
-            net_lr_final: Some(1e-4),
-            net_lr_steps: 2_000,
-            ..small(agent, mode, 40)
-        };
+        let config = net(small(agent, mode, 40), |n| {
+            n.lr_final = Some(1e-4);
+            n.lr_steps = 2_000;
+        });
         let out = train_new(&config, &whole, false).unwrap();
         assert_eq!(out.episodes, 40);
         let r = rows(&whole);
@@ -57,15 +71,7 @@ fn every_mode_trains_and_resumes_exactly() {
             "{agent:?} {mode:?}: no update was made"
         );
         // Stop after 25 (last checkpoint at 20), drop the checkpoint at 25, resume to 40.
-        train_new(
-            &TrainConfig {
-                episodes: 25,
-                ..config.clone()
-            },
-            &split,
-            false,
-        )
-        .unwrap();
+        train_new(&episodes(config.clone(), 25), &split, false).unwrap();
         std::fs::remove_file(split.join("checkpoints/episode-00000025.ckpt")).unwrap();
         train_resume(&split, Some(40), false).unwrap();
         assert_eq!(r, rows(&split), "{agent:?} {mode:?}");
@@ -78,11 +84,10 @@ fn every_mode_trains_and_resumes_exactly() {
 fn the_learning_rate_schedule_reaches_the_optimizer() {
     let tmp = tempfile::tempdir().unwrap();
     let run = |end: f64, name: &str| {
-        let config = TrainConfig {
-            net_lr_final: Some(end),
-            net_lr_steps: 500,
-            ..small(AgentKind::Ffnn, LearnMode::Dqn, 20)
-        };
+        let config = net(small(AgentKind::Ffnn, LearnMode::Dqn, 20), |n| {
+            n.lr_final = Some(end);
+            n.lr_steps = 500;
+        });
         train_new(&config, &tmp.path().join(name), false).unwrap();
         let losses: Vec<Option<u64>> = rows(&tmp.path().join(name)).iter().map(|r| r.8).collect();
         losses
@@ -100,18 +105,21 @@ fn the_learning_rate_schedule_reaches_the_optimizer() {
 /// as the only network; the online one differs (soft target updates lag behind it).
 #[test]
 fn the_target_network_can_be_the_policy_and_exported() {
-    use flapai::agent::Agent;
-    use flapai::config::PolicyNet;
+    use flapai::agents::AnyPolicy;
+    use flapai::agents::net::PolicyNet;
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let config = TrainConfig {
-        target_tau: 0.05,
-        ..small(AgentKind::Ffnn, LearnMode::Dqn, 20)
-    };
+    let config = net(small(AgentKind::Ffnn, LearnMode::Dqn, 20), |n| n.target_tau = 0.05);
     train_new(&config, &run, false).unwrap();
-    let q = |path: &Path, net| match flapai::train::load_agent(path, net).unwrap() {
-        (Agent::Net(p), config, _) => (p.q_values(&[0.3, 0.5, 0.1, 0.7, 0.2, 0.4], 2), config),
-        _ => panic!("not a network"),
+    let q = |path: &Path, net| {
+        let loaded = flapai::run::load_policy(path, net).unwrap();
+        match loaded.policy {
+            AnyPolicy::Net(p) => (
+                p.q_values_f32(&[0.3, 0.5, 0.1, 0.7, 0.2, 0.4], 2),
+                loaded.config.net().unwrap().clone(),
+            ),
+            _ => panic!("not a network"),
+        }
     };
     let (online, c) = q(&run, None);
     assert_eq!(c.policy_net, PolicyNet::Online);
@@ -119,12 +127,12 @@ fn the_target_network_can_be_the_policy_and_exported() {
     assert_eq!(c.policy_net, PolicyNet::Target);
     assert_ne!(online, target);
     let out = tmp.path().join("exported");
-    flapai::train::export(&run, &out, Some(PolicyNet::Target)).unwrap();
+    flapai::run::export(&run, &out, Some(PolicyNet::Target)).unwrap();
     assert_eq!(q(&out, None).0, target);
     // An exported checkpoint holds one network: asking for its target again is refused, and
     // leaves no folder behind.
     let again = tmp.path().join("again");
-    let err = flapai::train::export(&out, &again, Some(PolicyNet::Target)).unwrap_err();
+    let err = flapai::run::export(&out, &again, Some(PolicyNet::Target)).unwrap_err();
     assert!(err.to_string().contains("no target network"), "{err}");
     assert!(!again.exists());
 }
@@ -161,17 +169,11 @@ fn a_checkpoint_of_another_agent_is_refused() {
     );
     // A tabular checkpoint is another kind altogether.
     let tab = tmp.path().join("tab");
-    train_new(
-        &TrainConfig {
-            episodes: 10,
-            checkpoint_every: 10,
-            eval_episodes: 2,
-            ..Default::default()
-        },
-        &tab,
-        false,
-    )
-    .unwrap();
+    let mut tabular = RunConfig::default();
+    tabular.schedule.episodes = 10;
+    tabular.checkpoints.every = 10;
+    tabular.evaluation.episodes = 2;
+    train_new(&tabular, &tab, false).unwrap();
     std::fs::copy(tab.join(ck), ffnn.join(ck)).unwrap();
     let err = train_resume(&ffnn, Some(20), false)
         .unwrap_err()
@@ -189,38 +191,29 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
     for mode in [LearnMode::Ebu, LearnMode::Dqn, LearnMode::Paper] {
         let tmp = tempfile::tempdir().unwrap();
         let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
-        let config = TrainConfig {
-            batch_size: 4,
-            train_every: 8,
-            checkpoint_every: 2,
-            eval_episodes: 2,
-            eval_max_score: 1,
-            frames: 2,
-            learning_starts: 50,
-            ..small(AgentKind::Cnn, mode, 8)
-        };
+        let mut config = net(small(AgentKind::Cnn, mode, 8), |n| {
+            n.batch_size = 4;
+            n.train_every = 8;
+            n.frames = 2;
+            n.learning_starts = 50;
+        });
+        config.checkpoints.every = 2;
+        config.evaluation.episodes = 2;
+        config.evaluation.max_score = 1;
         // The paper's mode learns after each episode from every transition: keep it short.
-        let episodes = if mode == LearnMode::Paper { 4 } else { 6 };
-        let config = TrainConfig { episodes, ..config };
+        let n = if mode == LearnMode::Paper { 4 } else { 6 };
+        let config = episodes(config, n);
         train_new(&config, &whole, false).unwrap();
         let r = rows(&whole);
         assert!(
             r.iter().any(|row| row.8.is_some()),
             "{mode:?}: no update was made"
         );
-        train_new(
-            &TrainConfig {
-                episodes: episodes - 1,
-                ..config.clone()
-            },
-            &split,
-            false,
-        )
-        .unwrap();
+        train_new(&episodes(config.clone(), n - 1), &split, false).unwrap();
         // Stopped after an odd episode: its final checkpoint goes, the one before it stays.
-        let stopped = format!("checkpoints/episode-{:08}.ckpt", episodes - 1);
+        let stopped = format!("checkpoints/episode-{:08}.ckpt", n - 1);
         std::fs::remove_file(split.join(stopped)).unwrap();
-        train_resume(&split, Some(episodes), false).unwrap();
+        train_resume(&split, Some(n), false).unwrap();
         assert_eq!(r, rows(&split), "{mode:?}");
     }
 }
@@ -236,10 +229,7 @@ fn vectorized_runs_resume_exactly_mid_game() {
         (AgentKind::Linear, LearnMode::Paper),
     ] {
         let tmp = tempfile::tempdir().unwrap();
-        let config = TrainConfig {
-            envs: 4,
-            ..small(agent, mode, 40)
-        };
+        let config = net(small(agent, mode, 40), |n| n.envs = 4);
         let whole = tmp.path().join("whole");
         train_new(&config, &whole, false).unwrap();
         let r = rows(&whole);
@@ -250,10 +240,7 @@ fn vectorized_runs_resume_exactly_mid_game() {
         );
         for drop_last in [false, true] {
             let split = tmp.path().join(format!("split-{drop_last}"));
-            let stop = TrainConfig {
-                episodes: 25,
-                ..config.clone()
-            };
+            let stop = episodes(config.clone(), 25);
             train_new(&stop, &split, false).unwrap();
             if drop_last {
                 let run = flapai::run::RunDir::open(&split).unwrap().0;
@@ -273,7 +260,7 @@ fn envs_play_their_own_courses() {
     let four = tmp.path().join("four");
     let base = small(AgentKind::Ffnn, LearnMode::Ebu, 12);
     train_new(&base, &one, false).unwrap();
-    train_new(&TrainConfig { envs: 4, ..base }, &four, false).unwrap();
+    train_new(&net(base, |n| n.envs = 4), &four, false).unwrap();
     assert_ne!(
         rows(&one),
         rows(&four),

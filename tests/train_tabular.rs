@@ -3,19 +3,24 @@
 
 use std::path::Path;
 
-use flapai::config::{AgentKind, TrainConfig};
+use flapai::agents::{AgentKind, AnyPolicy};
+use flapai::config::RunConfig;
 use flapai::metrics::read_rows;
-use flapai::train::{load_agent, train_new, train_resume};
+use flapai::train::{train_new, train_resume};
 
-fn small(agent: AgentKind, episodes: u64) -> TrainConfig {
-    TrainConfig {
-        agent,
-        episodes,
-        checkpoint_every: 50,
-        eval_episodes: 10,
-        eval_max_score: 50,
-        ..TrainConfig::default()
-    }
+fn small(agent: AgentKind, episodes: u64) -> RunConfig {
+    let mut c = RunConfig::new(agent);
+    c.schedule.episodes = episodes;
+    c.checkpoints.every = 50;
+    c.evaluation.episodes = 10;
+    c.evaluation.max_score = 50;
+    c
+}
+
+/// `config` trained for `n` episodes.
+fn episodes(mut config: RunConfig, n: u64) -> RunConfig {
+    config.schedule.episodes = n;
+    config
 }
 
 fn deterministic(dir: &Path) -> Vec<flapai::metrics::DeterministicRow> {
@@ -23,8 +28,8 @@ fn deterministic(dir: &Path) -> Vec<flapai::metrics::DeterministicRow> {
 }
 
 fn table(dir: &Path) -> Vec<(u64, [f64; 2])> {
-    match load_agent(dir, None).unwrap().0 {
-        flapai::agent::Agent::Tabular(t) => t.table.to_sorted_vec(),
+    match flapai::run::load_policy(dir, None).unwrap().policy {
+        AnyPolicy::Tabular(t) => t.table.to_sorted_vec(),
         _ => Vec::new(),
     }
 }
@@ -37,10 +42,7 @@ fn a_half_written_metrics_line_is_cut_off_on_resume() {
     let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
     let config = small(AgentKind::Qlearning, 300);
     train_new(&config, &whole, false).unwrap();
-    let first = TrainConfig {
-        episodes: 150,
-        ..config.clone()
-    };
+    let first = episodes(config.clone(), 150);
     train_new(&first, &split, false).unwrap();
     use std::io::Write;
     for file in ["metrics.csv", "eval.csv"] {
@@ -65,22 +67,12 @@ fn a_stopped_and_resumed_run_equals_one_left_alone() {
     for agent in [AgentKind::Qlearning, AgentKind::Sarsa, AgentKind::Random] {
         let tmp = tempfile::tempdir().unwrap();
         let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
-        let config = TrainConfig {
-            epsilon: 0.05,
-            ..small(agent, 400)
-        };
+        let mut config = small(agent, 400);
+        config.tabular_mut().unwrap().epsilon = 0.05;
         train_new(&config, &whole, false).unwrap();
         // Stop after 170 episodes (the last checkpoint is at 150, rows 151..170 are written
         // after it, as a crash would leave them), then resume to 400.
-        train_new(
-            &TrainConfig {
-                episodes: 170,
-                ..config.clone()
-            },
-            &split,
-            false,
-        )
-        .unwrap();
+        train_new(&episodes(config.clone(), 170), &split, false).unwrap();
         std::fs::remove_file(split.join("checkpoints/episode-00000170.ckpt")).unwrap();
         let out = train_resume(&split, Some(400), false).unwrap();
         assert_eq!(out.episodes, 400);
@@ -100,7 +92,7 @@ fn same_seed_same_run_other_seed_other_run() {
         deterministic(&tmp.path().join("b"))
     );
     assert_eq!(a.eval.unwrap().scores, b.eval.unwrap().scores);
-    let other = TrainConfig { seed: 1, ..config };
+    let other = RunConfig { seed: 1, ..config };
     train_new(&other, &tmp.path().join("c"), false).unwrap();
     assert_ne!(
         deterministic(&tmp.path().join("a")),
@@ -186,10 +178,8 @@ fn a_damaged_or_foreign_checkpoint_is_named_and_kept() {
 fn the_best_model_is_kept_beside_the_latest() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let config = TrainConfig {
-        eval_every: 500,
-        ..small(AgentKind::Qlearning, 2000)
-    };
+    let mut config = small(AgentKind::Qlearning, 2000);
+    config.evaluation.every = 500;
     train_new(&config, &dir, false).unwrap();
     let evals: Vec<flapai::metrics::EvalRow> = read_rows(&dir.join("eval.csv")).unwrap();
     assert_eq!(
@@ -197,7 +187,7 @@ fn the_best_model_is_kept_beside_the_latest() {
         [500, 1000, 1500, 2000]
     );
     let best = dir.join("checkpoints/best.ckpt");
-    let (_, _, episode) = load_agent(&best, None).unwrap();
+    let episode = flapai::run::load_policy(&best, None).unwrap().episode;
     let best_mean = evals[..3].iter().map(|e| e.mean).fold(f64::MIN, f64::max);
     let picked = evals.iter().find(|e| e.episode == episode).unwrap();
     assert_eq!(
@@ -205,5 +195,5 @@ fn the_best_model_is_kept_beside_the_latest() {
         "best.ckpt is the best periodic evaluation's model"
     );
     // The newest regular checkpoint is still what eval and resume use.
-    assert_eq!(load_agent(&dir, None).unwrap().2, 2000);
+    assert_eq!(flapai::run::load_policy(&dir, None).unwrap().episode, 2000);
 }

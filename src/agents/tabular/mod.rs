@@ -211,17 +211,7 @@ impl TabularAgent {
         env: &EnvConfig,
         flap_prob: f64,
     ) -> Result<(TabularAgent, Counters)> {
-        let ck: TabularCheckpoint = checkpoint::load(path, Kind::Tabular)?;
-        if ck.agent != agent || ck.coder != config.coder() {
-            return Err(Error::invalid(format!(
-                "{}: the checkpoint holds a {} agent with {:?}, but the run's config asks for a {} agent with {:?}",
-                path.display(),
-                ck.agent.name(),
-                ck.coder,
-                agent.name(),
-                config.coder()
-            )));
-        }
+        let ck = TabularCheckpoint::load(path, agent, config)?;
         let table = QTable::from_entries(ck.table.iter().copied());
         let counters = Counters {
             episode: ck.episode,
@@ -361,6 +351,24 @@ pub struct TabularCheckpoint {
     pub course: Course,
 }
 
+impl TabularCheckpoint {
+    /// Reads the checkpoint at `path`, checked against the run's agent and config.
+    fn load(path: &Path, agent: AgentKind, config: &TabularConfig) -> Result<TabularCheckpoint> {
+        let ck: TabularCheckpoint = checkpoint::load(path, Kind::Tabular)?;
+        if ck.agent != agent || ck.coder != config.coder() {
+            return Err(Error::invalid(format!(
+                "{}: the checkpoint holds a {} agent with {:?}, but the run's config asks for a {} agent with {:?}",
+                path.display(),
+                ck.agent.name(),
+                ck.coder,
+                agent.name(),
+                config.coder()
+            )));
+        }
+        Ok(ck)
+    }
+}
+
 /// The greedy policy stored in a tabular checkpoint, checked against the run's agent and
 /// config; and the checkpoint's episode.
 pub fn load_policy(
@@ -369,10 +377,12 @@ pub fn load_policy(
     config: &TabularConfig,
     flap_prob: f64,
 ) -> Result<(TabularPolicy, u64)> {
-    let env = EnvConfig::default();
-    let (me, counters) = TabularAgent::load(path, agent, config, &env, flap_prob)?;
-    match me.policy() {
-        AnyPolicy::Tabular(p) => Ok((p, counters.episode)),
-        AnyPolicy::Net(_) => unreachable!("a tabular agent's policy"),
-    }
+    let ck = TabularCheckpoint::load(path, agent, config)?;
+    // The random baseline's table stays empty: every state ties.
+    let policy = TabularPolicy {
+        coder: ck.coder,
+        table: QTable::from_entries(ck.table.iter().copied()),
+        flap_prob,
+    };
+    Ok((policy, ck.episode))
 }
