@@ -5,7 +5,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use flapai::bench::random_actions;
-use flapai::sim::{Action, Env, EnvConfig, FRAME_LEN, Physics, VecEnv, render_frame};
+use flapai::sim::{Action, Env, EnvConfig, FRAME_LEN, Physics, render_frame};
+use flapai::vec_env::VecEnv;
 
 fn steps(c: &mut Criterion) {
     let actions = random_actions(1);

@@ -11,7 +11,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
-use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, VecEnv, render_frame};
+use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, render_frame};
+use crate::vec_env::VecEnv;
 
 /// Length of the pre-generated action list (a power of two).
 const ACTIONS: usize = 1 << 16;

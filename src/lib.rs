@@ -6,9 +6,10 @@
 //!
 //! 1. [`error`], [`checkpoint`], [`metrics`]: the error type, checkpoint files, metric rows;
 //! 2. [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
-//!    (the paper's features, 80 x 80 frames), pictures and vectorized envs;
+//!    (the paper's features, 80 x 80 frames) and pictures;
 //! 3. [`replay`]: the episode memory and the replay memory of whole episodes;
-//! 4. [`model`]: the Q-networks on Burn (linear, FFNN, CNN), backends and CPU kernels;
+//! 4. [`model`]: the Q-networks on Burn (linear, FFNN, CNN), backends, CPU kernels and the
+//!    crate's unsafe code; [`vec_env`]: N games stepped together on a pool of threads;
 //! 5. [`agents`]: the roles as types ([`agents::Policy`], [`agents::Agent`]) and their two
 //!    families, tabular and Q-networks;
 //! 6. [`config`]: a run's resolved config in parts;
@@ -36,6 +37,7 @@ pub mod run;
 pub mod sim;
 pub mod trace;
 pub mod train;
+pub mod vec_env;
 pub mod watch;
 
 pub use error::{Error, Result};

@@ -379,3 +379,51 @@ fn a_disk_that_refuses_a_checkpoint_is_a_clear_error_and_the_previous_one_stays(
     flapai::run::load_policy(&run, None).unwrap();
     resumes(&run, 20);
 }
+
+/// The one error line of an OS failure, which names `what` and gives the OS's reason once.
+fn one_os_error(err: &str, what: &str, reason: &str) {
+    let line = one_error_line(err, what);
+    assert_eq!(line.matches(reason).count(), 1, "the reason once: {line}");
+}
+
+/// What a new user runs into: places that cannot be written, a file that is no run, and a
+/// replay memory larger than the machine; each one line, a non-zero exit, nothing created.
+#[test]
+fn a_new_users_mistakes_get_one_clear_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "not a folder").unwrap();
+    // A run folder that cannot be made (inside a file: refused even for root, unlike a
+    // read-only folder).
+    let inside = file.join("run");
+    let err = fails(&["train", "--quiet", "--episodes", "5", "--run-dir", inside.to_str().unwrap()]);
+    one_os_error(&err, "a-file/run", "Not a directory");
+    // A GIF into a folder that does not exist.
+    let run = tmp.path().join("run");
+    train(&run, &["--episodes", "5", "--checkpoint-every", "5"]);
+    let gif = tmp.path().join("missing").join("out.gif");
+    let err = fails(&["watch", run.to_str().unwrap(), "--gif", gif.to_str().unwrap(), "--max-score", "1"]);
+    one_os_error(&err, "missing/out.gif", "No such file or directory");
+    // A file that is no checkpoint of a run folder.
+    for args in [vec!["eval", "/etc/passwd"], vec!["eval", file.to_str().unwrap()]] {
+        let line = one_error_line(&fails(&args), args[1]);
+        assert!(line.contains("not a run folder, nor a checkpoint file in one"), "{line}");
+    }
+    // 100 billion frames of 6400 bytes: refused before any folder is made, with the figures.
+    let big = tmp.path().join("big");
+    let err = fails(&[
+        "train", "--quiet", "--agent", "cnn", "--replay-capacity", "100000000000", "--run-dir",
+        big.to_str().unwrap(),
+    ]);
+    let line = one_error_line(&err, "--replay-capacity 100000000000");
+    assert!(line.contains("GiB of memory when full") && line.contains("this machine has"), "{line}");
+    assert!(!big.exists());
+    // A flag of the other family, and a resume given a hyperparameter.
+    let line = one_error_line(&fails(&["train", "--agent", "ffnn", "--lr", "0.5"]), "--lr");
+    assert!(line.contains("does not apply to a ffnn agent"), "{line}");
+    let line = one_error_line(
+        &fails(&["train", "--resume", run.to_str().unwrap(), "--seed", "3"]),
+        "--seed",
+    );
+    assert!(line.contains("only --episodes may be given"), "{line}");
+}

@@ -1,8 +1,9 @@
 //! The env contract: an env checker, same-seed rollouts, limits, and the vectorized env.
 
 use flapai::bench::random_actions;
+use flapai::vec_env::VecEnv;
 use flapai::sim::{
-    Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, VecEnv, render_frame,
+    Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, render_frame,
 };
 
 fn configs() -> Vec<EnvConfig> {

@@ -6,7 +6,8 @@
 //! paper's code put a ReLU there, which makes the negative values of dying impossible.
 //!
 //! All of the crate's unsafe code and CPU kernels live here: the fused CNN operation
-//! ([`conv`], `host`, `direct`, `im2col`) and the allocator settings ([`malloc`]).
+//! ([`conv`], `host`, `direct`, `im2col`), the allocator settings ([`malloc`]) and the spinning
+//! thread pool of the vectorized envs ([`pool`]).
 
 pub mod backend;
 mod cnn;
@@ -16,6 +17,7 @@ mod host;
 mod im2col;
 pub mod malloc;
 mod mlp;
+pub mod pool;
 mod qnet;
 
 pub use backend::{BackendKind, device};

@@ -7,8 +7,7 @@
 //!   time limits;
 //! - [`observe`]: PLE's game state and the paper's three features;
 //! - [`frame`]: 80 x 80 grayscale frames for the CNN; [`picture`]: the 288 x 512 RGB picture;
-//!   [`record`]: GIF / PNG output;
-//! - [`vec_env`]: N envs stepped together.
+//!   [`record`]: GIF / PNG output.
 //!
 //! # Deliberate deviations from the original games
 //!
@@ -34,9 +33,7 @@ pub mod observe;
 pub mod physics;
 pub mod picture;
 pub mod record;
-mod spin_pool;
 pub mod sprites;
-pub mod vec_env;
 
 pub use course::{Course, CourseSpec};
 pub use env::{Action, Env, EnvConfig, Rewards, Step};
@@ -44,4 +41,3 @@ pub use frame::{FRAME_LEN, FRAME_SIDE, render_frame};
 pub use observe::{Features, GameState};
 pub use physics::{Game, Physics};
 pub use picture::{PictureOptions, render_picture};
-pub use vec_env::{EpisodeEnd, VecEnv};

@@ -1,15 +1,18 @@
-//! N games stepped together: a batch of actions in, a batch of observations out.
+//! N games stepped together: a batch of actions in, a batch of observations out (what
+//! `flapai bench`, the examples and, next, the Python vector env use; the trainer keeps its own
+//! games, whose state is part of its checkpoints).
 //!
 //! Features land in one `[N, 3]` buffer and, when frames are on, frames in one contiguous
 //! `[N, 80, 80]` buffer, ready to become a tensor. Each env owns its course (seeded once with
 //! `seed + i`) and resets itself when its episode ends; the observation that ended the episode
 //! is kept in `final_*` so that a truncated episode can still be bootstrapped. Large batches are
-//! split over a [`SpinPool`] of persistent threads, one fixed part of the envs per thread.
+//! split over a [`SpinPool`] of persistent threads, one fixed part of the envs per thread; the
+//! parts are disjoint slices of every buffer, so this module is safe code.
 
-use super::env::{Action, Env, EnvConfig};
-use super::frame::{FRAME_LEN, render_frame};
-use super::observe::Features;
-use super::spin_pool::SpinPool;
+use std::sync::Mutex;
+
+use crate::model::pool::SpinPool;
+use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, Features, render_frame};
 
 /// Env steps per batch step (a frame counts as ~100 feature steps) below which the batch is
 /// stepped on the calling thread: smaller work does not pay for handing it to another core.
@@ -62,24 +65,41 @@ pub struct VecEnv {
     pool: Option<SpinPool>,
 }
 
-/// A raw pointer that may cross threads; each thread touches a disjoint range through it.
-struct Shared<T>(*mut T);
-impl<T> Clone for Shared<T> {
-    fn clone(&self) -> Self {
-        *self
+/// One thread's part of a step: the same envs' entries of every buffer.
+struct Part<'a> {
+    slots: &'a mut [Slot],
+    actions: &'a [Action],
+    features: &'a mut [f32],
+    rewards: &'a mut [f32],
+    ends: &'a mut [u8],
+    frames: &'a mut [u8],
+    final_frames: &'a mut [u8],
+}
+
+impl Part<'_> {
+    fn step(&mut self, render: bool) {
+        for (k, slot) in self.slots.iter_mut().enumerate() {
+            let frames = render.then(|| {
+                let px = k * FRAME_LEN..(k + 1) * FRAME_LEN;
+                (&mut self.frames[px.clone()], &mut self.final_frames[px])
+            });
+            step_slot(
+                slot,
+                self.actions[k],
+                &mut self.features[k * 3..k * 3 + 3],
+                &mut self.rewards[k],
+                &mut self.ends[k],
+                frames,
+            );
+        }
     }
 }
-impl<T> Copy for Shared<T> {}
-unsafe impl<T> Send for Shared<T> {}
-unsafe impl<T> Sync for Shared<T> {}
 
-impl<T> Shared<T> {
-    /// The element pointer `i` places on. A method (not `.0`) so that closures capture the
-    /// whole `Shared`, which is `Sync`, rather than its raw field.
-    fn at(self, i: usize) -> *mut T {
-        // SAFETY: callers stay inside the buffer the pointer came from.
-        unsafe { self.0.add(i) }
-    }
+/// Cuts the first `len` entries off the front of `rest`.
+fn take<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
+    let (head, tail) = std::mem::take(rest).split_at_mut(len);
+    *rest = tail;
+    head
 }
 
 impl VecEnv {
@@ -155,43 +175,37 @@ impl VecEnv {
         let n = self.slots.len();
         let render = self.render;
         let o = &mut self.out;
-        let slots = Shared(self.slots.as_mut_ptr());
-        let features = Shared(o.features.as_mut_ptr());
-        let rewards = Shared(o.rewards.as_mut_ptr());
-        let ends = Shared(o.ends.as_mut_ptr());
-        let frames = Shared(o.frames.as_mut_ptr());
-        let final_frames = Shared(o.final_frames.as_mut_ptr());
         let parts = self.pool.as_ref().map_or(1, SpinPool::parts);
+        let frame_len = if render { FRAME_LEN } else { 0 };
+        let (mut slots, mut actions) = (&mut self.slots[..], actions);
+        let (mut features, mut rewards, mut ends) = (&mut o.features[..], &mut o.rewards[..], &mut o.ends[..]);
+        let (mut frames, mut final_frames) = (&mut o.frames[..], &mut o.final_frames[..]);
+        // Part p: envs p*n/parts .. (p+1)*n/parts, locked only by the thread that runs it.
+        let split: Vec<Mutex<Part>> = (0..parts)
+            .map(|p| {
+                let len = (p + 1) * n / parts - p * n / parts;
+                let (a, rest) = actions.split_at(len);
+                actions = rest;
+                Mutex::new(Part {
+                    slots: take(&mut slots, len),
+                    actions: a,
+                    features: take(&mut features, 3 * len),
+                    rewards: take(&mut rewards, len),
+                    ends: take(&mut ends, len),
+                    frames: take(&mut frames, frame_len * len),
+                    final_frames: take(&mut final_frames, frame_len * len),
+                })
+            })
+            .collect();
         let part = |p: usize| {
-            for i in p * n / parts..(p + 1) * n / parts {
-                // SAFETY: every buffer holds `n` envs' entries and part `p` touches only envs
-                // p*n/parts .. (p+1)*n/parts, so no two threads touch the same element; the
-                // buffers outlive the call (`run` returns only when every part is done).
-                unsafe {
-                    let frames = render.then(|| {
-                        (
-                            std::slice::from_raw_parts_mut(frames.at(i * FRAME_LEN), FRAME_LEN),
-                            std::slice::from_raw_parts_mut(
-                                final_frames.at(i * FRAME_LEN),
-                                FRAME_LEN,
-                            ),
-                        )
-                    });
-                    step_slot(
-                        &mut *slots.at(i),
-                        actions[i],
-                        std::slice::from_raw_parts_mut(features.at(i * 3), 3),
-                        &mut *rewards.at(i),
-                        &mut *ends.at(i),
-                        frames,
-                    );
-                }
-            }
+            let mut part = split[p].lock().unwrap_or_else(|e| e.into_inner());
+            part.step(render);
         };
         match &self.pool {
             Some(pool) => pool.run(&part),
             None => part(0),
         }
+        drop(split);
         self.ended.clear();
         for (i, &e) in self.out.ends.iter().enumerate() {
             if e != GOES_ON {

@@ -40,7 +40,7 @@ unsafe impl Sync for Shared {}
 unsafe impl Send for Shared {}
 
 /// Persistent workers that run `f(part)` for parts 1..n while the caller runs part 0.
-pub(crate) struct SpinPool {
+pub struct SpinPool {
     shared: Arc<Shared>,
     threads: Vec<Thread>,
     handles: Vec<JoinHandle<()>>,
@@ -48,7 +48,7 @@ pub(crate) struct SpinPool {
 
 impl SpinPool {
     /// A pool with `parts - 1` worker threads (the caller is part 0).
-    pub(crate) fn new(parts: usize) -> SpinPool {
+    pub fn new(parts: usize) -> SpinPool {
         let workers = parts.saturating_sub(1);
         let shared = Arc::new(Shared {
             epoch: AtomicU64::new(0),
@@ -76,12 +76,12 @@ impl SpinPool {
     }
 
     /// Number of parts a job is split into.
-    pub(crate) fn parts(&self) -> usize {
+    pub fn parts(&self) -> usize {
         self.handles.len() + 1
     }
 
     /// Runs `f(0)` here and `f(1)`, ..., `f(parts - 1)` on the workers; returns when all are done.
-    pub(crate) fn run(&self, f: &(dyn Fn(usize) + Sync)) {
+    pub fn run(&self, f: &(dyn Fn(usize) + Sync)) {
         let s = &*self.shared;
         if self.handles.is_empty() {
             f(0);
