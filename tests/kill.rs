@@ -1,10 +1,10 @@
-//! Kill at any instant: real `flapai train` processes (tabular Q-learning and an FFNN on
+//! Kill at any instant: real `flapai train` processes (tabular Q-learning, an FFNN and a CNN on
 //! ndarray) are killed with SIGKILL at random moments, many of them while a checkpoint is being
 //! written, and resumed each time. After every kill the newest checkpoint must load, the metrics
 //! may run ahead of it by at most one checkpoint interval, and when the run finally ends its
 //! metrics must equal, row for row, those of a run never interrupted.
 //!
-//! `FLAPAI_KILLS=N` sets the kills per agent (default 150 tabular, 60 FFNN); the counts are
+//! `FLAPAI_KILLS=N` sets the kills per agent (default 150 tabular, 60 FFNN, 25 CNN); the counts are
 //! printed (`cargo test --release --test kill -- --nocapture`).
 
 use std::path::Path;
@@ -212,5 +212,33 @@ fn a_network_run_survives_sigkill_at_any_instant() {
     ];
     let t = survive(&args, 600, 10, n, 250);
     println!("ffnn: {t:?}");
+    assert_eq!(t.kills, n);
+}
+
+/// The CNN from frames, small (one frame, a replay memory of 2000 frames, checkpointed with
+/// every checkpoint: ~13 MB files, long enough to be killed while they are written).
+#[test]
+fn a_cnn_run_survives_sigkill_at_any_instant() {
+    let n = kills(25);
+    let args = [
+        "--agent",
+        "cnn",
+        "--backend",
+        "ndarray",
+        "--frames",
+        "1",
+        "--replay-capacity",
+        "2000",
+        "--batch-size",
+        "8",
+        "--train-every",
+        "8",
+        "--learning-starts",
+        "50",
+        "--checkpoint-minutes",
+        "0",
+    ];
+    let t = survive(&args, 60, 5, n, 400);
+    println!("cnn: {t:?}");
     assert_eq!(t.kills, n);
 }
