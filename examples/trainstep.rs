@@ -31,9 +31,14 @@ fn main() {
             frames: 1,
             side: 80,
         };
-        let mut l =
-            Learner::new(|d: &_| QNetwork::Cnn(Cnn::new(shape, d)), input_len, backend, config, 0)
-                .unwrap();
+        let mut l = Learner::new(
+            |d: &_| QNetwork::Cnn(Cnn::new(shape, d)),
+            input_len,
+            backend,
+            config,
+            0,
+        )
+        .unwrap();
         let infer = args.get(4).is_some_and(|a| a == "infer");
         while t.elapsed().as_secs_f64() < seconds {
             if infer {
@@ -44,8 +49,14 @@ fn main() {
             n += 1;
         }
     } else {
-        let mut l = Learner::new(|d: &_| QNetwork::Ffnn(Ffnn::new(d)), input_len, backend, config, 0)
-            .unwrap();
+        let mut l = Learner::new(
+            |d: &_| QNetwork::Ffnn(Ffnn::new(d)),
+            input_len,
+            backend,
+            config,
+            0,
+        )
+        .unwrap();
         while t.elapsed().as_secs_f64() < seconds {
             std::hint::black_box(l.train_dqn(&b));
             n += 1;

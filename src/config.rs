@@ -204,7 +204,10 @@ impl RunConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |msg: String| Err(Error::invalid(msg));
         if !(0.0..=1.0).contains(&self.flap_prob) {
-            return bad(format!("--flap-prob must be in [0, 1], not {}", self.flap_prob));
+            return bad(format!(
+                "--flap-prob must be in [0, 1], not {}",
+                self.flap_prob
+            ));
         }
         match &self.family {
             AgentConfig::Tabular(t) if !self.agent.is_network() => t.validate()?,
@@ -508,7 +511,11 @@ mod tests {
     fn the_config_round_trips_through_json_in_parts() {
         for c in [RunConfig::default(), RunConfig::new(AgentKind::Cnn)] {
             let json = serde_json::to_value(&c).unwrap();
-            let part = if c.agent.is_network() { "network" } else { "tabular" };
+            let part = if c.agent.is_network() {
+                "network"
+            } else {
+                "tabular"
+            };
             assert!(json.get(part).is_some(), "{json}");
             assert_eq!(serde_json::from_value::<RunConfig>(json).unwrap(), c);
         }

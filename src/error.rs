@@ -8,7 +8,10 @@ pub enum Error {
     // The cause is part of the message, not a `source()`: a report that prints the chain
     // (anyhow's `{:#}`) would print it twice.
     #[error("{}: {error}", path.display())]
-    Io { path: PathBuf, error: std::io::Error },
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
     #[error("{}: {error}", path.display())]
     Image {
         path: PathBuf,

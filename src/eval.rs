@@ -231,7 +231,15 @@ mod tests {
         let protocol = evaluate(&random, &env, EVAL_SEED_BASE, 30, 10);
         // The same courses one at a time (a course plays the same in any batch).
         let alone: Vec<u32> = (0..30)
-            .map(|k| rollout(&random, &config.env.eval_env(10), EVAL_SEED_BASE + k..EVAL_SEED_BASE + k + 1, |_, _, _, _| ())[0].score)
+            .map(|k| {
+                rollout(
+                    &random,
+                    &config.env.eval_env(10),
+                    EVAL_SEED_BASE + k..EVAL_SEED_BASE + k + 1,
+                    |_, _, _, _| (),
+                )[0]
+                .score
+            })
             .collect();
         assert_eq!(protocol.scores, alone);
         let other = evaluate(&random, &env, VALIDATION_SEED_BASE, 30, 10);

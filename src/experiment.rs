@@ -29,11 +29,14 @@ pub struct PaperRow {
     pub paper: (f64, f64, u32),
 }
 
+/// A row of Table 1: agent, discretization, order, epsilon, and the paper's mean, std and max.
+type Table1Row = (AgentKind, Option<u32>, Order, f64, (f64, f64, u32));
+
 /// The 13 rows of Table 1, each trained for `episodes` from `seed`.
 pub fn paper_rows(base: &RunConfig) -> Vec<PaperRow> {
     use AgentKind::{Qlearning, Random, Sarsa};
     use Order::{Backward, Forward};
-    let rows: [(AgentKind, Option<u32>, Order, f64, (f64, f64, u32)); 13] = [
+    let rows: [Table1Row; 13] = [
         (Random, None, Backward, 0.0, (0.130, 0.357, 2)),
         (Qlearning, Some(10), Backward, 0.0, (209.298, 216.967, 1491)),
         (Qlearning, Some(10), Backward, 0.1, (159.398, 162.553, 1224)),

@@ -13,7 +13,7 @@ fn main() -> ExitCode {
     flapai::model::malloc::keep_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Train(a) => train::run(a),
+        Command::Train(a) => train::run(*a),
         Command::Eval(a) => play::eval(a),
         Command::Watch(a) => play::watch(a),
         Command::Plot(a) => play::plot(a),

@@ -45,8 +45,11 @@ fn legend<'a, DB: DrawingBackend + 'a>(
         .map_err(|e| err(path, e))
 }
 
+/// Points (episode, value) of one curve.
+pub type Curve = Vec<(f64, f64)>;
+
 /// Moving mean over `WINDOW` episodes and running max of the scores, per episode.
-pub fn curves(rows: &[EpisodeRow]) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+pub fn curves(rows: &[EpisodeRow]) -> (Curve, Curve) {
     let mut mean = Vec::with_capacity(rows.len());
     let mut max = Vec::with_capacity(rows.len());
     let (mut sum, mut best) = (0.0f64, 0u32);

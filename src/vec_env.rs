@@ -178,7 +178,8 @@ impl VecEnv {
         let parts = self.pool.as_ref().map_or(1, SpinPool::parts);
         let frame_len = if render { FRAME_LEN } else { 0 };
         let (mut slots, mut actions) = (&mut self.slots[..], actions);
-        let (mut features, mut rewards, mut ends) = (&mut o.features[..], &mut o.rewards[..], &mut o.ends[..]);
+        let (mut features, mut rewards, mut ends) =
+            (&mut o.features[..], &mut o.rewards[..], &mut o.ends[..]);
         let (mut frames, mut final_frames) = (&mut o.frames[..], &mut o.final_frames[..]);
         // Part p: envs p*n/parts .. (p+1)*n/parts, locked only by the thread that runs it.
         let split: Vec<Mutex<Part>> = (0..parts)

@@ -8,7 +8,12 @@ use crate::sim::{Env, EnvConfig, PictureOptions, render_picture};
 
 /// Plays one greedy episode on the course of `seed`, stopping at `max_score`, and returns its
 /// score and every picture (the first before any step).
-pub fn record(policy: &dyn Policy, env: &EnvConfig, seed: u64, max_score: u32) -> (u32, Vec<RgbImage>) {
+pub fn record(
+    policy: &dyn Policy,
+    env: &EnvConfig,
+    seed: u64,
+    max_score: u32,
+) -> (u32, Vec<RgbImage>) {
     let env = EnvConfig {
         max_score: Some(max_score),
         ..env.clone()

@@ -396,27 +396,56 @@ fn a_new_users_mistakes_get_one_clear_line() {
     // A run folder that cannot be made (inside a file: refused even for root, unlike a
     // read-only folder).
     let inside = file.join("run");
-    let err = fails(&["train", "--quiet", "--episodes", "5", "--run-dir", inside.to_str().unwrap()]);
+    let err = fails(&[
+        "train",
+        "--quiet",
+        "--episodes",
+        "5",
+        "--run-dir",
+        inside.to_str().unwrap(),
+    ]);
     one_os_error(&err, "a-file/run", "Not a directory");
     // A GIF into a folder that does not exist.
     let run = tmp.path().join("run");
     train(&run, &["--episodes", "5", "--checkpoint-every", "5"]);
     let gif = tmp.path().join("missing").join("out.gif");
-    let err = fails(&["watch", run.to_str().unwrap(), "--gif", gif.to_str().unwrap(), "--max-score", "1"]);
+    let err = fails(&[
+        "watch",
+        run.to_str().unwrap(),
+        "--gif",
+        gif.to_str().unwrap(),
+        "--max-score",
+        "1",
+    ]);
     one_os_error(&err, "missing/out.gif", "No such file or directory");
     // A file that is no checkpoint of a run folder.
-    for args in [vec!["eval", "/etc/passwd"], vec!["eval", file.to_str().unwrap()]] {
+    for args in [
+        vec!["eval", "/etc/passwd"],
+        vec!["eval", file.to_str().unwrap()],
+    ] {
         let line = one_error_line(&fails(&args), args[1]);
-        assert!(line.contains("not a run folder, nor a checkpoint file in one"), "{line}");
+        assert!(
+            line.contains("not a run folder, nor a checkpoint file in one"),
+            "{line}"
+        );
     }
     // 100 billion frames of 6400 bytes: refused before any folder is made, with the figures.
     let big = tmp.path().join("big");
     let err = fails(&[
-        "train", "--quiet", "--agent", "cnn", "--replay-capacity", "100000000000", "--run-dir",
+        "train",
+        "--quiet",
+        "--agent",
+        "cnn",
+        "--replay-capacity",
+        "100000000000",
+        "--run-dir",
         big.to_str().unwrap(),
     ]);
     let line = one_error_line(&err, "--replay-capacity 100000000000");
-    assert!(line.contains("GiB of memory when full") && line.contains("this machine has"), "{line}");
+    assert!(
+        line.contains("GiB of memory when full") && line.contains("this machine has"),
+        "{line}"
+    );
     assert!(!big.exists());
     // A flag of the other family, and a resume given a hyperparameter.
     let line = one_error_line(&fails(&["train", "--agent", "ffnn", "--lr", "0.5"]), "--lr");

@@ -1,10 +1,10 @@
 //! The env contract: an env checker, same-seed rollouts, limits, and the vectorized env.
 
 use flapai::bench::random_actions;
-use flapai::vec_env::VecEnv;
 use flapai::sim::{
     Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, render_frame,
 };
+use flapai::vec_env::VecEnv;
 
 fn configs() -> Vec<EnvConfig> {
     [Physics::Ple, Physics::Classic]

@@ -86,8 +86,8 @@ fn frames_are_the_area_average_of_the_picture() {
         let mut env = Env::new(config, 3);
         let actions = random_actions(5);
         let mut checked = 0;
-        for k in 0..3000 {
-            let s = env.step(actions[k]);
+        for (k, &action) in actions.iter().enumerate().take(3000) {
+            let s = env.step(action);
             if s.terminated || s.truncated {
                 env.reset(None);
             }

@@ -40,6 +40,8 @@ impl PlePython {
     }
 
     fn step(&mut self, flap: bool, gaps: &mut impl Iterator<Item = u32>) {
+        const PIPE_RECT_CENTRE_Y: i64 = 256;
+        const PIPE_RECT_HALF_H: i64 = 512 / 2;
         let dt = (1000.0 / 30.0) / 1000.0;
         if flap && self.pos_y > -2.0 * 24.0 {
             self.vel = 0.0;
@@ -53,7 +55,8 @@ impl PlePython {
                 .iter()
                 .copied()
                 .filter(|&(hx, _)| {
-                    let (hl, ht) = (pg_round(hx) - 26, 256 - 256);
+                    // The pipe rect's top: its centre's y minus half its height.
+                    let (hl, ht) = (pg_round(hx) - 26, PIPE_RECT_CENTRE_Y - PIPE_RECT_HALF_H);
                     pl < hl + 52 && hl < pl + 34 && pt < ht + 512 && ht < pt + 24
                 })
                 .collect();

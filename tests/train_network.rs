@@ -109,7 +109,9 @@ fn the_target_network_can_be_the_policy_and_exported() {
     use flapai::agents::net::PolicyNet;
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let config = net(small(AgentKind::Ffnn, LearnMode::Dqn, 20), |n| n.target_tau = 0.05);
+    let config = net(small(AgentKind::Ffnn, LearnMode::Dqn, 20), |n| {
+        n.target_tau = 0.05
+    });
     train_new(&config, &run, false).unwrap();
     let q = |path: &Path, net| {
         let loaded = flapai::run::load_policy(path, net).unwrap();

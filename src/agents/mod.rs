@@ -89,14 +89,14 @@ pub trait Policy: Sync {
 /// The policy of either family, as a run folder or an export loads it.
 pub enum AnyPolicy {
     Tabular(tabular::TabularPolicy),
-    Net(net::NetPolicy),
+    Net(Box<net::NetPolicy>),
 }
 
 impl AnyPolicy {
     fn inner(&self) -> &dyn Policy {
         match self {
             AnyPolicy::Tabular(p) => p,
-            AnyPolicy::Net(p) => p,
+            AnyPolicy::Net(p) => p.as_ref(),
         }
     }
 }

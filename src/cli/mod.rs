@@ -18,7 +18,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Train an agent (no arguments: the paper's best agent) and evaluate it.
-    Train(train::TrainArgs),
+    Train(Box<train::TrainArgs>),
     /// Evaluate a run's newest checkpoint: greedy play on fixed evaluation courses.
     Eval(play::EvalArgs),
     /// Draw one greedy episode of a trained agent as an animated GIF or PNG frames.

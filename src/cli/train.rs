@@ -243,14 +243,52 @@ impl TrainArgs {
             ($($f:ident),*) => {$( if self.$f { v.push(stringify!($f)); } )*};
         }
         some!(
-            agent, physics, episodes, seed, flap_prob, gamma, epsilon, order, reward_alive,
-            reward_pipe, reward_death, train_max_score, checkpoint_every, checkpoint_minutes,
-            eval_every, eval_episodes, eval_max_score, discretization, features, lr, mode,
-            backend, net_lr, net_lr_final, net_lr_steps, batch_size, replay_capacity,
-            learning_starts, train_every, target_every, target_tau, epsilon_start,
-            epsilon_steps, ebu_beta, grad_clip, policy_net, envs, frames
+            agent,
+            physics,
+            episodes,
+            seed,
+            flap_prob,
+            gamma,
+            epsilon,
+            order,
+            reward_alive,
+            reward_pipe,
+            reward_death,
+            train_max_score,
+            checkpoint_every,
+            checkpoint_minutes,
+            eval_every,
+            eval_episodes,
+            eval_max_score,
+            discretization,
+            features,
+            lr,
+            mode,
+            backend,
+            net_lr,
+            net_lr_final,
+            net_lr_steps,
+            batch_size,
+            replay_capacity,
+            learning_starts,
+            train_every,
+            target_every,
+            target_tau,
+            epsilon_start,
+            epsilon_steps,
+            ebu_beta,
+            grad_clip,
+            policy_net,
+            envs,
+            frames
         );
-        set!(epsilon_decay, lr_decay, double_dqn, mse, no_checkpoint_replay);
+        set!(
+            epsilon_decay,
+            lr_decay,
+            double_dqn,
+            mse,
+            no_checkpoint_replay
+        );
         v
     }
 
@@ -361,7 +399,13 @@ impl TrainArgs {
 }
 
 /// Flags of the tabular family only.
-const TABULAR_FLAGS: &[&str] = &["discretization", "features", "epsilon_decay", "lr", "lr_decay"];
+const TABULAR_FLAGS: &[&str] = &[
+    "discretization",
+    "features",
+    "epsilon_decay",
+    "lr",
+    "lr_decay",
+];
 
 /// Flags of the network family only.
 const NET_FLAGS: &[&str] = &[
@@ -415,7 +459,10 @@ mod tests {
 
     #[test]
     fn networks_default_to_gamma_0_99_unless_given() {
-        assert_eq!(resolve(&["--agent", "ffnn"]).unwrap().net().unwrap().gamma, 0.99);
+        assert_eq!(
+            resolve(&["--agent", "ffnn"]).unwrap().net().unwrap().gamma,
+            0.99
+        );
         let c = resolve(&["--agent", "ffnn", "--gamma", "0.9", "--epsilon", "0.05"]).unwrap();
         let n = c.net().unwrap();
         assert_eq!((n.gamma, n.epsilon_final), (0.9, 0.05));
@@ -425,7 +472,11 @@ mod tests {
     #[test]
     fn a_flag_of_the_other_family_is_refused() {
         let e = resolve(&["--agent", "ffnn", "--lr", "0.5"]).unwrap_err();
-        assert!(e.to_string().contains("--lr does not apply to a ffnn agent"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("--lr does not apply to a ffnn agent"),
+            "{e}"
+        );
         let e = resolve(&["--batch-size", "8"]).unwrap_err();
         assert!(e.to_string().contains("--batch-size does not apply"), "{e}");
     }

@@ -50,7 +50,9 @@ impl QNetwork {
             .map_err(|e| format!("is unreadable: {e:?}"))?;
         let fit = |e| format!("does not fit this network: {e:?}");
         Ok(match self {
-            QNetwork::Linear(m) => QNetwork::Linear(m.clone().try_load_record(record).map_err(fit)?),
+            QNetwork::Linear(m) => {
+                QNetwork::Linear(m.clone().try_load_record(record).map_err(fit)?)
+            }
             QNetwork::Ffnn(m) => QNetwork::Ffnn(m.clone().try_load_record(record).map_err(fit)?),
             QNetwork::Cnn(m) => QNetwork::Cnn(m.clone().try_load_record(record).map_err(fit)?),
         })

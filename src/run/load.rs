@@ -54,7 +54,12 @@ pub fn checkpoint_in(run_or_checkpoint: &Path) -> Result<(RunDir, RunConfig, Pat
 /// folder. `net` overrides the run's `policy_net` (the config returned says which was used).
 pub fn load_policy(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<Loaded> {
     let (_, mut config, path) = checkpoint_in(run_or_checkpoint)?;
-    let (agent, seed, flap_prob, env) = (config.agent, config.seed, config.flap_prob, config.train_env());
+    let (agent, seed, flap_prob, env) = (
+        config.agent,
+        config.seed,
+        config.flap_prob,
+        config.train_env(),
+    );
     let (policy, episode) = match &mut config.family {
         AgentConfig::Tabular(t) => {
             let (p, episode) = tabular::load_policy(&path, agent, t, flap_prob)?;

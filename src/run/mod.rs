@@ -131,7 +131,11 @@ impl RunDir {
             n => {
                 return Err(bad(format!(
                     "run format {n} is {} this flapai reads (1 to {RUN_FORMAT})",
-                    if n > RUN_FORMAT { "newer than" } else { "not one" }
+                    if n > RUN_FORMAT {
+                        "newer than"
+                    } else {
+                        "not one"
+                    }
                 )));
             }
         };

@@ -94,7 +94,7 @@ impl Course {
     }
 
     /// How many gaps a list course holds (`None` for a random course).
-    pub fn len(&self) -> Option<usize> {
+    pub fn list_len(&self) -> Option<usize> {
         match &self.source {
             Source::Random(_) => None,
             Source::List { gaps, .. } => Some(gaps.len()),

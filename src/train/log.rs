@@ -153,7 +153,6 @@ impl EpisodeLog {
     }
 }
 
-
 /// The progress bar of a training run (hidden when not shown or stderr is not a terminal).
 pub(super) fn progress_bar(target: u64, start: u64, show: bool) -> ProgressBar {
     if !show || !std::io::stderr().is_terminal() {

@@ -30,7 +30,14 @@ pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<
     check_memory(config)?;
     let agent = new_agent(config)?;
     let run = RunDir::create(dir, config)?;
-    run_loop(&run, config, agent, Counters::default(), Vec::new(), show_progress)
+    run_loop(
+        &run,
+        config,
+        agent,
+        Counters::default(),
+        Vec::new(),
+        show_progress,
+    )
 }
 
 /// Continues the run in `dir` up to `episodes` in total (or its config's target).
@@ -76,7 +83,12 @@ pub fn train_resume(
 
 /// A fresh agent for the config.
 fn new_agent(config: &RunConfig) -> Result<Box<dyn Agent>> {
-    let (agent, env, seed, p) = (config.agent, config.train_env(), config.seed, config.flap_prob);
+    let (agent, env, seed, p) = (
+        config.agent,
+        config.train_env(),
+        config.seed,
+        config.flap_prob,
+    );
     Ok(match &config.family {
         AgentConfig::Tabular(t) => Box::new(TabularAgent::new(agent, t, &env, seed, p)?),
         AgentConfig::Network(n) => Box::new(NetAgent::new(agent, n, &env, seed, p)?),
@@ -85,7 +97,12 @@ fn new_agent(config: &RunConfig) -> Result<Box<dyn Agent>> {
 
 /// The agent of the checkpoint at `path`, its counters and pending rows.
 fn load_agent(path: &Path, config: &RunConfig) -> Result<(Box<dyn Agent>, Counters, Vec<Ended>)> {
-    let (agent, env, seed, p) = (config.agent, config.train_env(), config.seed, config.flap_prob);
+    let (agent, env, seed, p) = (
+        config.agent,
+        config.train_env(),
+        config.seed,
+        config.flap_prob,
+    );
     Ok(match &config.family {
         AgentConfig::Tabular(t) => {
             let (a, counters) = TabularAgent::load(path, agent, t, &env, p)?;
@@ -134,7 +151,13 @@ fn memory_bytes() -> Option<u64> {
 fn evaluate_now(agent: &dyn Agent, config: &RunConfig) -> EvalReport {
     let e = &config.evaluation;
     let env = config.train_env();
-    evaluate(&agent.policy(), &env, EVAL_SEED_BASE, e.episodes, e.max_score)
+    evaluate(
+        &agent.policy(),
+        &env,
+        EVAL_SEED_BASE,
+        e.episodes,
+        e.max_score,
+    )
 }
 
 /// Writes the agent's checkpoint of this moment (and prunes old ones), or with `best` the run's
@@ -150,7 +173,12 @@ fn save(
     if best {
         return agent.save(&run.best_checkpoint_path(), counters, pending, true);
     }
-    agent.save(&run.checkpoint_path(counters.episode), counters, pending, false)?;
+    agent.save(
+        &run.checkpoint_path(counters.episode),
+        counters,
+        pending,
+        false,
+    )?;
     run.prune_checkpoints()
 }
 

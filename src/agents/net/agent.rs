@@ -273,8 +273,13 @@ impl Agent for NetAgent {
             let p = &mut self.players[i];
             let step = p.env.step(a);
             let end = step.terminated || step.truncated;
-            self.replay
-                .push(p.episode, p.env.game(), (a, step.reward), step.terminated, end);
+            self.replay.push(
+                p.episode,
+                p.env.game(),
+                (a, step.reward),
+                step.terminated,
+                end,
+            );
             (p.steps, p.ret, p.epsilon) = (p.steps + 1, p.ret + step.reward as f64, epsilon);
             counters.total_steps += 1;
             if let Some(l) = self.learn_step(counters) {
@@ -328,12 +333,12 @@ impl Agent for NetAgent {
     }
 
     fn policy(&self) -> AnyPolicy {
-        AnyPolicy::Net(NetPolicy::of(
+        AnyPolicy::Net(Box::new(NetPolicy::of(
             &self.learner,
             self.input,
             self.config.policy_net,
             self.flap_prob,
-        ))
+        )))
     }
 
     fn status(&self, counters: &Counters) -> String {

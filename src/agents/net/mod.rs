@@ -238,7 +238,10 @@ impl NetConfig {
             _ => QNetwork::Ffnn(Ffnn::new(d)),
         };
         if !agent.is_network() {
-            return Err(Error::invalid(format!("{} is not a network agent", agent.name())));
+            return Err(Error::invalid(format!(
+                "{} is not a network agent",
+                agent.name()
+            )));
         }
         let len = self.input(agent).input_len();
         Learner::new(init, len, self.backend, lc, seed ^ 0x0e7_5eed)

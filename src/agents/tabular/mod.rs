@@ -194,7 +194,10 @@ impl TabularAgent {
             agent,
             config: config.clone(),
             flap_prob,
-            learner: algorithm.map(|a| TableLearner { algorithm: a, table }),
+            learner: algorithm.map(|a| TableLearner {
+                algorithm: a,
+                table,
+            }),
             env: Env::from_course(env.clone(), course.clone()),
             course,
             rng,
@@ -236,7 +239,10 @@ impl TabularAgent {
             Some(l) => {
                 let key = self.config.coder().key(game);
                 let q = l.table.get(key);
-                (key, epsilon_greedy(q, epsilon, self.flap_prob, &mut self.rng))
+                (
+                    key,
+                    epsilon_greedy(q, epsilon, self.flap_prob, &mut self.rng),
+                )
             }
         }
     }
@@ -305,7 +311,10 @@ impl Agent for TabularAgent {
     }
 
     fn save(&self, path: &Path, counters: &Counters, pending: &[Ended], _best: bool) -> Result<()> {
-        debug_assert!(pending.is_empty(), "a tabular agent plays one episode at a time");
+        debug_assert!(
+            pending.is_empty(),
+            "a tabular agent plays one episode at a time"
+        );
         let table = match self.table() {
             None => Vec::new(),
             Some(t) => {
