@@ -306,11 +306,26 @@ pub enum Preset {
     /// A tabular recipe that never dies: Q-learning on the lookahead features, r = 10,
     /// gamma 0.99, 30,000 episodes truncated at score 1000 (`docs/results.md`).
     Solved,
+    /// The shipped FFNN's recipe: EBU, rewards scaled to +0.1 / +1 / -1, Adam 2.5e-4, epsilon
+    /// 1 -> 0.001 over 200,000 steps, hard target copies every 1000 updates, 20,000 episodes.
+    Ffnn,
+    /// The shipped CNN's recipe (run D): 2 frames, EBU, a 200,000-frame replay, soft target
+    /// updates (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a
+    /// million steps, training episodes truncated at 1000.
+    Cnn,
 }
 
 impl Preset {
     pub fn config(self) -> RunConfig {
         let mut c = RunConfig::default();
+        // The networks' recipes scale the rewards: the paper's -1000 dwarfs everything else a
+        // network must resolve (`docs/results.md`).
+        let scaled = EnvSettings {
+            reward_alive: 0.1,
+            reward_pipe: 1.0,
+            reward_death: -1.0,
+            ..EnvSettings::default()
+        };
         match self {
             Preset::Paper => {}
             // Never dies in evaluation (100 of 100 courses reach the 10,000 cap): the lookahead
@@ -324,6 +339,39 @@ impl Preset {
                 t.gamma = 0.99;
                 c.env.train_max_score = 1000;
                 c.schedule.episodes = 30_000;
+            }
+            Preset::Ffnn => {
+                c = RunConfig::new(AgentKind::Ffnn);
+                c.env = scaled;
+                c.schedule.episodes = 20_000;
+                c.evaluation = Evaluation {
+                    every: 1000,
+                    episodes: 20,
+                    max_score: 1000,
+                };
+                let n = c.net_mut().expect("a network");
+                (n.mode, n.lr, n.target_every) = (LearnMode::Ebu, 2.5e-4, 1000);
+                (n.epsilon_final, n.epsilon_steps) = (0.001, 200_000);
+            }
+            Preset::Cnn => {
+                c = RunConfig::new(AgentKind::Cnn);
+                c.env = EnvSettings {
+                    train_max_score: 1000,
+                    ..scaled
+                };
+                c.schedule.episodes = 1_000_000;
+                c.evaluation = Evaluation {
+                    every: 50,
+                    episodes: 20,
+                    max_score: 200,
+                };
+                c.checkpoints.every = 1000;
+                let n = c.net_mut().expect("a network");
+                (n.mode, n.frames, n.replay_capacity) = (LearnMode::Ebu, 2, 200_000);
+                (n.lr, n.lr_final, n.lr_steps) = (2e-4, Some(2e-5), 1_000_000);
+                (n.epsilon_start, n.epsilon_final, n.epsilon_steps) = (1.0, 0.001, 20_000);
+                (n.target_tau, n.train_every, n.learning_starts) = (0.005, 4, 1000);
+                n.policy_net = PolicyNet::Target;
             }
         }
         c

@@ -23,7 +23,8 @@ pub struct TrainArgs {
     /// Continue the run in this folder; --episodes is then the total to reach.
     #[arg(long, conflicts_with_all = ["run_dir", "preset"])]
     resume: Option<PathBuf>,
-    /// A named recipe: paper (the defaults) or solved; flags given on the command line win.
+    /// A named recipe: paper (the defaults), solved (tabular), ffnn or cnn (the shipped
+    /// networks'); flags given on the command line win.
     #[arg(long, value_enum)]
     preset: Option<Preset>,
     /// No progress bar or progress lines.
@@ -297,8 +298,10 @@ impl TrainArgs {
         let mut c = match self.preset {
             Some(p) => {
                 let mut c = p.config();
+                // A tabular recipe fits every tabular agent; a network's is its network's own.
                 if let Some(agent) = self.agent
-                    && agent.is_network() != c.agent.is_network()
+                    && agent != c.agent
+                    && (agent.is_network() || c.agent.is_network())
                 {
                     bail!(
                         "--preset {} is a recipe for a {} agent, not for --agent {}",
@@ -455,6 +458,35 @@ mod tests {
         assert_eq!(t.lr, 0.3);
         assert_eq!(t.features, TabularFeatures::Lookahead);
         assert_eq!(c.schedule.episodes, 30_000);
+    }
+
+    /// Each network preset is the README's recipe (`docs/results.md`) as flags.
+    #[test]
+    fn the_network_presets_are_the_documented_recipes() {
+        let ffnn = "--agent ffnn --mode ebu --seed 0 --episodes 20000 --epsilon 0.001 \
+            --epsilon-steps 200000 --target-every 1000 --net-lr 2.5e-4 --reward-alive 0.1 \
+            --reward-pipe 1 --reward-death -1 --eval-every 1000 --eval-episodes 20 \
+            --eval-max-score 1000 --checkpoint-every 500";
+        let cnn = "--agent cnn --mode ebu --frames 2 --episodes 1000000 --seed 0 --net-lr 2e-4 \
+            --net-lr-final 2e-5 --net-lr-steps 1000000 --epsilon 0.001 --epsilon-start 1 \
+            --epsilon-steps 20000 --reward-alive 0.1 --reward-pipe 1 --reward-death -1 \
+            --replay-capacity 200000 --target-tau 0.005 --train-every 4 --learning-starts 1000 \
+            --eval-every 50 --eval-episodes 20 --eval-max-score 200 --checkpoint-every 1000 \
+            --checkpoint-minutes 10 --train-max-score 1000 --policy-net target";
+        for (preset, flags) in [("ffnn", ffnn), ("cnn", cnn)] {
+            let flags: Vec<&str> = flags.split_whitespace().collect();
+            let want = resolve(&flags).unwrap();
+            assert_eq!(resolve(&["--preset", preset]).unwrap(), want, "{preset}");
+            // Flags still win.
+            let c = resolve(&["--preset", preset, "--seed", "3", "--net-lr", "1e-3"]).unwrap();
+            assert_eq!((c.seed, c.net().unwrap().lr), (3, 1e-3));
+        }
+        let e = resolve(&["--preset", "cnn", "--agent", "qlearning"]).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("--preset cnn is a recipe for a cnn agent"),
+            "{e}"
+        );
     }
 
     #[test]

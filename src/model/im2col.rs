@@ -5,10 +5,10 @@
 //! one `gemm` call each for the output, the weight gradient and the patch gradient, samples spread
 //! over the cores with rayon. The output comes out in NCHW order with no transpose.
 //!
-//! Measured on the CNN's conv2 at batch 32 (`cargo run --release --example convprobe`): one big
-//! `[n * pixels, taps]` patch matrix (15 MB) spent more time faulting in and copying its pages
-//! than multiplying; per-sample patches stay in cache. Where the CPU has AVX-512F,
-//! [`super::direct`]'s kernels replace the patches and `gemm` calls (2.5x faster train steps).
+//! Why per sample: one big `[n * pixels, taps]` patch matrix (15 MB for conv2 at batch 32)
+//! spends more time faulting in and copying its pages than multiplying, and per-sample patches
+//! stay in cache (`cargo run --release --example convprobe`; `docs/speed.md`). Where the CPU has
+//! AVX-512F, [`super::direct`]'s kernels replace the patches and `gemm` calls.
 
 use rayon::prelude::*;
 

@@ -3,11 +3,9 @@
 //! A CNN train step allocates and frees tensors of a few MB each (the first convolution's output
 //! is 2.9 MB at batch 32). glibc serves those with `mmap` and returns them with `munmap`, or
 //! trims its heaps with `madvise`, and each return flushes the TLB of every core the process
-//! runs on (an inter-processor interrupt): on the 2-core development machine, a third of a train
-//! step went to `native_write_msr`, `smp_call_function_many_cond` and their spin locks (`perf
-//! record target/release/examples/trainstep flex 5 cnn`), and the step rate rose from 24 to 36-43
-//! per second with these two settings given as `GLIBC_TUNABLES`. Memory freed stays with the
-//! process, bounded by its peak use; blocks above 64 MB (the replay memory) still map and unmap.
+//! runs on (an inter-processor interrupt). Profiled, that was a third of a CNN train step
+//! (`docs/speed.md` has the measurement). Memory freed stays with the process, bounded by its
+//! peak use; blocks above 64 MB (the replay memory) still map and unmap.
 
 /// Allocations from this size up are mapped on their own.
 const MMAP_THRESHOLD: i32 = 64 << 20;

@@ -2,7 +2,7 @@
 //! between jobs, and a fixed part per worker.
 //!
 //! Why not rayon: a batch step is a few tens of microseconds, and on the 2-core VMs this project
-//! runs on, waking a sleeping thread costs about as much (~70 us measured), so rayon's
+//! runs on, waking a sleeping thread costs about as much (`docs/speed.md`), so rayon's
 //! fork-join made a 2-thread batch *slower* than one thread. Here the workers spin for a short
 //! while after each job, so back-to-back steps find them awake, and worker `w` always gets part
 //! `w`, so each env's state stays in one core's cache. After the spin window they park, and
