@@ -17,6 +17,20 @@ use crate::model::BackendKind;
 use crate::replay::Order;
 use crate::sim::{CourseSpec, EnvConfig, Physics, Rewards};
 
+/// Evaluation course k is seeded with `EVAL_SEED_BASE + k`. Training courses use the run's
+/// `--seed` (one stream per run), so keep training seeds below this.
+pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
+
+/// A second block of courses, for choosing among checkpoints (`flapai eval --first-course`)
+/// without choosing on the protocol's courses: a run's periodic evaluations play it.
+pub const VALIDATION_SEED_BASE: u64 = 2_000_000_000;
+
+/// `flapai eval`'s default number of courses (DESIGN.md's protocol).
+pub const EVAL_EPISODES: u32 = 100;
+
+/// `flapai eval`'s default score cap (DESIGN.md's protocol).
+pub const EVAL_MAX_SCORE: u32 = 10_000;
+
 /// The game a run trains on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -90,7 +104,9 @@ pub struct Schedule {
     pub episodes: u64,
 }
 
-/// The periodic evaluation during training (the final one uses the same courses).
+/// The evaluations during training: every `every` episodes on the courses from `first_course`
+/// (the validation block: `best.ckpt` is chosen there), and at the end on the protocol's
+/// courses, `episodes` courses each time, capped at `max_score`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Evaluation {
@@ -100,6 +116,14 @@ pub struct Evaluation {
     pub episodes: u32,
     /// Score cap per course.
     pub max_score: u32,
+    /// Seed of the periodic evaluations' first course ([`VALIDATION_SEED_BASE`]; runs of
+    /// format 1 chose on the protocol's, [`EVAL_SEED_BASE`]).
+    #[serde(default = "validation_block")]
+    pub first_course: u64,
+}
+
+fn validation_block() -> u64 {
+    VALIDATION_SEED_BASE
 }
 
 /// When checkpoints are written.
@@ -155,6 +179,7 @@ impl RunConfig {
                 every: 0,
                 episodes: 100,
                 max_score: 10_000,
+                first_course: VALIDATION_SEED_BASE,
             },
             checkpoints: Checkpoints {
                 every: 500,
@@ -316,6 +341,16 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// The name the command line gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Solved => "solved",
+            Preset::Ffnn => "ffnn",
+            Preset::Cnn => "cnn",
+        }
+    }
+
     pub fn config(self) -> RunConfig {
         let mut c = RunConfig::default();
         // The networks' recipes scale the rewards: the paper's -1000 dwarfs everything else a
@@ -348,6 +383,7 @@ impl Preset {
                     every: 1000,
                     episodes: 20,
                     max_score: 1000,
+                    ..c.evaluation
                 };
                 let n = c.net_mut().expect("a network");
                 (n.mode, n.lr, n.target_every) = (LearnMode::Ebu, 2.5e-4, 1000);
@@ -364,6 +400,7 @@ impl Preset {
                     every: 50,
                     episodes: 20,
                     max_score: 200,
+                    ..c.evaluation
                 };
                 c.checkpoints.every = 1000;
                 let n = c.net_mut().expect("a network");
@@ -503,10 +540,13 @@ impl From<LegacyConfig> for RunConfig {
             schedule: Schedule {
                 episodes: o.episodes,
             },
+            // Format 1's periodic evaluations played the protocol's courses: a resumed run goes
+            // on choosing its best.ckpt as it did.
             evaluation: Evaluation {
                 every: o.eval_every,
                 episodes: o.eval_episodes,
                 max_score: o.eval_max_score,
+                first_course: EVAL_SEED_BASE,
             },
             checkpoints: Checkpoints {
                 every: o.checkpoint_every,

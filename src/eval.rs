@@ -14,19 +14,7 @@ use crate::agents::{Observer, Policy, epsilon_greedy};
 use crate::metrics::EvalRow;
 use crate::sim::{Action, Env, EnvConfig, Game, Step};
 
-/// Evaluation course k is seeded with `EVAL_SEED_BASE + k`. Training courses use the run's
-/// `--seed` (one stream per run), so keep training seeds below this.
-pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
-
-/// A second block of courses, for choosing among checkpoints (`flapai eval --first-course`)
-/// without choosing on the protocol's courses.
-pub const VALIDATION_SEED_BASE: u64 = 2_000_000_000;
-
-/// `flapai eval`'s default number of courses (DESIGN.md's protocol).
-pub const EVAL_EPISODES: u32 = 100;
-
-/// `flapai eval`'s default score cap (DESIGN.md's protocol).
-pub const EVAL_MAX_SCORE: u32 = 10_000;
+pub use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, VALIDATION_SEED_BASE};
 
 /// What `flapai eval --json` prints.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -93,6 +81,7 @@ impl EvalReport {
             max: self.max,
             capped: self.capped,
             cap: self.max_score,
+            first_course: Some(self.seed_first),
         }
     }
 

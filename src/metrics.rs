@@ -106,6 +106,9 @@ pub struct EvalRow {
     pub capped: f64,
     #[serde(rename = "eval/cap")]
     pub cap: u32,
+    /// Seed of the first course (empty in files of older versions: the protocol's courses).
+    #[serde(rename = "eval/first_course", default)]
+    pub first_course: Option<u64>,
 }
 
 /// Appends rows to a CSV file, writing the header only when the file is new or empty.

@@ -98,8 +98,11 @@ fn an_old_run_resumes_exactly(config: RunConfig, stop: u64) {
     let text = serde_json::to_string_pretty(&format_1(&first)).unwrap();
     std::fs::write(old.join("config.json"), text).unwrap();
     let (_, read) = flapai::run::RunDir::open(&old).unwrap();
+    // Format 1's periodic evaluations played the protocol's courses, and still do.
+    let mut want = first.clone();
+    want.evaluation.first_course = flapai::eval::EVAL_SEED_BASE;
     assert_eq!(
-        read, first,
+        read, want,
         "format 1 reads as the config it was written from"
     );
     flapai::run::load_policy(&old, None).unwrap();

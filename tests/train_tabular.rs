@@ -197,3 +197,48 @@ fn the_best_model_is_kept_beside_the_latest() {
     // The newest regular checkpoint is still what eval and resume use.
     assert_eq!(flapai::run::load_policy(&dir, None).unwrap().episode, 2000);
 }
+
+/// Periodic evaluations play the validation block and choose `best.ckpt` there; the final one
+/// plays the protocol's courses; `eval` of the run takes `best.ckpt` and says so.
+#[test]
+fn the_best_model_is_chosen_on_validation_courses_and_reported_on_the_protocols() {
+    use flapai::eval::{EVAL_SEED_BASE, VALIDATION_SEED_BASE};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let mut config = small(AgentKind::Qlearning, 600);
+    config.evaluation.every = 200;
+    train_new(&config, &dir, false).unwrap();
+    let evals: Vec<flapai::metrics::EvalRow> = read_rows(&dir.join("eval.csv")).unwrap();
+    let courses: Vec<(u64, Option<u64>)> =
+        evals.iter().map(|e| (e.episode, e.first_course)).collect();
+    assert_eq!(
+        courses,
+        [
+            (200, Some(VALIDATION_SEED_BASE)),
+            (400, Some(VALIDATION_SEED_BASE)),
+            (600, Some(EVAL_SEED_BASE))
+        ]
+    );
+    let best = if evals[1].mean > evals[0].mean {
+        400
+    } else {
+        200
+    };
+    let chosen = flapai::run::load_chosen(&dir, None).unwrap();
+    assert_eq!(chosen.episode, best);
+    assert_eq!(
+        chosen.choice,
+        flapai::run::Choice::Best {
+            first_course: VALIDATION_SEED_BASE
+        }
+    );
+    assert!(chosen.choice.describe().contains("validation courses"));
+    // Without periodic evaluations, the newest checkpoint.
+    let plain = tmp.path().join("plain");
+    train_new(&small(AgentKind::Qlearning, 100), &plain, false).unwrap();
+    let chosen = flapai::run::load_chosen(&plain, None).unwrap();
+    assert_eq!(
+        (chosen.episode, chosen.choice),
+        (100, flapai::run::Choice::Newest)
+    );
+}

@@ -27,7 +27,8 @@ pub enum Command {
     Plot(play::PlotArgs),
     /// Copy a run's config and one checkpoint (without a network's replay memory) to a new folder.
     Export(play::ExportArgs),
-    /// Rerun a published experiment (paper: every row of the paper's Table 1).
+    /// Rerun an experiment: paper (every row of the paper's Table 1) or seeds (a preset on many
+    /// seeds, with statistics across them).
     Experiment(tools::ExperimentArgs),
     /// Play one game with a hand-written controller and optionally save it as a GIF.
     Demo(play::DemoArgs),

@@ -12,7 +12,8 @@ use flapai::sim::{EnvConfig, Physics};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// The run folder (its newest checkpoint) or one checkpoint file in it.
+    /// The run folder (its best.ckpt if it has one, else its newest checkpoint) or one
+    /// checkpoint file in it.
     run: PathBuf,
     /// Evaluation courses (the protocol's N; the run's own periodic evaluations use its
     /// --eval-episodes).
@@ -44,16 +45,17 @@ pub fn eval(args: EvalArgs) -> Result<()> {
             args.first_course
         );
     }
-    let loaded = flapai::run::load_policy(&args.run, args.network)?;
+    let loaded = flapai::run::load_chosen(&args.run, args.network)?;
     let env = loaded.config.train_env();
     let report = flapai::eval::evaluate(&loaded.policy, &env, args.first_course, episodes, cap);
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{} after {} training episodes",
+            "{} after {} training episodes ({})",
             loaded.config.describe(),
-            loaded.episode
+            loaded.episode,
+            loaded.choice.describe()
         );
         println!("{}", report.table());
     }
@@ -62,7 +64,8 @@ pub fn eval(args: EvalArgs) -> Result<()> {
 
 #[derive(Args, Debug)]
 pub struct WatchArgs {
-    /// The run folder (its newest checkpoint) or one checkpoint file in it.
+    /// The run folder (its best.ckpt if it has one, else its newest checkpoint) or one
+    /// checkpoint file in it.
     run: PathBuf,
     /// Output: a path ending in .gif writes an animated GIF, any other a folder of PNG frames.
     #[arg(long)]
@@ -82,7 +85,7 @@ pub fn watch(args: WatchArgs) -> Result<()> {
     if args.max_score == 0 {
         bail!("--max-score must be positive");
     }
-    let loaded = flapai::run::load_policy(&args.run, args.network)?;
+    let loaded = flapai::run::load_chosen(&args.run, args.network)?;
     let env = loaded.config.train_env();
     let (score, pictures) = flapai::watch::record(&loaded.policy, &env, args.seed, args.max_score);
     flapai::sim::record::save_episode(&pictures, &args.gif)?;
@@ -118,7 +121,8 @@ pub fn plot(args: PlotArgs) -> Result<()> {
 
 #[derive(Args, Debug)]
 pub struct ExportArgs {
-    /// The run folder (its newest checkpoint) or one checkpoint file in it.
+    /// The run folder (its best.ckpt if it has one, else its newest checkpoint) or one
+    /// checkpoint file in it.
     run: PathBuf,
     /// The new run folder (must not exist).
     #[arg(long)]

@@ -1,24 +1,31 @@
-//! The subcommands for reproducing and measuring: `experiment`, `trace`, `bench`.
+//! The subcommands for reproducing and measuring: `experiment` (paper, seeds), `trace`, `bench`.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use clap::Args;
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
 
-use flapai::config::RunConfig;
+use flapai::config::{Preset, RunConfig};
 use flapai::sim::{EnvConfig, Physics};
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug)]
-pub enum Experiment {
-    /// Every row of the paper's Table 1 (tabular agents and the baseline).
-    Paper,
-}
 
 #[derive(Args, Debug)]
 pub struct ExperimentArgs {
-    /// Which experiment.
-    #[arg(value_enum)]
+    #[command(subcommand)]
     which: Experiment,
+}
+
+#[derive(Subcommand, Debug)]
+enum Experiment {
+    /// Every row of the paper's Table 1 (tabular agents and the baseline).
+    Paper(PaperArgs),
+    /// One preset trained on many seeds (independent processes, resumable), each run's chosen
+    /// model evaluated on the protocol, and a report across seeds: mean, median and IQM with
+    /// 95% bootstrap intervals.
+    Seeds(SeedsArgs),
+}
+
+#[derive(Args, Debug)]
+struct PaperArgs {
     /// Output folder (must not exist or be empty).
     #[arg(long, default_value_os_t = flapai::experiment::default_out())]
     out: PathBuf,
@@ -36,26 +43,104 @@ pub struct ExperimentArgs {
     lr: f64,
 }
 
+#[derive(Args, Debug)]
+struct SeedsArgs {
+    /// The recipe every run trains.
+    #[arg(long, value_enum)]
+    preset: Preset,
+    /// How many seeds.
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// The first seed (the runs train seeds F, F + 1, ...).
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// Runs at once (default: one per core, one for the CNN, which uses every core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Training episodes of each run (default: the preset's).
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Output folder (default checkpoints/experiment-seeds-PRESET); the same command again
+    /// resumes it.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
 pub fn experiment(args: ExperimentArgs) -> Result<()> {
     match args.which {
-        Experiment::Paper => {
-            let mut base = RunConfig::default();
-            base.schedule.episodes = args.episodes;
-            base.seed = args.seed;
-            base.evaluation.episodes = args.eval_episodes;
-            base.tabular_mut().expect("a tabular default").lr = args.lr;
-            base.validate()?;
-            eprintln!(
-                "training the 13 rows of Table 1 ({} episodes each) on {} threads into {}",
-                args.episodes,
-                rayon::current_num_threads(),
-                args.out.display()
-            );
-            let table = flapai::experiment::run_paper(&base, &args.out)?;
-            println!("{}", flapai::experiment::markdown(&table, &base));
+        Experiment::Paper(args) => paper(args),
+        Experiment::Seeds(args) => seeds(args),
+    }
+}
+
+fn paper(args: PaperArgs) -> Result<()> {
+    let mut base = RunConfig::default();
+    base.schedule.episodes = args.episodes;
+    base.seed = args.seed;
+    base.evaluation.episodes = args.eval_episodes;
+    base.tabular_mut().expect("a tabular default").lr = args.lr;
+    base.validate()?;
+    eprintln!(
+        "training the 13 rows of Table 1 ({} episodes each) on {} threads into {}",
+        args.episodes,
+        rayon::current_num_threads(),
+        args.out.display()
+    );
+    let table = flapai::experiment::run_paper(&base, &args.out)?;
+    println!("{}", flapai::experiment::markdown(&table, &base));
+    println!(
+        "wrote paper-table.md, paper-table.csv and curves.png to {}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn seeds(args: SeedsArgs) -> Result<()> {
+    use flapai::experiment::seeds::{SeedsOutcome, SeedsPlan, run_seeds};
+    let name = args.preset.name();
+    if args.seeds == 0 || args.jobs == Some(0) || args.episodes == Some(0) {
+        bail!("--seeds, --jobs and --episodes must be positive");
+    }
+    let Some(last) = args.first_seed.checked_add(args.seeds) else {
+        bail!(
+            "--first-seed {} + --seeds {} overflows",
+            args.first_seed,
+            args.seeds
+        );
+    };
+    let plan = SeedsPlan {
+        preset: args.preset,
+        seeds: (args.first_seed..last).collect(),
+        episodes: args.episodes,
+    };
+    // Every run's config is checked before any starts.
+    let mut check = args.preset.config();
+    if let Some(n) = args.episodes {
+        check.schedule.episodes = n;
+    }
+    check.validate()?;
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let jobs = args
+        .jobs
+        .unwrap_or(if check.agent.sees_frames() { 1 } else { cores });
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from(format!("checkpoints/experiment-seeds-{name}")));
+    eprintln!(
+        "--preset {name} on seeds {}..{last}, {jobs} at a time, into {}",
+        args.first_seed,
+        out.display()
+    );
+    let exe = std::env::current_exe()?;
+    match run_seeds(&plan, &out, jobs, &exe)? {
+        SeedsOutcome::Interrupted => println!(
+            "stopped; every run's checkpoint is saved: the same command resumes the experiment"
+        ),
+        SeedsOutcome::Done(report) => {
+            println!("{}", flapai::experiment::seeds::markdown(&report));
             println!(
-                "wrote paper-table.md, paper-table.csv and curves.png to {}",
-                args.out.display()
+                "wrote report.md, report.json and curves.png to {}",
+                out.display()
             );
         }
     }

@@ -305,7 +305,7 @@ impl TrainArgs {
                 {
                     bail!(
                         "--preset {} is a recipe for a {} agent, not for --agent {}",
-                        format!("{p:?}").to_lowercase(),
+                        p.name(),
                         c.agent.name(),
                         agent.name()
                     );

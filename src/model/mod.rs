@@ -7,7 +7,8 @@
 //!
 //! All of the crate's unsafe code and CPU kernels live here: the fused CNN operation
 //! ([`conv`], `host`, `direct`, `im2col`), the allocator settings ([`malloc`]) and the spinning
-//! thread pool of the vectorized envs ([`pool`]).
+//! thread pool of the vectorized envs ([`pool`]) and the signal an experiment sends its runs
+//! ([`signal`]).
 
 pub mod backend;
 mod cnn;
@@ -19,6 +20,7 @@ pub mod malloc;
 mod mlp;
 pub mod pool;
 mod qnet;
+pub mod signal;
 
 pub use backend::{BackendKind, device};
 pub use cnn::{Cnn, CnnConfig, conv_out};

@@ -7,6 +7,7 @@ use super::{CHECKPOINT_DIR, RunDir};
 use crate::agents::net::{self, NetAgent, PolicyNet};
 use crate::agents::{Agent, AnyPolicy, tabular};
 use crate::checkpoint;
+use crate::config::EVAL_SEED_BASE;
 use crate::config::{AgentConfig, RunConfig};
 use crate::error::{Error, Result};
 
@@ -19,6 +20,39 @@ pub struct Loaded {
     pub episode: u64,
     /// The checkpoint it came from.
     pub checkpoint: PathBuf,
+    /// Why that checkpoint.
+    pub choice: Choice,
+}
+
+/// Which checkpoint of a run was taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Choice {
+    /// The file named on the command line.
+    Given,
+    /// `best.ckpt`, the best periodic evaluation's policy, chosen on the courses from
+    /// `first_course`.
+    Best { first_course: u64 },
+    /// The newest checkpoint (the run has no `best.ckpt`).
+    Newest,
+}
+
+impl Choice {
+    /// A few words for people.
+    pub fn describe(self) -> String {
+        match self {
+            Choice::Given => "the checkpoint given".into(),
+            Choice::Best { first_course } if first_course == EVAL_SEED_BASE => {
+                "best.ckpt, the best periodic evaluation, chosen on the protocol's courses \
+                 (an older run: a figure on them is partly chosen on itself)"
+                    .into()
+            }
+            Choice::Best { first_course } => format!(
+                "best.ckpt, the best periodic evaluation on the validation courses from \
+                 {first_course}"
+            ),
+            Choice::Newest => "the newest checkpoint".into(),
+        }
+    }
 }
 
 /// The run folder, its config and the checkpoint that `run_or_checkpoint` names: a run folder
@@ -53,7 +87,37 @@ pub fn checkpoint_in(run_or_checkpoint: &Path) -> Result<(RunDir, RunConfig, Pat
 /// The greedy policy of a run folder's newest checkpoint, or of one checkpoint file in a run
 /// folder. `net` overrides the run's `policy_net` (the config returned says which was used).
 pub fn load_policy(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<Loaded> {
-    let (_, mut config, path) = checkpoint_in(run_or_checkpoint)?;
+    let (_, config, path) = checkpoint_in(run_or_checkpoint)?;
+    let choice = if run_or_checkpoint.is_file() {
+        Choice::Given
+    } else {
+        Choice::Newest
+    };
+    load_from(config, path, choice, net)
+}
+
+/// The run's chosen policy: of a run folder, its `best.ckpt` where it has one (the best
+/// periodic evaluation), else its newest checkpoint; or the checkpoint file given.
+pub fn load_chosen(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<Loaded> {
+    if run_or_checkpoint.is_dir() {
+        let (run, config) = RunDir::open(run_or_checkpoint)?;
+        let best = run.best_checkpoint_path();
+        if best.is_file() {
+            let choice = Choice::Best {
+                first_course: config.evaluation.first_course,
+            };
+            return load_from(config, best, choice, net);
+        }
+    }
+    load_policy(run_or_checkpoint, net)
+}
+
+fn load_from(
+    mut config: RunConfig,
+    path: PathBuf,
+    choice: Choice,
+    net: Option<PolicyNet>,
+) -> Result<Loaded> {
     let (agent, seed, flap_prob, env) = (
         config.agent,
         config.seed,
@@ -78,15 +142,16 @@ pub fn load_policy(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<L
         config,
         episode,
         checkpoint: path,
+        choice,
     })
 }
 
-/// Copies a run's config and one checkpoint (the newest, or the one given) into a new run folder
+/// Copies a run's config and one checkpoint (the chosen one: [`load_chosen`]) into a new run folder
 /// `out`, without the replay memory of a network checkpoint: a small folder to ship or share,
 /// that `eval`, `watch` and `--resume` accept. A network's policy is the one `net` names (default:
 /// the run's `policy_net`), written as the exported checkpoint's only network.
 pub fn export(run_or_checkpoint: &Path, out: &Path, net: Option<PolicyNet>) -> Result<PathBuf> {
-    let loaded = load_policy(run_or_checkpoint, None)?;
+    let loaded = load_chosen(run_or_checkpoint, None)?;
     let (config, src) = (loaded.config, loaded.checkpoint);
     let target_network = match config.net() {
         Some(n) => net.unwrap_or(n.policy_net) == PolicyNet::Target,

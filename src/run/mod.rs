@@ -19,7 +19,7 @@ use crate::error::{Error, Result};
 pub use crate::metrics::{EVAL_FILE, METRICS_FILE};
 
 mod load;
-pub use load::{Loaded, checkpoint_in, export, load_policy};
+pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
 
 pub const CONFIG_FILE: &str = "config.json";
 pub const CHECKPOINT_DIR: &str = "checkpoints";

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::config::RunConfig;
+use crate::config::{EVAL_SEED_BASE, RunConfig};
 use crate::error::Result;
 use crate::eval::EvalReport;
 use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows};
@@ -61,7 +61,7 @@ pub(super) struct EpisodeLog {
 }
 
 impl EpisodeLog {
-    pub fn open(run: &RunDir) -> Result<EpisodeLog> {
+    pub fn open(run: &RunDir, config: &RunConfig) -> Result<EpisodeLog> {
         // A resumed run's recent figures go on from the episodes already recorded.
         let mut recent = Recent::new(100);
         let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
@@ -73,8 +73,13 @@ impl EpisodeLog {
             evals: CsvLog::append(&run.eval_path())?,
             eval_path: run.eval_path(),
             recent,
+            // Only the periodic evaluations' courses choose (rows of older versions: the
+            // protocol's).
             best_mean: read_rows::<EvalRow>(&run.eval_path())?
                 .iter()
+                .filter(|r| {
+                    r.first_course.unwrap_or(EVAL_SEED_BASE) == config.evaluation.first_course
+                })
                 .map(|r| r.mean)
                 .reduce(f64::max),
             last_save: Instant::now(),

@@ -146,18 +146,13 @@ fn memory_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// The run's own evaluation of a policy: `evaluation.episodes` of the protocol's courses capped
-/// at `evaluation.max_score`.
-fn evaluate_now(agent: &dyn Agent, config: &RunConfig) -> EvalReport {
+/// The run's own evaluation of its policy: `evaluation.episodes` courses capped at
+/// `evaluation.max_score`, from `first_course` (periodic: the validation block; final: the
+/// protocol's courses).
+fn evaluate_now(agent: &dyn Agent, config: &RunConfig, first_course: u64) -> EvalReport {
     let e = &config.evaluation;
     let env = config.train_env();
-    evaluate(
-        &agent.policy(),
-        &env,
-        EVAL_SEED_BASE,
-        e.episodes,
-        e.max_score,
-    )
+    evaluate(&agent.policy(), &env, first_course, e.episodes, e.max_score)
 }
 
 /// Writes the agent's checkpoint of this moment (and prunes old ones), or with `best` the run's
@@ -193,7 +188,7 @@ fn run_loop(
 ) -> Result<TrainOutcome> {
     install_stop_handler();
     let target = config.schedule.episodes;
-    let mut log = EpisodeLog::open(run)?;
+    let mut log = EpisodeLog::open(run, config)?;
     let mut progress = Progress::new(target, &counters, show_progress);
     let (session_start, wall_before) = (Instant::now(), counters.wall_s);
     let mut interrupted = false;
@@ -235,7 +230,7 @@ fn run_loop(
                 first,
                 counters.episode,
                 config,
-                || evaluate_now(agent.as_ref(), config),
+                || evaluate_now(agent.as_ref(), config, config.evaluation.first_course),
                 |best| save(run, agent.as_ref(), &counters, &pending, best),
             )?;
         }
@@ -246,7 +241,7 @@ fn run_loop(
     log.finish(
         (counters.episode, counters.wall_s, counters.total_steps),
         interrupted,
-        || evaluate_now(agent.as_ref(), config),
+        || evaluate_now(agent.as_ref(), config, EVAL_SEED_BASE),
         || save(run, agent.as_ref(), &counters, &pending, false),
     )
 }

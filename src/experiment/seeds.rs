@@ -1,0 +1,492 @@
+//! `flapai experiment seeds`: one preset trained on N seeds, each an independent `flapai train`
+//! process in its own run folder, as many at once as `jobs`; then every run's chosen model (its
+//! best on the validation courses, else its newest) evaluated on the protocol's courses, and a
+//! report across seeds (Markdown, JSON, a PNG of every seed's curve).
+//!
+//! ```text
+//! OUT/experiment.json   what was asked (preset, seeds, episodes): a rerun must ask the same
+//! OUT/seed-K/           seed K's run folder (and protocol.json, its chosen model's evaluation)
+//! OUT/logs/seed-K.log   its output
+//! OUT/report.md, report.json, curves.png
+//! ```
+//!
+//! Nothing is lost on a crash or Ctrl-C: the runs checkpoint, and the same command again resumes
+//! the unfinished ones and skips the finished ones.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use super::stats::{Aggregate, aggregate};
+use crate::checkpoint::write_atomic;
+use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset};
+use crate::error::{Error, Result};
+use crate::eval::{EvalReport, evaluate};
+use crate::metrics::{EpisodeRow, read_rows};
+use crate::plot::comparison_plot;
+use crate::run::{RunDir, load_chosen};
+use crate::train::{STOP, install_stop_handler};
+
+/// What a seeds experiment trains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SeedsPlan {
+    pub preset: Preset,
+    pub seeds: Vec<u64>,
+    /// Training episodes of each run (none: the preset's).
+    pub episodes: Option<u64>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Manifest {
+    flapai: String,
+    plan: SeedsPlan,
+}
+
+/// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SeedResult {
+    pub seed: u64,
+    /// "finished", or why not.
+    pub status: String,
+    /// The chosen checkpoint and why it was chosen.
+    pub checkpoint: Option<String>,
+    pub choice: Option<String>,
+    /// Training episodes of the chosen model.
+    pub episode: Option<u64>,
+    /// Training minutes to the chosen model, and of the whole run.
+    pub minutes_to_chosen: Option<f64>,
+    pub minutes_total: Option<f64>,
+    pub protocol: Option<ProtocolScore>,
+}
+
+/// The protocol's figures of one model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProtocolScore {
+    pub mean: f64,
+    pub std: f64,
+    pub median: f64,
+    pub max: u32,
+    pub capped: f64,
+}
+
+impl From<&EvalReport> for ProtocolScore {
+    fn from(r: &EvalReport) -> Self {
+        ProtocolScore {
+            mean: r.mean,
+            std: r.std,
+            median: r.median,
+            max: r.max,
+            capped: r.capped,
+        }
+    }
+}
+
+/// What `report.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedsReport {
+    pub preset: Preset,
+    pub seeds: usize,
+    pub protocol_courses: u32,
+    pub protocol_cap: u32,
+    pub results: Vec<SeedResult>,
+    /// Across the finished runs (none if no run finished).
+    pub aggregate: Option<Aggregate>,
+}
+
+/// How a call to [`run_seeds`] ended.
+pub enum SeedsOutcome {
+    Done(SeedsReport),
+    /// Stopped (Ctrl-C or SIGTERM): the runs checkpointed; the same command resumes them.
+    Interrupted,
+}
+
+/// The folder of seed `seed`'s run.
+fn seed_dir(out: &Path, seed: u64) -> PathBuf {
+    out.join(format!("seed-{seed}"))
+}
+
+/// The experiment folder: created, or an earlier one of the same plan.
+fn open(out: &Path, plan: &SeedsPlan) -> Result<()> {
+    let manifest = out.join("experiment.json");
+    if manifest.is_file() {
+        let text = fs::read_to_string(&manifest).map_err(|e| Error::io(&manifest, e))?;
+        let found: Manifest = serde_json::from_str(&text)
+            .map_err(|e| Error::invalid(format!("{}: {e}", manifest.display())))?;
+        if found.plan != *plan {
+            return Err(Error::invalid(format!(
+                "{}: it holds another experiment ({:?}); rerun it with the same arguments to \
+                 resume it, or pick another --out",
+                out.display(),
+                found.plan
+            )));
+        }
+        return Ok(());
+    }
+    if out.exists()
+        && fs::read_dir(out)
+            .map_err(|e| Error::io(out, e))?
+            .next()
+            .is_some()
+    {
+        return Err(Error::invalid(format!(
+            "{}: the folder exists and holds no experiment; pick another --out",
+            out.display()
+        )));
+    }
+    let logs = out.join("logs");
+    fs::create_dir_all(&logs).map_err(|e| Error::io(&logs, e))?;
+    let m = Manifest {
+        flapai: env!("CARGO_PKG_VERSION").into(),
+        plan: plan.clone(),
+    };
+    let json = serde_json::to_vec_pretty(&m).expect("a plan always serializes");
+    write_atomic(&manifest, &json)
+}
+
+/// Where seed `seed`'s run stands: done, to resume, or to start.
+enum Stage {
+    Done,
+    Resume,
+    Start,
+}
+
+fn stage(out: &Path, seed: u64) -> Result<Stage> {
+    let dir = seed_dir(out, seed);
+    if !dir.join(crate::run::CONFIG_FILE).is_file() {
+        return Ok(Stage::Start);
+    }
+    let (run, config) = RunDir::open(&dir)?;
+    let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
+    let evals: Vec<crate::metrics::EvalRow> = read_rows(&run.eval_path())?;
+    let episodes = config.schedule.episodes;
+    let finished = rows.len() as u64 == episodes
+        && evals
+            .last()
+            .is_some_and(|e| e.episode == episodes && e.first_course == Some(EVAL_SEED_BASE));
+    Ok(if finished { Stage::Done } else { Stage::Resume })
+}
+
+/// Trains every seed of `plan` into `out` (`jobs` runs at once, each on cores / jobs threads),
+/// with the `flapai` executable `exe`, then evaluates and reports.
+pub fn run_seeds(plan: &SeedsPlan, out: &Path, jobs: usize, exe: &Path) -> Result<SeedsOutcome> {
+    if plan.seeds.is_empty() || jobs == 0 {
+        return Err(Error::invalid("--seeds and --jobs must be positive"));
+    }
+    open(out, plan)?;
+    install_stop_handler();
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let threads = (cores / jobs).max(1);
+    let mut queue: Vec<(u64, Stage)> = Vec::new();
+    for &seed in &plan.seeds {
+        match stage(out, seed)? {
+            Stage::Done => eprintln!("seed {seed}: finished earlier"),
+            s => queue.push((seed, s)),
+        }
+    }
+    queue.reverse();
+    let mut running: Vec<(u64, Child, Instant)> = Vec::new();
+    let mut failed: Vec<(u64, String)> = Vec::new();
+    let mut last_progress = Instant::now();
+    loop {
+        if STOP.load(Ordering::Relaxed) {
+            // Each run checkpoints and exits, as on Ctrl-C (which a terminal sends them too).
+            for (_, child, _) in &running {
+                crate::model::signal::terminate(child.id());
+            }
+            for (seed, mut child, _) in running {
+                let _ = child.wait();
+                eprintln!("seed {seed}: stopped, its checkpoint saved");
+            }
+            return Ok(SeedsOutcome::Interrupted);
+        }
+        while running.len() < jobs
+            && let Some((seed, stage)) = queue.pop()
+        {
+            let child = spawn(exe, out, plan, seed, &stage, threads)?;
+            let how = match stage {
+                Stage::Resume => "resumed",
+                _ => "started",
+            };
+            eprintln!("seed {seed}: {how} ({threads} threads)");
+            running.push((seed, child, Instant::now()));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        let mut k = 0;
+        while k < running.len() {
+            let status = running[k].1.try_wait().map_err(|e| Error::io(exe, e))?;
+            let Some(status) = status else {
+                k += 1;
+                continue;
+            };
+            let (seed, _, started) = running.swap_remove(k);
+            let minutes = started.elapsed().as_secs_f64() / 60.0;
+            if status.success() {
+                eprintln!("seed {seed}: finished ({minutes:.1} min in this session)");
+            } else {
+                let why = last_line(&out.join("logs").join(format!("seed-{seed}.log")));
+                eprintln!("seed {seed}: FAILED ({status}): {why}");
+                failed.push((seed, why));
+            }
+        }
+        if last_progress.elapsed() > Duration::from_secs(60) {
+            let line: Vec<String> = running
+                .iter()
+                .map(|(seed, _, _)| format!("seed {seed} at episode {}", episodes_done(out, *seed)))
+                .collect();
+            eprintln!("{}", line.join(", "));
+            last_progress = Instant::now();
+        }
+    }
+    Ok(SeedsOutcome::Done(report(plan, out, &failed)?))
+}
+
+fn spawn(
+    exe: &Path,
+    out: &Path,
+    plan: &SeedsPlan,
+    seed: u64,
+    stage: &Stage,
+    threads: usize,
+) -> Result<Child> {
+    let dir = seed_dir(out, seed);
+    let mut c = Command::new(exe);
+    match stage {
+        Stage::Resume => {
+            c.args(["train", "--quiet", "--resume"]).arg(&dir);
+        }
+        _ => {
+            let preset = plan.preset.name();
+            c.args([
+                "train",
+                "--quiet",
+                "--preset",
+                preset,
+                "--seed",
+                &seed.to_string(),
+            ])
+            .arg("--run-dir")
+            .arg(&dir);
+            if let Some(n) = plan.episodes {
+                c.args(["--episodes", &n.to_string()]);
+            }
+        }
+    }
+    let log_path = out.join("logs").join(format!("seed-{seed}.log"));
+    let log = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| Error::io(&log_path, e))?;
+    let err = log.try_clone().map_err(|e| Error::io(&log_path, e))?;
+    c.env("RAYON_NUM_THREADS", threads.to_string())
+        .stdin(Stdio::null())
+        .stdout(log)
+        .stderr(err);
+    // A process group of its own: a terminal's Ctrl-C reaches the experiment only, which then
+    // stops each run once (a run that gets two signals exits at once, without its checkpoint).
+    #[cfg(unix)]
+    std::os::unix::process::CommandExt::process_group(&mut c, 0);
+    c.spawn().map_err(|e| Error::io(exe, e))
+}
+
+/// The last non-empty line of a log (why a run failed).
+fn last_line(path: &Path) -> String {
+    fs::read_to_string(path)
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_owned)
+        })
+        .unwrap_or_else(|| format!("see {}", path.display()))
+}
+
+/// Episodes recorded so far by seed `seed`'s run.
+fn episodes_done(out: &Path, seed: u64) -> usize {
+    let path = seed_dir(out, seed).join(crate::run::METRICS_FILE);
+    fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// A chosen model's protocol evaluation, kept beside its run (`protocol.json`) so that a second
+/// report does not play it again.
+#[derive(Serialize, Deserialize)]
+struct Cached {
+    checkpoint: String,
+    episode: u64,
+    score: ProtocolScore,
+}
+
+fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
+    let dir = seed_dir(out, seed);
+    let loaded = load_chosen(&dir, None)?;
+    let checkpoint = loaded.checkpoint.display().to_string();
+    let cache = dir.join("protocol.json");
+    let cached: Option<Cached> = fs::read_to_string(&cache)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .filter(|c: &Cached| c.checkpoint == checkpoint && c.episode == loaded.episode);
+    let score = match cached {
+        Some(c) => c.score,
+        None => {
+            eprintln!("seed {seed}: evaluating its chosen model on the protocol's courses");
+            let env = loaded.config.train_env();
+            let report = evaluate(
+                &loaded.policy,
+                &env,
+                EVAL_SEED_BASE,
+                EVAL_EPISODES,
+                EVAL_MAX_SCORE,
+            );
+            let c = Cached {
+                checkpoint: checkpoint.clone(),
+                episode: loaded.episode,
+                score: ProtocolScore::from(&report),
+            };
+            let json = serde_json::to_vec_pretty(&c).expect("a score always serializes");
+            write_atomic(&cache, &json)?;
+            c.score
+        }
+    };
+    let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
+    let minutes_at = |episode: u64| {
+        rows.iter()
+            .find(|r| r.episode == episode)
+            .map(|r| r.wall_s / 60.0)
+    };
+    Ok(SeedResult {
+        seed,
+        status: "finished".into(),
+        checkpoint: Some(checkpoint),
+        choice: Some(loaded.choice.describe()),
+        episode: Some(loaded.episode),
+        minutes_to_chosen: minutes_at(loaded.episode),
+        minutes_total: rows.last().map(|r| r.wall_s / 60.0),
+        protocol: Some(score),
+    })
+}
+
+/// Evaluates every finished run and writes `report.md`, `report.json` and `curves.png`.
+fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<SeedsReport> {
+    let mut results = Vec::new();
+    let mut curves = Vec::new();
+    for &seed in &plan.seeds {
+        if let Some((_, why)) = failed.iter().find(|f| f.0 == seed) {
+            results.push(SeedResult {
+                seed,
+                status: format!("failed: {why}"),
+                checkpoint: None,
+                choice: None,
+                episode: None,
+                minutes_to_chosen: None,
+                minutes_total: None,
+                protocol: None,
+            });
+            continue;
+        }
+        results.push(result_of(out, seed)?);
+        let rows: Vec<EpisodeRow> = read_rows(&seed_dir(out, seed).join(crate::run::METRICS_FILE))?;
+        curves.push((format!("seed {seed}"), rows));
+    }
+    let threshold = threshold(plan.preset);
+    let scores: Vec<f64> = results
+        .iter()
+        .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
+        .collect();
+    let report = SeedsReport {
+        preset: plan.preset,
+        seeds: plan.seeds.len(),
+        protocol_courses: EVAL_EPISODES,
+        protocol_cap: EVAL_MAX_SCORE,
+        results,
+        aggregate: (!scores.is_empty()).then(|| aggregate(&scores, threshold)),
+    };
+    let json = serde_json::to_vec_pretty(&report).expect("a report always serializes");
+    write_atomic(&out.join("report.json"), &json)?;
+    write_atomic(&out.join("report.md"), markdown(&report).as_bytes())?;
+    if !curves.is_empty() {
+        let title = format!(
+            "--preset {}: every seed's training curve",
+            plan.preset.name()
+        );
+        comparison_plot(&curves, &title, &out.join("curves.png"))?;
+    }
+    Ok(report)
+}
+
+/// The score a run of the preset should pass (`docs/results.md`: issue "Learning that holds on
+/// every seed").
+pub fn threshold(preset: Preset) -> f64 {
+    match preset {
+        Preset::Paper => 200.0,
+        Preset::Solved => 10_000.0,
+        Preset::Ffnn => 1000.0,
+        Preset::Cnn => 200.0,
+    }
+}
+
+/// The report for people.
+pub fn markdown(r: &SeedsReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# `--preset {}` over {} seeds\n\nEach seed's chosen model (its best periodic \
+         evaluation on the validation courses, else its newest checkpoint), evaluated on the \
+         protocol's {} courses capped at {}.\n",
+        r.preset.name(),
+        r.seeds,
+        r.protocol_courses,
+        r.protocol_cap
+    );
+    let _ = writeln!(
+        s,
+        "| seed | status | chosen model | mean | std | median | max | capped | minutes to it | minutes in all |"
+    );
+    let _ = writeln!(s, "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
+    for x in &r.results {
+        let chosen = match (x.episode, &x.choice) {
+            (Some(e), Some(c)) => format!("episode {e}: {c}"),
+            _ => "-".into(),
+        };
+        let p = x.protocol.as_ref();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {chosen} | {} | {} | {} | {} | {} | {} | {} |",
+            x.seed,
+            x.status,
+            p.map_or("-".into(), |p| format!("{:.2}", p.mean)),
+            p.map_or("-".into(), |p| format!("{:.2}", p.std)),
+            p.map_or("-".into(), |p| format!("{}", p.median)),
+            p.map_or("-".into(), |p| format!("{}", p.max)),
+            p.map_or("-".into(), |p| format!("{:.0}%", p.capped * 100.0)),
+            opt(x.minutes_to_chosen),
+            opt(x.minutes_total),
+        );
+    }
+    if let Some(a) = &r.aggregate {
+        let e = |e: super::stats::Estimate| format!("{:.2} [{:.2}, {:.2}]", e.value, e.low, e.high);
+        let _ = writeln!(
+            s,
+            "\nAcross the {} finished runs (95% bootstrap confidence intervals over runs):\n\n\
+             - mean {}\n- median {}\n- IQM {}\n- runs with a mean of {} or more: {:.0}%",
+            a.runs,
+            e(a.mean),
+            e(a.median),
+            e(a.iqm),
+            a.threshold,
+            a.share_past * 100.0
+        );
+    } else {
+        let _ = writeln!(s, "\nNo run finished.");
+    }
+    s
+}

@@ -1,0 +1,161 @@
+//! `flapai experiment seeds`: a preset on several seeds, each its own process and run folder;
+//! the report (per seed and across seeds); an interrupted experiment resumes with the same
+//! command; another plan in the same folder is refused.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::Duration;
+
+fn flapai() -> Command {
+    Command::new(assert_cmd::cargo::cargo_bin("flapai"))
+}
+
+fn seeds(out: &Path, extra: &[&str]) -> Output {
+    flapai()
+        .args([
+            "experiment",
+            "seeds",
+            "--preset",
+            "paper",
+            "--seeds",
+            "3",
+            "--jobs",
+            "2",
+        ])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+fn report(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    let text = ok(&seeds(&out, &["--episodes", "300"]));
+    assert!(
+        text.contains("over 3 seeds") && text.contains("IQM"),
+        "{text}"
+    );
+    let r = report(&out);
+    let results = r["results"].as_array().unwrap();
+    assert_eq!(results.len(), 3);
+    for (k, x) in results.iter().enumerate() {
+        assert_eq!(x["seed"], k as u64);
+        assert_eq!(x["status"], "finished");
+        assert_eq!(
+            x["episode"], 300,
+            "no periodic evaluation: the newest checkpoint"
+        );
+        // The protocol evaluation is the same as `flapai eval` of the run.
+        let eval = flapai()
+            .args(["eval", "--json"])
+            .arg(out.join(format!("seed-{k}")))
+            .output()
+            .unwrap();
+        let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+        assert_eq!(x["protocol"]["mean"], eval["mean"]);
+    }
+    // Three seeds, three different runs.
+    let means: Vec<f64> = results
+        .iter()
+        .map(|x| x["protocol"]["mean"].as_f64().unwrap())
+        .collect();
+    assert!(means[0] != means[1] || means[1] != means[2], "{means:?}");
+    let a = &r["aggregate"];
+    assert_eq!(a["runs"], 3);
+    let iqm = &a["iqm"];
+    assert!(
+        iqm["low"].as_f64() <= iqm["value"].as_f64()
+            && iqm["value"].as_f64() <= iqm["high"].as_f64()
+    );
+    assert!(out.join("curves.png").is_file() && out.join("report.md").is_file());
+    // The same command again: nothing to train, the same report.
+    let again = seeds(&out, &["--episodes", "300"]);
+    ok(&again);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("seed 2: finished earlier"));
+    assert_eq!(report(&out), r);
+    // Another plan in the same folder is refused, and changes nothing.
+    let other = seeds(&out, &["--episodes", "400"]);
+    assert!(!other.status.success());
+    let err = String::from_utf8_lossy(&other.stderr);
+    assert!(err.contains("it holds another experiment"), "{err}");
+    assert_eq!(report(&out), r);
+}
+
+#[cfg(unix)]
+#[test]
+fn an_interrupted_experiment_resumes_with_the_same_command() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    let args = ["--episodes", "20000"];
+    let child = flapai()
+        .args([
+            "experiment",
+            "seeds",
+            "--preset",
+            "paper",
+            "--seeds",
+            "3",
+            "--jobs",
+            "2",
+        ])
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once both runs have recorded episodes, stop the experiment as a scheduler would.
+    let started = std::time::Instant::now();
+    let has_rows = |k: u64| {
+        std::fs::read_to_string(out.join(format!("seed-{k}/metrics.csv")))
+            .is_ok_and(|t| t.lines().count() > 100)
+    };
+    while !(has_rows(0) && has_rows(1)) && started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let stopped = child.wait_with_output().unwrap();
+    let text = ok(&stopped);
+    assert!(text.contains("stopped"), "{text}");
+    assert!(!out.join("report.json").exists());
+    // Each run saved its checkpoint on the way out; none finished.
+    for k in 0..2 {
+        let dir = out.join(format!("seed-{k}"));
+        let run = flapai::run::RunDir::open(&dir).unwrap().0;
+        let (episode, _) = run.latest_checkpoint().unwrap().expect("a checkpoint");
+        assert!(episode < 20_000, "seed {k} stopped early: {episode}");
+    }
+    // The same command finishes the experiment.
+    let done = seeds(&out, &args);
+    ok(&done);
+    let r = report(&out);
+    let results = r["results"].as_array().unwrap();
+    assert_eq!(results.len(), 3);
+    assert!(results.iter().all(|x| x["status"] == "finished"), "{r}");
+    let log = std::fs::read_to_string(out.join("logs/seed-0.log")).unwrap();
+    assert!(log.contains("stopped at episode"), "{log}");
+}
