@@ -10,23 +10,19 @@ fn flapai() -> Command {
     Command::new(assert_cmd::cargo::cargo_bin("flapai"))
 }
 
-fn seeds(out: &Path, extra: &[&str]) -> Output {
-    flapai()
-        .args([
-            "experiment",
-            "seeds",
-            "--preset",
-            "paper",
-            "--seeds",
-            "3",
-            "--jobs",
-            "2",
-        ])
+/// The paper preset on seeds 0, 1, 2, two at a time, into `out`.
+fn command(out: &Path, extra: &[&str]) -> Command {
+    let mut c = flapai();
+    c.args(["experiment", "seeds", "--preset", "paper"])
+        .args(["--seeds", "3", "--jobs", "2"])
         .args(extra)
         .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap()
+        .arg(out);
+    c
+}
+
+fn seeds(out: &Path, extra: &[&str]) -> Output {
+    command(out, extra).output().unwrap()
 }
 
 fn ok(out: &Output) -> String {
@@ -104,20 +100,7 @@ fn an_interrupted_experiment_resumes_with_the_same_command() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("exp");
     let args = ["--episodes", "20000"];
-    let child = flapai()
-        .args([
-            "experiment",
-            "seeds",
-            "--preset",
-            "paper",
-            "--seeds",
-            "3",
-            "--jobs",
-            "2",
-        ])
-        .args(args)
-        .arg("--out")
-        .arg(&out)
+    let child = command(&out, &args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()

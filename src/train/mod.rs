@@ -28,7 +28,7 @@ use log::{EpisodeLog, progress_bar};
 pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
     config.validate()?;
     check_memory(config)?;
-    let agent = new_agent(config)?;
+    let (agent, _, _) = agent_of(config, None)?;
     let run = RunDir::create(dir, config)?;
     run_loop(
         &run,
@@ -53,10 +53,8 @@ pub fn train_resume(
     }
     check_memory(&config)?;
     run.remove_interrupted_writes()?;
-    let (agent, counters, pending) = match run.latest_checkpoint()? {
-        Some((_, path)) => load_agent(&path, &config)?,
-        None => (new_agent(&config)?, Counters::default(), Vec::new()),
-    };
+    let latest = run.latest_checkpoint()?;
+    let (agent, counters, pending) = agent_of(&config, latest.as_ref().map(|l| l.1.as_path()))?;
     // Rows written after the checkpoint belong to episodes that will be played again.
     let n = counters.episode;
     let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
@@ -81,34 +79,34 @@ pub fn train_resume(
     run_loop(&run, &config, agent, counters, pending, show_progress)
 }
 
-/// A fresh agent for the config.
-fn new_agent(config: &RunConfig) -> Result<Box<dyn Agent>> {
-    let (agent, env, seed, p) = (
-        config.agent,
-        config.train_env(),
-        config.seed,
-        config.flap_prob,
-    );
-    Ok(match &config.family {
-        AgentConfig::Tabular(t) => Box::new(TabularAgent::new(agent, t, &env, seed, p)?),
-        AgentConfig::Network(n) => Box::new(NetAgent::new(agent, n, &env, seed, p)?),
-    })
-}
+/// The config's agent, fresh or from the checkpoint at `from`, with its counters and the rows
+/// of episodes that ended past the run's target.
+type Resumed = (Box<dyn Agent>, Counters, Vec<Ended>);
 
-/// The agent of the checkpoint at `path`, its counters and pending rows.
-fn load_agent(path: &Path, config: &RunConfig) -> Result<(Box<dyn Agent>, Counters, Vec<Ended>)> {
+fn agent_of(config: &RunConfig, from: Option<&Path>) -> Result<Resumed> {
     let (agent, env, seed, p) = (
         config.agent,
         config.train_env(),
         config.seed,
         config.flap_prob,
     );
-    Ok(match &config.family {
-        AgentConfig::Tabular(t) => {
+    let fresh = Counters::default();
+    Ok(match (&config.family, from) {
+        (AgentConfig::Tabular(t), None) => (
+            Box::new(TabularAgent::new(agent, t, &env, seed, p)?),
+            fresh,
+            Vec::new(),
+        ),
+        (AgentConfig::Tabular(t), Some(path)) => {
             let (a, counters) = TabularAgent::load(path, agent, t, &env, p)?;
             (Box::new(a), counters, Vec::new())
         }
-        AgentConfig::Network(n) => {
+        (AgentConfig::Network(n), None) => (
+            Box::new(NetAgent::new(agent, n, &env, seed, p)?),
+            fresh,
+            Vec::new(),
+        ),
+        (AgentConfig::Network(n), Some(path)) => {
             let (a, counters, pending) = NetAgent::load(path, agent, n, &env, seed, p)?;
             (Box::new(a), counters, pending)
         }
