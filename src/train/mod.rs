@@ -28,16 +28,9 @@ use log::{EpisodeLog, progress_bar};
 pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
     config.validate()?;
     check_memory(config)?;
-    let (agent, _, _) = agent_of(config, None)?;
+    let (agent, counters, pending) = agent_of(config, None)?;
     let run = RunDir::create(dir, config)?;
-    run_loop(
-        &run,
-        config,
-        agent,
-        Counters::default(),
-        Vec::new(),
-        show_progress,
-    )
+    run_loop(&run, config, agent, counters, pending, show_progress)
 }
 
 /// Continues the run in `dir` up to `episodes` in total (or its config's target).

@@ -146,8 +146,8 @@ pub struct TabularAgent {
     /// `None`: the random baseline, which learns nothing.
     learner: Option<TableLearner>,
     env: Env,
-    /// The course as it stood before the pipes of the episode being played: what a checkpoint
-    /// stores.
+    /// The course as the last episode left it, before the next one drew its pipes: what a
+    /// checkpoint stores (a resume rebuilds the env from it).
     course: Course,
     /// Exploration and tie-breaking.
     rng: Pcg64Mcg,
