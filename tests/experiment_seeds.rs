@@ -15,9 +15,9 @@ fn command(out: &Path, extra: &[&str]) -> Command {
     let mut c = flapai();
     c.args(["experiment", "seeds", "--preset", "paper"])
         .args(["--seeds", "3", "--jobs", "2"])
-        .args(extra)
         .arg("--out")
-        .arg(out);
+        .arg(out)
+        .args(extra);
     c
 }
 
@@ -141,4 +141,32 @@ fn an_interrupted_experiment_resumes_with_the_same_command() {
     assert!(results.iter().all(|x| x["status"] == "finished"), "{r}");
     let log = std::fs::read_to_string(out.join("logs/seed-0.log")).unwrap();
     assert!(log.contains("stopped at episode"), "{log}");
+}
+
+/// A variant of a preset (flags after `--`) reaches every run, and is checked before any starts.
+#[test]
+fn a_variant_passes_its_flags_to_every_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    ok(&seeds(&out, &["--episodes", "50", "--", "--lr", "0.5"]));
+    for k in 0..3 {
+        let (_, config) = flapai::run::RunDir::open(&out.join(format!("seed-{k}"))).unwrap();
+        assert_eq!(config.tabular().unwrap().lr, 0.5);
+        assert_eq!(config.seed, k);
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("--preset paper --lr 0.5"), "{md}");
+    for (flags, msg) in [
+        (["--", "--seed", "3"], "--seed is the experiment's to set"),
+        (["--", "--batch-size", "8"], "--batch-size does not apply"),
+    ] {
+        let other = tmp.path().join("other");
+        let mut args = vec!["--episodes", "50"];
+        args.extend(flags);
+        let failed = seeds(&other, &args);
+        assert!(!failed.status.success());
+        let err = String::from_utf8_lossy(&failed.stderr);
+        assert!(err.contains(msg), "{err}");
+        assert!(!other.exists(), "nothing made");
+    }
 }

@@ -64,6 +64,10 @@ struct SeedsArgs {
     /// resumes it.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// More `flapai train` flags for every run, after `--`: a variant of the preset, e.g.
+    /// `-- --target-tau 0.005 --policy-net target`.
+    #[arg(last = true, allow_hyphen_values = true)]
+    flags: Vec<String>,
 }
 
 pub fn experiment(args: ExperimentArgs) -> Result<()> {
@@ -108,17 +112,26 @@ fn seeds(args: SeedsArgs) -> Result<()> {
             args.seeds
         );
     };
+    // Every run's config is checked before any starts, as `flapai train` will resolve it.
+    let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
+    if let Some(n) = args.episodes {
+        argv.extend(["--episodes".into(), n.to_string()]);
+    }
+    argv.extend(args.flags.iter().cloned());
+    if let Some(f) = args
+        .flags
+        .iter()
+        .find(|f| ["--seed", "--run-dir", "--resume"].contains(&f.as_str()))
+    {
+        bail!("{f} is the experiment's to set, not a variant's");
+    }
+    let check = super::train::resolve_flags(&argv)?;
     let plan = SeedsPlan {
         preset: args.preset,
         seeds: (args.first_seed..last).collect(),
         episodes: args.episodes,
+        flags: args.flags,
     };
-    // Every run's config is checked before any starts.
-    let mut check = args.preset.config();
-    if let Some(n) = args.episodes {
-        check.schedule.episodes = n;
-    }
-    check.validate()?;
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let jobs = args
         .jobs

@@ -178,6 +178,17 @@ pub struct TrainArgs {
     no_checkpoint_replay: bool,
 }
 
+/// The run config that `flapai train ARGS` would train (`argv[0]` is the program's name).
+pub fn resolve_flags(argv: &[String]) -> Result<RunConfig> {
+    #[derive(clap::Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+    use clap::Parser;
+    Wrap::try_parse_from(argv)?.args.resolve()
+}
+
 fn parse_discretization(s: &str) -> Result<Discretization, String> {
     s.parse()
 }
@@ -438,17 +449,13 @@ const NET_FLAGS: &[&str] = &[
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clap::Parser;
-
-    #[derive(Parser)]
-    struct Wrap {
-        #[command(flatten)]
-        args: TrainArgs,
-    }
 
     fn resolve(flags: &[&str]) -> Result<RunConfig> {
-        let argv = std::iter::once("flapai").chain(flags.iter().copied());
-        Wrap::try_parse_from(argv)?.args.resolve()
+        let argv: Vec<String> = std::iter::once("flapai")
+            .chain(flags.iter().copied())
+            .map(String::from)
+            .collect();
+        resolve_flags(&argv)
     }
 
     #[test]

@@ -39,6 +39,9 @@ pub struct SeedsPlan {
     pub seeds: Vec<u64>,
     /// Training episodes of each run (none: the preset's).
     pub episodes: Option<u64>,
+    /// More `flapai train` flags of every run, over the preset's (a variant, for ablations).
+    #[serde(default)]
+    pub flags: Vec<String>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -90,6 +93,8 @@ impl From<&EvalReport> for ProtocolScore {
 #[derive(Clone, Debug, Serialize)]
 pub struct SeedsReport {
     pub preset: Preset,
+    /// The flags beside the preset (a variant).
+    pub flags: Vec<String>,
     pub seeds: usize,
     pub protocol_courses: u32,
     pub protocol_cap: u32,
@@ -277,6 +282,7 @@ fn spawn(
             if let Some(n) = plan.episodes {
                 c.args(["--episodes", &n.to_string()]);
             }
+            c.args(&plan.flags);
         }
     }
     let log_path = out.join("logs").join(format!("seed-{seed}.log"));
@@ -403,6 +409,7 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
         .collect();
     let report = SeedsReport {
         preset: plan.preset,
+        flags: plan.flags.clone(),
         seeds: plan.seeds.len(),
         protocol_courses: EVAL_EPISODES,
         protocol_cap: EVAL_MAX_SCORE,
@@ -438,10 +445,11 @@ pub fn markdown(r: &SeedsReport) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# `--preset {}` over {} seeds\n\nEach seed's chosen model (its best periodic \
+        "# `--preset {}{}` over {} seeds\n\nEach seed's chosen model (its best periodic \
          evaluation on the validation courses, else its newest checkpoint), evaluated on the \
          protocol's {} courses capped at {}.\n",
         r.preset.name(),
+        r.flags.iter().map(|f| format!(" {f}")).collect::<String>(),
         r.seeds,
         r.protocol_courses,
         r.protocol_cap
