@@ -105,20 +105,46 @@ impl Course {
 /// A uniform integer in `0..n` from one or more 32-bit draws (Lemire's multiply with rejection).
 /// Written out rather than taken from `rand`'s distributions so that a seed gives the same
 /// course whatever version of `rand` a build resolves.
+///
+/// A draw is rejected with probability below n / 2^32, so a sound generator never needs more than
+/// a few; after 64 rejections the generator is stuck (a damaged checkpoint's all-zero state), and
+/// the last draw is taken as it is rather than looping for ever.
 fn uniform_below(rng: &mut impl Rng, n: u32) -> u32 {
     debug_assert!(n > 0);
     let threshold = n.wrapping_neg() % n;
-    loop {
-        let m = rng.next_u32() as u64 * n as u64;
+    let mut m = 0;
+    for _ in 0..64 {
+        m = rng.next_u32() as u64 * n as u64;
         if (m as u32) >= threshold {
-            return (m >> 32) as u32;
+            break;
         }
     }
+    (m >> 32) as u32
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A generator stuck at zero (what a damaged checkpoint can hold) gives a gap, not a hang.
+    #[test]
+    fn a_stuck_generator_still_gives_a_gap() {
+        struct Zeros;
+        impl rand::TryRng for Zeros {
+            type Error = std::convert::Infallible;
+            fn try_next_u32(&mut self) -> Result<u32, Self::Error> {
+                Ok(0)
+            }
+            fn try_next_u64(&mut self) -> Result<u64, Self::Error> {
+                Ok(0)
+            }
+            fn try_fill_bytes(&mut self, dst: &mut [u8]) -> Result<(), Self::Error> {
+                dst.fill(0);
+                Ok(())
+            }
+        }
+        assert_eq!(uniform_below(&mut Zeros, 168), 0);
+    }
 
     #[test]
     fn random_gaps_stay_in_the_presets_range_and_cover_it() {
