@@ -456,3 +456,36 @@ fn a_new_users_mistakes_get_one_clear_line() {
     );
     assert!(line.contains("only --episodes may be given"), "{line}");
 }
+
+/// A checkpoint that passes its checksum but holds a course generator stuck at zero (what the
+/// fuzzer made) resumes and finishes instead of hanging while it draws the next gaps.
+#[test]
+fn a_stuck_course_generator_in_a_checkpoint_does_not_hang_the_resume() {
+    use flapai::agents::tabular::TabularCheckpoint;
+    use flapai::checkpoint::{Kind, load, save};
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    train(&run, &["--episodes", "10", "--checkpoint-every", "10"]);
+    let path = run.join("checkpoints/episode-00000010.ckpt");
+    let mut ck: TabularCheckpoint = load(&path, Kind::Tabular).unwrap();
+    // postcard: physics, the source's variant (0: random), the state (a varint), exhausted.
+    let bytes = postcard::to_allocvec(&ck.course).unwrap();
+    assert_eq!(bytes[1], 0, "a random course");
+    let stuck = [bytes[0], 0, 0, *bytes.last().unwrap()];
+    ck.course = postcard::from_bytes(&stuck).unwrap();
+    save(&path, Kind::Tabular, &ck).unwrap();
+    let mut child = flapai()
+        .args(["train", "--quiet", "--resume"])
+        .arg(&run)
+        .args(["--episodes", "12"])
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > std::time::Duration::from_secs(60) {
+            child.kill().unwrap();
+            panic!("the resume hangs");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
