@@ -15,7 +15,7 @@ use flapai::model::BackendKind;
 use flapai::replay::Order;
 use flapai::sim::Physics;
 
-#[derive(Args, Debug, Default)]
+#[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Run folder to create (default: checkpoints/<agent>-<unix time>); must not exist.
     #[arg(long)]

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::agents::Counters;
 use crate::config::{EVAL_SEED_BASE, RunConfig};
 use crate::error::Result;
 use crate::eval::EvalReport;
@@ -32,7 +33,7 @@ pub fn install_stop_handler() {
     });
 }
 
-/// How a call to [`train`] ended.
+/// How a call to [`super::train_new`] or [`super::train_resume`] ended.
 #[derive(Debug)]
 pub struct TrainOutcome {
     /// Episodes completed in total.
@@ -129,12 +130,17 @@ impl EpisodeLog {
     /// evaluation (once: a resume of a finished run evaluates again without a second row).
     pub fn finish(
         mut self,
-        progress: (u64, f64, u64),
+        counters: &Counters,
         interrupted: bool,
         evaluate: impl FnOnce() -> EvalReport,
         save: impl FnOnce() -> Result<()>,
     ) -> Result<TrainOutcome> {
-        let (episodes, wall_s, total_steps) = progress;
+        let Counters {
+            episode: episodes,
+            wall_s,
+            total_steps,
+            ..
+        } = *counters;
         self.metrics.sync()?;
         let eval = if interrupted {
             save()?;

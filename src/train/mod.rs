@@ -230,7 +230,7 @@ fn run_loop(
 
     progress.bar.finish_and_clear();
     log.finish(
-        (counters.episode, counters.wall_s, counters.total_steps),
+        &counters,
         interrupted,
         || evaluate_now(agent.as_ref(), config, EVAL_SEED_BASE),
         || save(run, agent.as_ref(), &counters, &pending, false),

@@ -225,6 +225,12 @@ impl NetConfig {
             grad_clip: (self.grad_clip > 0.0).then_some(self.grad_clip),
             double: self.double_dqn,
         };
+        if !agent.is_network() {
+            return Err(Error::invalid(format!(
+                "{} is not a network agent",
+                agent.name()
+            )));
+        }
         let frames = self.frames;
         let init = move |d: &Device| match agent {
             AgentKind::Linear => QNetwork::Linear(LinearQ::new(d)),
@@ -235,14 +241,9 @@ impl NetConfig {
                 },
                 d,
             )),
+            // The FFNN: the check above leaves only the networks.
             _ => QNetwork::Ffnn(Ffnn::new(d)),
         };
-        if !agent.is_network() {
-            return Err(Error::invalid(format!(
-                "{} is not a network agent",
-                agent.name()
-            )));
-        }
         let len = self.input(agent).input_len();
         Learner::new(init, len, self.backend, lc, seed ^ 0x0e7_5eed)
     }
