@@ -63,13 +63,19 @@ pub fn parse_actions(text: &str) -> Result<Vec<Action>> {
 /// Parses gap tops and checks each lies in `0..=MAX_GAP`.
 pub fn parse_gaps(text: &str) -> Result<Vec<u32>> {
     let gaps = parse_list(text, "gap")?;
-    if let Some((i, g)) = gaps.iter().enumerate().find(|&(_, &g)| g > MAX_GAP) {
-        return Err(Error::invalid(format!(
+    check_gaps(&gaps)?;
+    Ok(gaps)
+}
+
+/// Checks that each gap top lies in `0..=MAX_GAP` (the message names the first that does not).
+pub fn check_gaps(gaps: &[u32]) -> Result<()> {
+    match gaps.iter().enumerate().find(|&(_, &g)| g > MAX_GAP) {
+        Some((i, g)) => Err(Error::invalid(format!(
             "gap {} is {g}: a gap top must be at most {MAX_GAP} (the lower pipe would start below the ground)",
             i + 1
-        )));
+        ))),
+        None => Ok(()),
     }
-    Ok(gaps)
 }
 
 /// Plays `actions` on the course (the given gaps, or a random course from `seed`) and writes one

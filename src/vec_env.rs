@@ -1,22 +1,51 @@
 //! N games stepped together: a batch of actions in, a batch of observations out (what
-//! `flapai bench`, the examples and, next, the Python vector env use; the trainer keeps its own
-//! games, whose state is part of its checkpoints).
+//! `flapai bench`, the examples and the Python vector env use; the trainer keeps its own games,
+//! whose state is part of its checkpoints).
 //!
-//! Features land in one `[N, 3]` buffer and, when frames are on, frames in one contiguous
-//! `[N, 80, 80]` buffer, ready to become a tensor. Each env owns its course (seeded once with
-//! `seed + i`) and resets itself when its episode ends; the observation that ended the episode
-//! is kept in `final_*` so that a truncated episode can still be bootstrapped. Large batches are
-//! split over a [`SpinPool`] of persistent threads, one fixed part of the envs per thread; the
-//! parts are disjoint slices of every buffer, so this module is safe code.
+//! Features land in one `[N, 3]` buffer and, when frames are on, each env's stack of its `k`
+//! newest frames (oldest first) in one contiguous `[N, k, 80, 80]` buffer, ready to become a
+//! tensor or a numpy array. Each env owns its course (seeded with `seed + i`). What happens when
+//! an episode ends is the [`Autoreset`] mode, Gymnasium's three: reset in the same step (the
+//! observation that ended the episode kept in `final_*`, so that a truncated episode can still be
+//! bootstrapped), in the next step, or only when asked. Large batches are split over a
+//! [`SpinPool`] of persistent threads, one fixed part of the envs per thread; the parts are
+//! disjoint slices of every buffer, so this module is safe code.
 
 use std::sync::Mutex;
 
 use crate::model::pool::SpinPool;
-use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, Features, render_frame};
+use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, Features, Game, GameState, render_frame};
 
 /// Env steps per batch step (a frame counts as ~100 feature steps) below which the batch is
 /// stepped on the calling thread: smaller work does not pay for handing it to another core.
 const PARALLEL_MIN_WORK: usize = 2048;
+
+/// When an env whose episode ended starts the next one (Gymnasium's `AutoresetMode`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Autoreset {
+    /// In the step after the one that ended it: that step returns the final observation, the
+    /// next one ignores the env's action and returns the first observation of the new episode
+    /// with reward 0 (Gymnasium's default).
+    NextStep,
+    /// In the step that ended it: the step returns the new episode's first observation and keeps
+    /// the final one in `final_*`.
+    #[default]
+    SameStep,
+    /// Never by itself: an env whose episode ended waits for [`VecEnv::reset`]; stepping it
+    /// first is a bug of the caller's.
+    Disabled,
+}
+
+/// How a [`VecEnv`] observes and resets its envs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct VecOptions {
+    /// Frames kept per env (each step renders the newest), 0 for none.
+    pub frames: usize,
+    pub autoreset: Autoreset,
+    /// Threads that step the batch (the caller's included); `None`: every core when the batch
+    /// is large enough to pay for it.
+    pub threads: Option<usize>,
+}
 
 /// How an episode that just ended went.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -37,8 +66,11 @@ struct Slot {
     env: Env,
     ret: f64,
     final_features: Features,
+    final_state: GameState,
     /// Score, steps and return of the episode that ended last.
     last_episode: (u32, u64, f64),
+    /// [`Autoreset::NextStep`]: the episode ended in the last step; the next step resets it.
+    reset_next: bool,
 }
 
 /// Per-env results of the last step, one array each so they can be handed out as slices.
@@ -61,7 +93,9 @@ pub struct VecEnv {
     slots: Vec<Slot>,
     out: Outputs,
     ended: Vec<EpisodeEnd>,
-    render: bool,
+    /// Frames per env's stack (0: no frames).
+    stack: usize,
+    autoreset: Autoreset,
     pool: Option<SpinPool>,
 }
 
@@ -77,15 +111,17 @@ struct Part<'a> {
 }
 
 impl Part<'_> {
-    fn step(&mut self, render: bool) {
+    fn step(&mut self, stack: usize, autoreset: Autoreset) {
+        let len = stack * FRAME_LEN;
         for (k, slot) in self.slots.iter_mut().enumerate() {
-            let frames = render.then(|| {
-                let px = k * FRAME_LEN..(k + 1) * FRAME_LEN;
+            let frames = (stack > 0).then(|| {
+                let px = k * len..(k + 1) * len;
                 (&mut self.frames[px.clone()], &mut self.final_frames[px])
             });
             step_slot(
                 slot,
                 self.actions[k],
+                autoreset,
                 &mut self.features[k * 3..k * 3 + 3],
                 &mut self.rewards[k],
                 &mut self.ends[k],
@@ -103,13 +139,12 @@ fn take<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
 }
 
 impl VecEnv {
-    /// `n` envs with the same config, env `i` seeded with `seed + i`. With `render`, every step
-    /// also draws each env's 80 x 80 frame. Large batches use every core.
+    /// `n` envs with the same config, env `i` seeded with `seed + i`, reset in the step that
+    /// ends their episode. With `render`, every step also draws each env's 80 x 80 frame. Large
+    /// batches use every core.
     pub fn new(config: &EnvConfig, n: usize, seed: u64, render: bool) -> VecEnv {
-        let work = if render { n * 100 } else { n };
-        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-        let threads = if work >= PARALLEL_MIN_WORK { cores } else { 1 };
-        VecEnv::with_threads(config, n, seed, render, threads)
+        let frames = usize::from(render);
+        VecEnv::with_options(config, n, seed, VecOptions { frames, ..VecOptions::default() })
     }
 
     /// As [`VecEnv::new`], stepped on exactly `threads` threads (the caller's included).
@@ -120,40 +155,109 @@ impl VecEnv {
         render: bool,
         threads: usize,
     ) -> VecEnv {
+        let options = VecOptions {
+            frames: usize::from(render),
+            threads: Some(threads),
+            ..VecOptions::default()
+        };
+        VecEnv::with_options(config, n, seed, options)
+    }
+
+    /// `n` envs with the same config, env `i` seeded with `seed + i`, observed and reset as
+    /// `options` say.
+    ///
+    /// # Panics
+    /// If `n` is 0.
+    pub fn with_options(config: &EnvConfig, n: usize, seed: u64, options: VecOptions) -> VecEnv {
         assert!(n > 0, "a VecEnv needs at least one env");
+        let stack = options.frames;
+        let threads = options.threads.unwrap_or_else(|| {
+            let work = if stack > 0 { n * 100 } else { n };
+            let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+            if work >= PARALLEL_MIN_WORK { cores } else { 1 }
+        });
         let slots: Vec<Slot> = (0..n)
-            .map(|i| Slot {
-                env: Env::new(config.clone(), seed.wrapping_add(i as u64)),
-                ret: 0.0,
-                final_features: Features::default(),
-                last_episode: (0, 0, 0.0),
+            .map(|i| {
+                let env = Env::new(config.clone(), seed.wrapping_add(i as u64));
+                Slot {
+                    final_features: Features::default(),
+                    final_state: env.game().state(),
+                    env,
+                    ret: 0.0,
+                    last_episode: (0, 0, 0.0),
+                    reset_next: false,
+                }
             })
             .collect();
-        let frame_bytes = if render { n * FRAME_LEN } else { 0 };
-        let mut out = Outputs {
+        let frame_bytes = n * stack * FRAME_LEN;
+        let out = Outputs {
             features: vec![0.0; n * 3],
             rewards: vec![0.0; n],
             ends: vec![GOES_ON; n],
             frames: vec![0; frame_bytes],
             final_frames: vec![0; frame_bytes],
         };
-        for (i, s) in slots.iter().enumerate() {
-            out.features[i * 3..i * 3 + 3].copy_from_slice(&s.env.features().to_array());
-            if render {
-                render_frame(
-                    s.env.game(),
-                    &mut out.frames[i * FRAME_LEN..(i + 1) * FRAME_LEN],
-                );
-            }
-        }
         let threads = threads.clamp(1, n);
-        VecEnv {
+        let mut venv = VecEnv {
             slots,
             out,
             ended: Vec::new(),
-            render,
+            stack,
+            autoreset: options.autoreset,
             pool: (threads > 1).then(|| SpinPool::new(threads)),
+        };
+        for i in 0..n {
+            venv.observe_first(i);
         }
+        venv
+    }
+
+    /// Writes env `i`'s first observation of an episode into the buffers.
+    fn observe_first(&mut self, i: usize) {
+        let game = self.slots[i].env.game();
+        self.out.features[i * 3..i * 3 + 3].copy_from_slice(&game.features().to_array());
+        let len = self.stack * FRAME_LEN;
+        if len > 0 {
+            fill_stack(game, &mut self.out.frames[i * len..(i + 1) * len]);
+        }
+    }
+
+    /// Starts a new episode of env `i` now, its course reseeded with `seed` if given (else going
+    /// on with its stream); its reward and end flags of the last step are cleared.
+    pub fn reset(&mut self, i: usize, seed: Option<u64>) {
+        let slot = &mut self.slots[i];
+        slot.env.reset(seed);
+        slot.ret = 0.0;
+        slot.reset_next = false;
+        self.out.rewards[i] = 0.0;
+        self.out.ends[i] = GOES_ON;
+        self.ended.retain(|e| e.env != i);
+        self.observe_first(i);
+    }
+
+    /// Resets every env, env `i` reseeded with `seed + i` if a seed is given.
+    pub fn reset_all(&mut self, seed: Option<u64>) {
+        for i in 0..self.len() {
+            self.reset(i, seed.map(|s| s.wrapping_add(i as u64)));
+        }
+    }
+
+    /// The first env whose episode is over and not yet reset: under [`Autoreset::Disabled`],
+    /// one that [`VecEnv::step`] must not be called with.
+    pub fn first_over(&self) -> Option<usize> {
+        self.slots
+            .iter()
+            .position(|s| s.env.is_over() && !s.reset_next)
+    }
+
+    /// The autoreset mode.
+    pub fn autoreset(&self) -> Autoreset {
+        self.autoreset
+    }
+
+    /// Frames per env's stack (0: no frames).
+    pub fn frame_stack(&self) -> usize {
+        self.stack
     }
 
     /// Number of envs.
@@ -166,17 +270,22 @@ impl VecEnv {
         false
     }
 
-    /// Steps every env with its action; envs whose episode ended are reset at once.
+    /// Steps every env with its action; envs whose episode ended start the next one as the
+    /// [`Autoreset`] mode says.
     ///
     /// # Panics
-    /// If `actions.len()` differs from the number of envs.
+    /// If `actions.len()` differs from the number of envs, or (under [`Autoreset::Disabled`]) an
+    /// env's episode is over ([`VecEnv::first_over`]).
     pub fn step(&mut self, actions: &[Action]) {
         assert_eq!(actions.len(), self.slots.len(), "one action per env");
+        if let Some(i) = self.first_over() {
+            panic!("VecEnv::step: env {i}'s episode is over; reset it first");
+        }
         let n = self.slots.len();
-        let render = self.render;
+        let (stack, autoreset) = (self.stack, self.autoreset);
         let o = &mut self.out;
         let parts = self.pool.as_ref().map_or(1, SpinPool::parts);
-        let frame_len = if render { FRAME_LEN } else { 0 };
+        let frame_len = stack * FRAME_LEN;
         let (mut slots, mut actions) = (&mut self.slots[..], actions);
         let (mut features, mut rewards, mut ends) =
             (&mut o.features[..], &mut o.rewards[..], &mut o.ends[..]);
@@ -200,7 +309,7 @@ impl VecEnv {
             .collect();
         let part = |p: usize| {
             let mut part = split[p].lock().unwrap_or_else(|e| e.into_inner());
-            part.step(render);
+            part.step(stack, autoreset);
         };
         match &self.pool {
             Some(pool) => pool.run(&part),
@@ -227,7 +336,7 @@ impl VecEnv {
         &self.out.features
     }
 
-    /// Frames after the last step, `[N, 80, 80]` (empty unless rendering).
+    /// Frame stacks after the last step, `[N, k, 80, 80]` (empty without frames).
     pub fn frames(&self) -> &[u8] {
         &self.out.frames
     }
@@ -252,9 +361,16 @@ impl VecEnv {
         self.slots[i].final_features
     }
 
-    /// The frame that ended env `i`'s last episode (valid when it just ended and rendering).
+    /// The game state that ended env `i`'s last episode (valid when it just ended).
+    pub fn final_state(&self, i: usize) -> GameState {
+        self.slots[i].final_state
+    }
+
+    /// The frame stack that ended env `i`'s last episode, `[k, 80, 80]` (valid when it just
+    /// ended under [`Autoreset::SameStep`], with frames).
     pub fn final_frame(&self, i: usize) -> &[u8] {
-        &self.out.final_frames[i * FRAME_LEN..(i + 1) * FRAME_LEN]
+        let len = self.stack * FRAME_LEN;
+        &self.out.final_frames[i * len..(i + 1) * len]
     }
 
     /// Episodes that ended in the last step.
@@ -272,32 +388,64 @@ impl VecEnv {
 fn step_slot(
     s: &mut Slot,
     action: Action,
+    autoreset: Autoreset,
     features: &mut [f32],
     reward: &mut f32,
     end: &mut u8,
     frames: Option<(&mut [u8], &mut [u8])>,
 ) {
+    *end = GOES_ON;
+    if s.reset_next {
+        s.reset_next = false;
+        s.env.reset(None);
+        *reward = 0.0;
+        features.copy_from_slice(&s.env.features().to_array());
+        if let Some((stack, _)) = frames {
+            fill_stack(s.env.game(), stack);
+        }
+        return;
+    }
     let step = s.env.step(action);
     *reward = step.reward;
     s.ret += step.reward as f64;
+    features.copy_from_slice(&step.observation.to_array());
+    let frames = frames.map(|(stack, final_stack)| {
+        push_frame(s.env.game(), stack);
+        (stack, final_stack)
+    });
     if !(step.terminated || step.truncated) {
-        *end = GOES_ON;
-        features.copy_from_slice(&step.observation.to_array());
-        if let Some((frame, _)) = frames {
-            render_frame(s.env.game(), frame);
-        }
         return;
     }
     *end = if step.terminated { DIED } else { CUT };
     s.final_features = step.observation;
+    s.final_state = s.env.game().state();
     s.last_episode = (step.score, s.env.steps(), s.ret);
     s.ret = 0.0;
-    if let Some((frame, final_frame)) = frames {
-        render_frame(s.env.game(), final_frame);
-        s.env.reset(None);
-        render_frame(s.env.game(), frame);
-    } else {
-        s.env.reset(None);
+    match autoreset {
+        Autoreset::SameStep => {
+            s.env.reset(None);
+            features.copy_from_slice(&s.env.features().to_array());
+            if let Some((stack, final_stack)) = frames {
+                final_stack.copy_from_slice(stack);
+                fill_stack(s.env.game(), stack);
+            }
+        }
+        Autoreset::NextStep => s.reset_next = true,
+        Autoreset::Disabled => {}
     }
-    features.copy_from_slice(&s.env.features().to_array());
+}
+
+/// A new episode's stack: every slot holds its first frame.
+fn fill_stack(game: &Game, stack: &mut [u8]) {
+    render_frame(game, &mut stack[..FRAME_LEN]);
+    for j in 1..stack.len() / FRAME_LEN {
+        stack.copy_within(..FRAME_LEN, j * FRAME_LEN);
+    }
+}
+
+/// Drops the stack's oldest frame and draws the game's as its newest.
+fn push_frame(game: &Game, stack: &mut [u8]) {
+    stack.copy_within(FRAME_LEN.., 0);
+    let newest = stack.len() - FRAME_LEN;
+    render_frame(game, &mut stack[newest..]);
 }

@@ -4,7 +4,7 @@ use flapai::bench::random_actions;
 use flapai::sim::{
     Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, render_frame,
 };
-use flapai::vec_env::VecEnv;
+use flapai::vec_env::{Autoreset, VecEnv, VecOptions};
 
 fn configs() -> Vec<EnvConfig> {
     [Physics::Ple, Physics::Classic]
@@ -230,5 +230,106 @@ fn vec_env_reports_finished_episodes() {
     for (i, e) in ends.iter().enumerate() {
         assert_eq!((e.env, e.score, e.steps, e.terminated), (i, 0, 33, true));
         assert_eq!(e.ret, 16.0 - 1000.0);
+    }
+}
+
+/// Under each autoreset mode, with a stack of 3 frames, the vectorized env equals single envs
+/// driven by Gymnasium's rules for that mode.
+#[test]
+fn vec_env_autoreset_modes_and_frame_stacks() {
+    let (n, k) = (5, 3);
+    let config = EnvConfig::default();
+    let actions = random_actions(11);
+    for mode in [Autoreset::NextStep, Autoreset::SameStep, Autoreset::Disabled] {
+        let options = VecOptions {
+            frames: k,
+            autoreset: mode,
+            threads: Some(2),
+        };
+        let mut venv = VecEnv::with_options(&config, n, 7, options);
+        let mut envs: Vec<Env> = (0..n)
+            .map(|i| Env::new(config.clone(), 7 + i as u64))
+            .collect();
+        // Each env's own stack, oldest first.
+        let mut stacks: Vec<Vec<u8>> = envs.iter().map(|e| stack_of(e, k, None)).collect();
+        let mut pending = vec![false; n];
+        let mut ended = 0;
+        for t in 0..200 {
+            if mode == Autoreset::Disabled {
+                for i in 0..n {
+                    if envs[i].is_over() {
+                        assert_eq!(venv.first_over(), Some(i));
+                        envs[i].reset(None);
+                        venv.reset(i, None);
+                        stacks[i] = stack_of(&envs[i], k, None);
+                    }
+                }
+                assert_eq!(venv.first_over(), None);
+            }
+            let batch: Vec<Action> = (0..n)
+                .map(|i| actions[(t * n + i) % actions.len()])
+                .collect();
+            venv.step(&batch);
+            for i in 0..n {
+                let (reward, end) = if pending[i] {
+                    pending[i] = false;
+                    envs[i].reset(None);
+                    stacks[i] = stack_of(&envs[i], k, None);
+                    (0.0, (false, false))
+                } else {
+                    let s = envs[i].step(batch[i]);
+                    stacks[i] = stack_of(&envs[i], k, Some(&stacks[i]));
+                    if s.terminated || s.truncated {
+                        ended += 1;
+                        assert_eq!(venv.final_features(i), s.observation);
+                        assert_eq!(venv.final_state(i), envs[i].game().state());
+                        match mode {
+                            Autoreset::SameStep => {
+                                assert_eq!(venv.final_frame(i), &stacks[i][..]);
+                                envs[i].reset(None);
+                                stacks[i] = stack_of(&envs[i], k, None);
+                            }
+                            Autoreset::NextStep => pending[i] = true,
+                            Autoreset::Disabled => {}
+                        }
+                    }
+                    (s.reward, (s.terminated, s.truncated))
+                };
+                assert_eq!(venv.rewards()[i], reward, "{mode:?} t {t} env {i}");
+                assert_eq!((venv.terminated(i), venv.truncated(i)), end);
+                assert_eq!(
+                    &venv.features()[i * 3..i * 3 + 3],
+                    &envs[i].features().to_array()
+                );
+                let len = k * FRAME_LEN;
+                assert_eq!(&venv.frames()[i * len..(i + 1) * len], &stacks[i][..]);
+            }
+        }
+        assert!(ended >= n, "{mode:?}: {ended} episodes ended");
+    }
+}
+
+/// The k-frame stack of `env`'s game: the last one's frames shifted by one and the newest
+/// drawn, or (without a last one) the first frame k times.
+fn stack_of(env: &Env, k: usize, last: Option<&[u8]>) -> Vec<u8> {
+    let mut frame = vec![0u8; FRAME_LEN];
+    render_frame(env.game(), &mut frame);
+    match last {
+        Some(last) => [&last[FRAME_LEN..], &frame[..]].concat(),
+        None => frame.repeat(k),
+    }
+}
+
+/// Resetting every env with a seed gives env i the course of seed + i.
+#[test]
+fn vec_env_reset_all_reseeds_each_env() {
+    let config = EnvConfig::default();
+    let mut venv = VecEnv::new(&config, 4, 0, false);
+    venv.step(&[Action::Flap; 4]);
+    venv.reset_all(Some(100));
+    for i in 0..4 {
+        let env = Env::new(config.clone(), 100 + i as u64);
+        assert_eq!(venv.env(i).game().pipes, env.game().pipes);
+        assert_eq!(&venv.features()[i * 3..i * 3 + 3], &env.features().to_array());
     }
 }

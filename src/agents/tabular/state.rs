@@ -6,7 +6,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::sim::Game;
+use crate::sim::{Features, Game};
 
 /// The grid size r of d(n, r) = r * floor(n / r), or none (raw values).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -89,7 +89,16 @@ impl StateCoder {
     /// The game's cells: x_diff and y_diff discretized, y_vel, and the lookahead (0 without it).
     #[inline]
     pub fn cells(&self, game: &Game) -> [i32; 4] {
-        let f = game.features();
+        self.cells_of(game.features(), || {
+            let (next, after) = game.next_pipes();
+            after.gap - next.gap
+        })
+    }
+
+    /// The cells of an observation: its features, and (asked for only by the lookahead, while
+    /// the bird is inside the next pipe) how much lower the gap after the next pipe's is (px).
+    #[inline]
+    pub fn cells_of(&self, f: Features, gap_jump: impl FnOnce() -> f64) -> [i32; 4] {
         let d = self.discretization;
         let x = d.index(f.x_diff as f64);
         let y = d.index(f.y_diff as f64);
@@ -97,13 +106,17 @@ impl StateCoder {
         let extra = match self.features {
             TabularFeatures::Paper => 0,
             TabularFeatures::Lookahead if f.x_diff < LOOKAHEAD_X_DIFF => {
-                let (next, after) = game.next_pipes();
-                let delta = after.gap - next.gap;
+                let delta = gap_jump();
                 (delta >= LOOKAHEAD_JUMP) as i32 - (delta <= -LOOKAHEAD_JUMP) as i32
             }
             TabularFeatures::Lookahead => 0,
         };
         [x, y, v, extra]
+    }
+
+    /// Whether the cells need more than the three features (the gaps of the next two pipes).
+    pub fn needs_gaps(&self) -> bool {
+        self.features == TabularFeatures::Lookahead
     }
 }
 
