@@ -113,6 +113,12 @@ pub struct Outcome {
     pub terminated: bool,
 }
 
+/// The generator that breaks a greedy policy's exact ties on the course of seed `course` (each
+/// course its own, so that a course plays the same alone or in any batch).
+pub fn tie_generator(course: u64) -> Pcg64Mcg {
+    Pcg64Mcg::seed_from_u64(course ^ 0x5eed_7135)
+}
+
 /// Plays the greedy `policy` on the courses seeded `courses` (one game each, all at once: one
 /// batched decision per step over the games still running) until each ends, calling
 /// `on_step(k, action, step, game)` after every step of course `k` (its index in `courses`).
@@ -127,10 +133,7 @@ pub fn rollout(
     let seeds: Vec<u64> = courses.collect();
     let n = seeds.len();
     let mut envs: Vec<Env> = seeds.iter().map(|&s| Env::new(env.clone(), s)).collect();
-    let mut rngs: Vec<Pcg64Mcg> = seeds
-        .iter()
-        .map(|&s| Pcg64Mcg::seed_from_u64(s ^ 0x5eed_7135))
-        .collect();
+    let mut rngs: Vec<Pcg64Mcg> = seeds.iter().map(|&s| tie_generator(s)).collect();
     let mut observer = Observer::new(policy.view(), n);
     for (i, e) in envs.iter().enumerate() {
         observer.reset(i, e.game());
