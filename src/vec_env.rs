@@ -80,6 +80,8 @@ struct Outputs {
     rewards: Vec<f32>,
     /// 1 = died, 2 = truncated, 0 = goes on.
     ends: Vec<u8>,
+    /// Pipes passed in the episode the observation shows.
+    scores: Vec<u32>,
     frames: Vec<u8>,
     final_frames: Vec<u8>,
 }
@@ -96,6 +98,8 @@ pub struct VecEnv {
     /// Frames per env's stack (0: no frames).
     stack: usize,
     autoreset: Autoreset,
+    /// Envs whose episode is over and waits for [`VecEnv::reset`] ([`Autoreset::Disabled`]).
+    waiting: usize,
     pool: Option<SpinPool>,
 }
 
@@ -106,6 +110,7 @@ struct Part<'a> {
     features: &'a mut [f32],
     rewards: &'a mut [f32],
     ends: &'a mut [u8],
+    scores: &'a mut [u32],
     frames: &'a mut [u8],
     final_frames: &'a mut [u8],
 }
@@ -127,6 +132,7 @@ impl Part<'_> {
                 &mut self.ends[k],
                 frames,
             );
+            self.scores[k] = slot.env.game().score;
         }
     }
 }
@@ -194,6 +200,7 @@ impl VecEnv {
             features: vec![0.0; n * 3],
             rewards: vec![0.0; n],
             ends: vec![GOES_ON; n],
+            scores: vec![0; n],
             frames: vec![0; frame_bytes],
             final_frames: vec![0; frame_bytes],
         };
@@ -204,6 +211,7 @@ impl VecEnv {
             ended: Vec::new(),
             stack,
             autoreset: options.autoreset,
+            waiting: 0,
             pool: (threads > 1).then(|| SpinPool::new(threads)),
         };
         for i in 0..n {
@@ -226,11 +234,15 @@ impl VecEnv {
     /// on with its stream); its reward and end flags of the last step are cleared.
     pub fn reset(&mut self, i: usize, seed: Option<u64>) {
         let slot = &mut self.slots[i];
+        if slot.env.is_over() && !slot.reset_next {
+            self.waiting -= 1;
+        }
         slot.env.reset(seed);
         slot.ret = 0.0;
         slot.reset_next = false;
         self.out.rewards[i] = 0.0;
         self.out.ends[i] = GOES_ON;
+        self.out.scores[i] = 0;
         self.ended.retain(|e| e.env != i);
         self.observe_first(i);
     }
@@ -245,6 +257,9 @@ impl VecEnv {
     /// The first env whose episode is over and not yet reset: under [`Autoreset::Disabled`],
     /// one that [`VecEnv::step`] must not be called with.
     pub fn first_over(&self) -> Option<usize> {
+        if self.waiting == 0 {
+            return None;
+        }
         self.slots
             .iter()
             .position(|s| s.env.is_over() && !s.reset_next)
@@ -287,8 +302,12 @@ impl VecEnv {
         let parts = self.pool.as_ref().map_or(1, SpinPool::parts);
         let frame_len = stack * FRAME_LEN;
         let (mut slots, mut actions) = (&mut self.slots[..], actions);
-        let (mut features, mut rewards, mut ends) =
-            (&mut o.features[..], &mut o.rewards[..], &mut o.ends[..]);
+        let (mut features, mut rewards, mut ends, mut scores) = (
+            &mut o.features[..],
+            &mut o.rewards[..],
+            &mut o.ends[..],
+            &mut o.scores[..],
+        );
         let (mut frames, mut final_frames) = (&mut o.frames[..], &mut o.final_frames[..]);
         // Part p: envs p*n/parts .. (p+1)*n/parts, locked only by the thread that runs it.
         let split: Vec<Mutex<Part>> = (0..parts)
@@ -302,6 +321,7 @@ impl VecEnv {
                     features: take(&mut features, 3 * len),
                     rewards: take(&mut rewards, len),
                     ends: take(&mut ends, len),
+                    scores: take(&mut scores, len),
                     frames: take(&mut frames, frame_len * len),
                     final_frames: take(&mut final_frames, frame_len * len),
                 })
@@ -329,6 +349,22 @@ impl VecEnv {
                 });
             }
         }
+        if autoreset == Autoreset::Disabled {
+            self.waiting = self.ended.len();
+        }
+    }
+
+    /// Rewards and ends of the last step as Gymnasium's vector env returns them: rewards as
+    /// f64, terminations and truncations as flags, one per env, written into `rewards`,
+    /// `terminated` and `truncated` (each `len()` long).
+    pub fn outcomes_into(&self, rewards: &mut [f64], terminated: &mut [bool], truncated: &mut [bool]) {
+        for (r, &x) in rewards.iter_mut().zip(&self.out.rewards) {
+            *r = f64::from(x);
+        }
+        for ((d, c), &e) in terminated.iter_mut().zip(truncated.iter_mut()).zip(&self.out.ends) {
+            *d = e == DIED;
+            *c = e == CUT;
+        }
     }
 
     /// Observations after the last step, `[N, 3]` (x_diff, y_diff, y_vel per env).
@@ -339,6 +375,12 @@ impl VecEnv {
     /// Frame stacks after the last step, `[N, k, 80, 80]` (empty without frames).
     pub fn frames(&self) -> &[u8] {
         &self.out.frames
+    }
+
+    /// Each env's score after the last step: pipes passed in the episode its observation shows
+    /// (the final score of an episode that ended, except under [`Autoreset::SameStep`]).
+    pub fn scores(&self) -> &[u32] {
+        &self.out.scores
     }
 
     /// Rewards of the last step, one per env.

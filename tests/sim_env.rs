@@ -297,6 +297,7 @@ fn vec_env_autoreset_modes_and_frame_stacks() {
                 };
                 assert_eq!(venv.rewards()[i], reward, "{mode:?} t {t} env {i}");
                 assert_eq!((venv.terminated(i), venv.truncated(i)), end);
+                assert_eq!(venv.scores()[i], envs[i].game().score);
                 assert_eq!(
                     &venv.features()[i * 3..i * 3 + 3],
                     &envs[i].features().to_array()

@@ -489,23 +489,21 @@ impl VecSim {
         }
         let (venv, actions) = (&mut self.venv, &self.actions);
         py.detach(|| venv.step(actions));
-        let rewards: Vec<f64> = self.venv.rewards().iter().map(|&r| f64::from(r)).collect();
-        let terminated: Vec<bool> = (0..n).map(|i| self.venv.terminated(i)).collect();
-        let truncated: Vec<bool> = (0..n).map(|i| self.venv.truncated(i)).collect();
-        Ok((
-            self.observations(py)?,
-            PyArray1::from_vec(py, rewards),
-            PyArray1::from_vec(py, terminated),
-            PyArray1::from_vec(py, truncated),
-        ))
+        let rewards = PyArray1::<f64>::zeros(py, n, false);
+        let terminated = PyArray1::<bool>::zeros(py, n, false);
+        let truncated = PyArray1::<bool>::zeros(py, n, false);
+        self.venv.outcomes_into(
+            rewards.readwrite().as_slice_mut()?,
+            terminated.readwrite().as_slice_mut()?,
+            truncated.readwrite().as_slice_mut()?,
+        );
+        Ok((self.observations(py)?, rewards, terminated, truncated))
     }
 
     /// Each env's score (pipes passed in its current episode; its final one where the last
     /// step ended it under next-step or disabled autoreset).
     fn scores<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        let scores: Vec<i64> = (0..self.venv.len())
-            .map(|i| i64::from(self.venv.env(i).game().score))
-            .collect();
+        let scores: Vec<i64> = self.venv.scores().iter().map(|&s| i64::from(s)).collect();
         PyArray1::from_vec(py, scores)
     }
 
