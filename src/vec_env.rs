@@ -150,7 +150,15 @@ impl VecEnv {
     /// batches use every core.
     pub fn new(config: &EnvConfig, n: usize, seed: u64, render: bool) -> VecEnv {
         let frames = usize::from(render);
-        VecEnv::with_options(config, n, seed, VecOptions { frames, ..VecOptions::default() })
+        VecEnv::with_options(
+            config,
+            n,
+            seed,
+            VecOptions {
+                frames,
+                ..VecOptions::default()
+            },
+        )
     }
 
     /// As [`VecEnv::new`], stepped on exactly `threads` threads (the caller's included).
@@ -357,11 +365,20 @@ impl VecEnv {
     /// Rewards and ends of the last step as Gymnasium's vector env returns them: rewards as
     /// f64, terminations and truncations as flags, one per env, written into `rewards`,
     /// `terminated` and `truncated` (each `len()` long).
-    pub fn outcomes_into(&self, rewards: &mut [f64], terminated: &mut [bool], truncated: &mut [bool]) {
+    pub fn outcomes_into(
+        &self,
+        rewards: &mut [f64],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+    ) {
         for (r, &x) in rewards.iter_mut().zip(&self.out.rewards) {
             *r = f64::from(x);
         }
-        for ((d, c), &e) in terminated.iter_mut().zip(truncated.iter_mut()).zip(&self.out.ends) {
+        for ((d, c), &e) in terminated
+            .iter_mut()
+            .zip(truncated.iter_mut())
+            .zip(&self.out.ends)
+        {
             *d = e == DIED;
             *c = e == CUT;
         }

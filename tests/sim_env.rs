@@ -240,7 +240,11 @@ fn vec_env_autoreset_modes_and_frame_stacks() {
     let (n, k) = (5, 3);
     let config = EnvConfig::default();
     let actions = random_actions(11);
-    for mode in [Autoreset::NextStep, Autoreset::SameStep, Autoreset::Disabled] {
+    for mode in [
+        Autoreset::NextStep,
+        Autoreset::SameStep,
+        Autoreset::Disabled,
+    ] {
         let options = VecOptions {
             frames: k,
             autoreset: mode,
@@ -331,6 +335,9 @@ fn vec_env_reset_all_reseeds_each_env() {
     for i in 0..4 {
         let env = Env::new(config.clone(), 100 + i as u64);
         assert_eq!(venv.env(i).game().pipes, env.game().pipes);
-        assert_eq!(&venv.features()[i * 3..i * 3 + 3], &env.features().to_array());
+        assert_eq!(
+            &venv.features()[i * 3..i * 3 + 3],
+            &env.features().to_array()
+        );
     }
 }

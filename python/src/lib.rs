@@ -32,8 +32,8 @@ use flapai::replay::Element;
 use flapai::run;
 use flapai::sim::physics::{SCREEN_HEIGHT, SCREEN_WIDTH};
 use flapai::sim::{
-    Action, Course, CourseSpec, Env, EnvConfig, FRAME_LEN, FRAME_SIDE, Features, Game,
-    GameState, Physics, PictureOptions, Rewards, render_frame, render_picture,
+    Action, Course, CourseSpec, Env, EnvConfig, FRAME_LEN, FRAME_SIDE, Features, Game, GameState,
+    Physics, PictureOptions, Rewards, render_frame, render_picture,
 };
 use flapai::vec_env::{Autoreset, VecEnv, VecOptions};
 
@@ -138,7 +138,10 @@ fn action_of(action: &Bound<'_, PyAny>) -> PyResult<Action> {
     let a: i64 = action.extract().map_err(|_| {
         PyTypeError::new_err(format!(
             "an action must be an integer, 0 (idle) or 1 (flap), not {}",
-            action.get_type().name().map_or("?".into(), |n| n.to_string())
+            action
+                .get_type()
+                .name()
+                .map_or("?".into(), |n| n.to_string())
         ))
     })?;
     match a {
@@ -191,7 +194,9 @@ impl Sim {
     fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
         match self.obs {
             Obs::Features => PyArray1::from_slice(py, &self.env.features().to_array()).into_any(),
-            Obs::State => PyArray1::from_slice(py, &state_array(self.env.game().state())).into_any(),
+            Obs::State => {
+                PyArray1::from_slice(py, &state_array(self.env.game().state())).into_any()
+            }
             Obs::Frames(k) => PyArray1::from_slice(py, &self.stack)
                 .reshape([k, FRAME_SIDE, FRAME_SIDE])
                 .expect("a stack of k frames")
@@ -354,7 +359,9 @@ impl VecSim {
                 let states: Vec<f64> = (0..n)
                     .flat_map(|i| state_array(self.venv.env(i).game().state()))
                     .collect();
-                PyArray1::from_vec(py, states).reshape([n, STATE_LEN])?.into_any()
+                PyArray1::from_vec(py, states)
+                    .reshape([n, STATE_LEN])?
+                    .into_any()
             }
             Obs::Frames(k) => PyArray1::from_slice(py, self.venv.frames())
                 .reshape(vec![n, k, FRAME_SIDE, FRAME_SIDE])?
@@ -384,7 +391,9 @@ impl VecSim {
             return Err(PyValueError::new_err("num_envs must be at least 1"));
         }
         if threads == Some(0) {
-            return Err(PyValueError::new_err("threads must be at least 1 (or None)"));
+            return Err(PyValueError::new_err(
+                "threads must be at least 1 (or None)",
+            ));
         }
         let config = env_config(physics, rewards, max_score, max_steps)?;
         let obs = Obs::parse(observation, frame_stack)?;
@@ -529,7 +538,9 @@ impl VecSim {
             Obs::Features => {
                 PyArray1::from_slice(py, &self.venv.final_features(i).to_array()).into_any()
             }
-            Obs::State => PyArray1::from_slice(py, &state_array(self.venv.final_state(i))).into_any(),
+            Obs::State => {
+                PyArray1::from_slice(py, &state_array(self.venv.final_state(i))).into_any()
+            }
             Obs::Frames(k) => PyArray1::from_slice(py, self.venv.final_frame(i))
                 .reshape([k, FRAME_SIDE, FRAME_SIDE])?
                 .into_any(),
