@@ -66,6 +66,15 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
             .unwrap();
         let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
         assert_eq!(x["protocol"]["mean"], eval["mean"]);
+        // So is that of its exported model (the policy alone).
+        let model = out.join("models").join(format!("seed-{k}"));
+        let exported = flapai()
+            .args(["eval", "--json"])
+            .arg(&model)
+            .output()
+            .unwrap();
+        let exported: serde_json::Value = serde_json::from_slice(&exported.stdout).unwrap();
+        assert_eq!(exported["mean"], eval["mean"], "{}", model.display());
     }
     // Three seeds, three different runs.
     let means: Vec<f64> = results
@@ -81,6 +90,9 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
             && iqm["value"].as_f64() <= iqm["high"].as_f64()
     );
     assert!(out.join("curves.png").is_file() && out.join("report.md").is_file());
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("flapai experiment seeds --preset "), "{md}");
+    assert_eq!(r["command"].as_str().unwrap().lines().count(), 1);
     // The same command again: nothing to train, the same report.
     let again = seeds(&out, &["--episodes", "300"]);
     ok(&again);

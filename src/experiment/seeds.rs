@@ -7,6 +7,7 @@
 //! OUT/experiment.json   what was asked (preset, seeds, episodes): a rerun must ask the same
 //! OUT/seed-K/           seed K's run folder (and protocol.json, its chosen model's evaluation)
 //! OUT/logs/seed-K.log   its output
+//! OUT/models/seed-K/    its chosen model, exported (the policy only: small enough to commit)
 //! OUT/report.md, report.json, curves.png
 //! ```
 //!
@@ -42,6 +43,28 @@ pub struct SeedsPlan {
     /// More `flapai train` flags of every run, over the preset's (a variant, for ablations).
     #[serde(default)]
     pub flags: Vec<String>,
+}
+
+impl SeedsPlan {
+    /// The command line of this plan (for the report; the output folder left out).
+    pub fn command(&self) -> String {
+        let first = self.seeds.first().copied().unwrap_or(0);
+        let mut c = format!(
+            "flapai experiment seeds --preset {} --seeds {}",
+            self.preset.name(),
+            self.seeds.len()
+        );
+        if first != 0 {
+            c += &format!(" --first-seed {first}");
+        }
+        if let Some(e) = self.episodes {
+            c += &format!(" --episodes {e}");
+        }
+        if !self.flags.is_empty() {
+            c += &format!(" -- {}", self.flags.join(" "));
+        }
+        c
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -92,6 +115,8 @@ impl From<&EvalReport> for ProtocolScore {
 /// What `report.json` holds.
 #[derive(Clone, Debug, Serialize)]
 pub struct SeedsReport {
+    /// The command that runs (or resumes) the experiment.
+    pub command: String,
     pub preset: Preset,
     /// The flags beside the preset (a variant).
     pub flags: Vec<String>,
@@ -111,6 +136,9 @@ pub enum SeedsOutcome {
 }
 
 /// The folder of seed `seed`'s run.
+/// Where each seed's chosen model is exported (`OUT/models/seed-N`, a run folder of its own).
+const MODELS_DIR: &str = "models";
+
 fn seed_dir(out: &Path, seed: u64) -> PathBuf {
     out.join(format!("seed-{seed}"))
 }
@@ -340,6 +368,7 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .filter(|c: &Cached| c.checkpoint == checkpoint && c.episode == loaded.episode);
+    let fresh = cached.is_none();
     let score = match cached {
         Some(c) => c.score,
         None => {
@@ -362,6 +391,15 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
             c.score
         }
     };
+    // The chosen model alone (the policy, no replay memory): small enough to commit.
+    // Exported again whenever the chosen model changed (a resumed run chose another).
+    let model = out.join(MODELS_DIR).join(format!("seed-{seed}"));
+    if fresh && model.exists() {
+        fs::remove_dir_all(&model).map_err(|e| Error::io(&model, e))?;
+    }
+    if !model.exists() {
+        crate::run::export(&dir, &model, None)?;
+    }
     let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
     let minutes_at = |episode: u64| {
         rows.iter()
@@ -408,6 +446,7 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
         .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
         .collect();
     let report = SeedsReport {
+        command: plan.command(),
         preset: plan.preset,
         flags: plan.flags.clone(),
         seeds: plan.seeds.len(),
@@ -453,6 +492,12 @@ pub fn markdown(r: &SeedsReport) -> String {
         r.seeds,
         r.protocol_courses,
         r.protocol_cap
+    );
+    let _ = writeln!(
+        s,
+        "```\n{}\n```\n\nEach seed's chosen model, exported: `models/seed-N` (`flapai eval \
+         models/seed-N` evaluates it again).\n",
+        r.command
     );
     let _ = writeln!(
         s,
