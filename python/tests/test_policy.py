@@ -84,6 +84,24 @@ def test_tabular_policy_and_its_observations(flapai_bin, tmp_path):
     np.testing.assert_array_equal(policy.q_values(obs[None]), policy.q_values(f[None]))
 
 
+def test_lookahead_table_reads_states(flapai_bin, tmp_path):
+    # --preset solved's table also sees whether the gap after the next pipe is far higher or
+    # lower: it needs the env's "state" observations, and from them plays flapai eval's games.
+    run = tmp_path / "solved"
+    subprocess.run(
+        [flapai_bin, "train", "--preset", "solved", "--episodes", "3000", "--quiet",
+         "--run-dir", str(run)],
+        check=True, capture_output=True,
+    )
+    policy = flapai.load_policy(run)
+    assert (policy.agent, policy.observation) == ("qlearning", "state")
+    report = cli_eval(flapai_bin, run, 30, 200)
+    assert max(report["scores"]) > 20, report["scores"]
+    assert greedy_scores(policy, 30, 200).tolist() == report["scores"]
+    with pytest.raises(ValueError, match='observation="state"'):
+        policy.act(np.zeros((2, 3), dtype=np.float32))
+
+
 def test_policy_refuses_the_wrong_observations(pretrained):
     ffnn = flapai.load_policy(pretrained / "ffnn")
     cnn = flapai.load_policy(pretrained / "cnn")
