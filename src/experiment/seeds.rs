@@ -459,8 +459,9 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
     write_atomic(&out.join("report.json"), &json)?;
     write_atomic(&out.join("report.md"), markdown(&report).as_bytes())?;
     if !curves.is_empty() {
+        let variant: String = plan.flags.iter().map(|f| format!(" {f}")).collect();
         let title = format!(
-            "--preset {}: every seed's training curve",
+            "--preset {}{variant}: every seed's training curve",
             plan.preset.name()
         );
         comparison_plot(&curves, &title, &out.join("curves.png"))?;
