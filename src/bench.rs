@@ -196,6 +196,8 @@ pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
 #[derive(Clone, Debug, Serialize)]
 pub struct NetBench {
     pub backend: &'static str,
+    /// The SIMD level of the CNN's CPU kernels ([`crate::model::simd`]).
+    pub simd: &'static str,
     pub case: &'static str,
     pub per_s: f64,
 }
@@ -216,6 +218,7 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
         let mut push = |case, per_s| {
             out.push(NetBench {
                 backend: backend.name(),
+                simd: crate::model::simd::level().name(),
                 case,
                 per_s,
             })

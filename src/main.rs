@@ -12,6 +12,10 @@ use cli::{Cli, Command, play, tools, train};
 fn main() -> ExitCode {
     flapai::model::malloc::keep_freed_memory();
     let cli = Cli::parse();
+    if let Err(e) = flapai::model::simd::check() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Train(a) => train::run(*a),
         Command::Eval(a) => play::eval(a),

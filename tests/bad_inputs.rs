@@ -489,3 +489,18 @@ fn a_stuck_course_generator_in_a_checkpoint_does_not_hang_the_resume() {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+#[test]
+fn an_unknown_simd_level_is_refused_at_start() {
+    let out = flapai()
+        .env("FLAPAI_SIMD", "sse9")
+        .args(["bench", "--seconds", "0.01"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("FLAPAI_SIMD=\"sse9\": the levels are avx512, avx2 and scalar"),
+        "{err}"
+    );
+}

@@ -310,3 +310,30 @@ fn the_host_convolutions_gradients_repeat_bit_for_bit() {
         }
     }
 }
+
+/// Each SIMD level this CPU has (`FLAPAI_SIMD`, read once per process) passes the kernel tests
+/// above against Burn's own layers: this test binary runs them again in a process of each level.
+#[test]
+fn every_simd_level_passes_the_kernel_tests() {
+    use flapai::model::simd::{ENV, Level};
+    if std::env::var_os(ENV).is_some() {
+        return; // a child of this test: the kernel tests themselves are the check
+    }
+    let me = std::env::current_exe().unwrap();
+    let levels = [Level::Avx512, Level::Avx2, Level::Scalar];
+    for level in levels.into_iter().filter(|&l| l <= Level::detected()) {
+        let out = std::process::Command::new(&me)
+            .env(ENV, level.name())
+            .args(["--test-threads", "1", "--exact"])
+            .args([
+                "the_host_convolution_equals_burns_conv2d_forward_and_backward",
+                "the_fused_cnn_equals_burns_layers_forward_and_backward",
+                "the_host_convolutions_gradients_repeat_bit_for_bit",
+            ])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{}: {text}", level.name());
+        assert!(text.contains("3 passed"), "{}: {text}", level.name());
+    }
+}

@@ -5,10 +5,10 @@
 
 use super::im2col::{Geometry, backward_gemm, forward_gemm};
 
-/// Whether [`super::direct`] runs `g` here.
+/// Whether [`super::direct`] runs `g` here (at the AVX-512 level: [`super::simd`]).
 fn direct(g: &Geometry) -> bool {
     #[cfg(target_arch = "x86_64")]
-    return super::direct::supports(g);
+    return super::simd::level() == super::simd::Level::Avx512 && super::direct::supports(g);
     #[cfg(not(target_arch = "x86_64"))]
     return false;
 }

@@ -8,7 +8,7 @@
 //! All of the crate's unsafe code and CPU kernels live here: the fused CNN operation
 //! ([`conv`], `host`, `direct`, `im2col`), the allocator settings ([`malloc`]) and the spinning
 //! thread pool of the vectorized envs ([`pool`]) and the signal an experiment sends its runs
-//! ([`signal`]).
+//! ([`signal`]). [`simd`] says which SIMD level the kernels run at (`FLAPAI_SIMD` forces one).
 
 pub mod backend;
 mod cnn;
@@ -21,6 +21,7 @@ mod mlp;
 pub mod pool;
 mod qnet;
 pub mod signal;
+pub mod simd;
 
 pub use backend::{BackendKind, device};
 pub use cnn::{Cnn, CnnConfig, conv_out};
