@@ -95,3 +95,20 @@ def test_render_each_env():
     venv.reset(seed=0)
     pictures = venv.render()
     assert len(pictures) == 3 and pictures[0].shape == (512, 288, 3)
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_gymnasiums_own_vector_envs_of_the_env(mode):
+    venv = gymnasium.make_vec("flapai/FlappyBird-v0", num_envs=2, vectorization_mode=mode)
+    native = flapai.FlappyBirdVectorEnv(2)
+    try:
+        a, _ = venv.reset(seed=3)
+        b, _ = native.reset(seed=3)
+        np.testing.assert_array_equal(a, b)
+        for t in range(50):
+            actions = np.array([t % 7 == 0, t % 5 == 0], dtype=np.int64)
+            a, *_ = venv.step(actions)
+            b, *_ = native.step(actions)
+            np.testing.assert_array_equal(a, b)
+    finally:
+        venv.close()
