@@ -179,7 +179,7 @@ fn picture<'py>(py: Python<'py>, game: &Game) -> Bound<'py, PyArray3<u8>> {
 }
 
 /// One game and its observation. `flapai.FlappyBirdEnv` wraps it.
-#[pyclass(module = "flapai._flapai", unsendable)]
+#[pyclass(module = "flapai._flapai")]
 struct Sim {
     config: EnvConfig,
     env: Env,
@@ -341,7 +341,7 @@ impl Sim {
 }
 
 /// N games stepped together. `flapai.FlappyBirdVectorEnv` wraps it.
-#[pyclass(module = "flapai._flapai", unsendable)]
+#[pyclass(module = "flapai._flapai")]
 struct VecSim {
     venv: VecEnv,
     obs: Obs,
@@ -565,7 +565,7 @@ impl VecSim {
 }
 
 /// A trained agent's greedy policy, loaded from a run folder or an export.
-#[pyclass(module = "flapai._flapai", unsendable)]
+#[pyclass(module = "flapai._flapai")]
 struct Policy {
     policy: AnyPolicy,
     /// Breaks exact ties between the two actions (unvisited table states, a network's equal

@@ -91,3 +91,25 @@ def test_bad_vector_calls():
         venv.step(np.zeros(4, dtype=np.int64))
     venv.reset(options={"reset_mask": term})
     venv.step(np.zeros(4, dtype=np.int64))
+
+
+def test_envs_and_policies_work_from_other_threads(pretrained):
+    # The classes are Send: a thread other than the one that made them may use them (pyo3's
+    # borrow checking refuses two calls at once with an exception, not a crash).
+    import threading
+
+    env = flapai.FlappyBirdEnv()
+    venv = flapai.FlappyBirdVectorEnv(8)
+    policy = flapai.load_policy(pretrained / "ffnn")
+    out = {}
+
+    def work():
+        obs, _ = env.reset(seed=0)
+        out["env"] = env.step(1)[0].shape
+        vobs, _ = venv.reset(seed=0)
+        out["venv"] = venv.step(policy.act(vobs))[0].shape
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert out == {"env": (3,), "venv": (8, 3)}
