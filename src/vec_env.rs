@@ -14,7 +14,7 @@
 use std::sync::Mutex;
 
 use crate::model::pool::SpinPool;
-use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, Features, Game, GameState, render_frame};
+use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, Features, GameState, fill_stack, push_frame};
 
 /// Env steps per batch step (a frame counts as ~100 feature steps) below which the batch is
 /// stepped on the calling thread: smaller work does not pay for handing it to another core.
@@ -492,19 +492,4 @@ fn step_slot(
         Autoreset::NextStep => s.reset_next = true,
         Autoreset::Disabled => {}
     }
-}
-
-/// A new episode's stack: every slot holds its first frame.
-fn fill_stack(game: &Game, stack: &mut [u8]) {
-    render_frame(game, &mut stack[..FRAME_LEN]);
-    for j in 1..stack.len() / FRAME_LEN {
-        stack.copy_within(..FRAME_LEN, j * FRAME_LEN);
-    }
-}
-
-/// Drops the stack's oldest frame and draws the game's as its newest.
-fn push_frame(game: &Game, stack: &mut [u8]) {
-    stack.copy_within(FRAME_LEN.., 0);
-    let newest = stack.len() - FRAME_LEN;
-    render_frame(game, &mut stack[newest..]);
 }

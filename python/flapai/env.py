@@ -60,6 +60,24 @@ def observation_space(observation, frame_stack):
     raise ValueError(f"observation must be one of {OBSERVATIONS}, not {observation!r}")
 
 
+def check_render_and_stack(render_mode, frame_stack):
+    """The render mode and frame stack of both envs' constructors, checked; the stack as an int."""
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f'render_mode must be None or "rgb_array", not {render_mode!r}')
+    if isinstance(frame_stack, bool) or not isinstance(frame_stack, (int, np.integer)):
+        raise TypeError(f"frame_stack must be an integer, not {frame_stack!r}")
+    return int(frame_stack)
+
+
+def check_seed(seed):
+    """A seed as an int in [0, 2**64), or the error that names it."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an integer, not {seed!r}")
+    if not 0 <= seed < 2**64:
+        raise ValueError(f"seed must be in [0, 2**64), not {seed}")
+    return int(seed)
+
+
 def _optional_positive(name, value):
     if value is None:
         return None
@@ -104,14 +122,10 @@ class FlappyBirdEnv(gymnasium.Env):
         max_score=None,
         max_steps=None,
     ):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f'render_mode must be None or "rgb_array", not {render_mode!r}')
-        if isinstance(frame_stack, bool) or not isinstance(frame_stack, (int, np.integer)):
-            raise TypeError(f"frame_stack must be an integer, not {frame_stack!r}")
+        self.frame_stack = check_render_and_stack(render_mode, frame_stack)
         self.render_mode = render_mode
         self.physics = physics
         self.observation = observation
-        self.frame_stack = int(frame_stack)
         self.rewards = rewards_tuple(rewards)
         max_score = _optional_positive("max_score", max_score)
         max_steps = _optional_positive("max_steps", max_steps)
@@ -129,11 +143,7 @@ class FlappyBirdEnv(gymnasium.Env):
 
     def reset(self, *, seed=None, options=None):
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-                raise TypeError(f"seed must be an integer, not {seed!r}")
-            if not 0 <= seed < 2**64:
-                raise ValueError(f"seed must be in [0, 2**64), not {seed}")
-            seed = int(seed)
+            seed = check_seed(seed)
         super().reset(seed=seed)
         gaps = None
         if options:

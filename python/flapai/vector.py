@@ -7,7 +7,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _flapai
-from .env import _optional_positive, observation_space, rewards_tuple
+from .env import (
+    _optional_positive,
+    check_render_and_stack,
+    check_seed,
+    observation_space,
+    rewards_tuple,
+)
 
 _MODES = {
     AutoresetMode.NEXT_STEP: "next_step",
@@ -64,17 +70,13 @@ class FlappyBirdVectorEnv(VectorEnv):
             raise TypeError(f"num_envs must be an integer, not {num_envs!r}")
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, not {num_envs}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f'render_mode must be None or "rgb_array", not {render_mode!r}')
-        if isinstance(frame_stack, bool) or not isinstance(frame_stack, (int, np.integer)):
-            raise TypeError(f"frame_stack must be an integer, not {frame_stack!r}")
+        self.frame_stack = check_render_and_stack(render_mode, frame_stack)
         mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.autoreset_mode = mode
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.observation = observation
-        self.frame_stack = int(frame_stack)
         self.rewards = rewards_tuple(rewards)
         self._sim = _flapai.VecSim(
             self.num_envs,
@@ -104,12 +106,10 @@ class FlappyBirdVectorEnv(VectorEnv):
                 seeds = list(seed)
                 if len(seeds) != self.num_envs:
                     raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs")
-            for s in seeds:
-                if s is not None and (
-                    isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 0 <= s < 2**64
-                ):
-                    raise ValueError(f"seeds must be integers in [0, 2**64), not {s!r}")
-            seeds = [None if s is None else int(s) for s in seeds]
+            try:
+                seeds = [None if s is None else check_seed(s) for s in seeds]
+            except TypeError as e:
+                raise ValueError(str(e)) from None
         super().reset(seed=seed if seeds is None else seeds[0])
         mask = None
         if options:

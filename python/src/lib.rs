@@ -33,7 +33,7 @@ use flapai::run;
 use flapai::sim::physics::{SCREEN_HEIGHT, SCREEN_WIDTH};
 use flapai::sim::{
     Action, Course, CourseSpec, Env, EnvConfig, FRAME_LEN, FRAME_SIDE, Features, Game, GameState,
-    Physics, PictureOptions, Rewards, render_frame, render_picture,
+    Physics, PictureOptions, Rewards, fill_stack, push_frame, render_picture,
 };
 use flapai::vec_env::{Autoreset, VecEnv, VecOptions};
 
@@ -206,10 +206,7 @@ impl Sim {
 
     fn first_frames(&mut self) {
         if self.obs.frames() > 0 {
-            render_frame(self.env.game(), &mut self.stack[..FRAME_LEN]);
-            for j in 1..self.obs.frames() {
-                self.stack.copy_within(..FRAME_LEN, j * FRAME_LEN);
-            }
+            fill_stack(self.env.game(), &mut self.stack);
         }
     }
 
@@ -304,18 +301,14 @@ impl Sim {
         }
         let s = self.env.step(action);
         if self.obs.frames() > 0 {
-            self.stack.copy_within(FRAME_LEN.., 0);
-            let newest = self.stack.len() - FRAME_LEN;
-            render_frame(self.env.game(), &mut self.stack[newest..]);
+            push_frame(self.env.game(), &mut self.stack);
         }
-        let info = PyDict::new(py);
-        info.set_item("score", s.score)?;
         Ok((
             self.observation(py),
             f64::from(s.reward),
             s.terminated,
             s.truncated,
-            info,
+            self.info(py)?,
         ))
     }
 
@@ -583,12 +576,9 @@ impl Policy {
     /// The policy's input rows of a batch of observations (see `act`).
     fn rows(&self, observations: &Bound<'_, PyAny>) -> PyResult<(Vec<f32>, usize)> {
         let view = self.policy.view();
-        let array = observations
-            .cast::<PyUntypedArray>()
-            .map_err(|_| {
-                PyTypeError::new_err("observations must be a numpy array (one row per game)")
-            })?
-            .clone();
+        let array = observations.cast::<PyUntypedArray>().map_err(|_| {
+            PyTypeError::new_err("observations must be a numpy array (one row per game)")
+        })?;
         let shape = array.shape().to_vec();
         match view {
             View::Net(Input::Frames(k)) => {

@@ -172,3 +172,18 @@ fn draw_bird(game: &Game, out: &mut [u8]) {
         }
     }
 }
+
+/// A new episode's stack of `stack.len() / FRAME_LEN` frames: every slot holds the game's frame.
+pub fn fill_stack(game: &Game, stack: &mut [u8]) {
+    render_frame(game, &mut stack[..FRAME_LEN]);
+    for j in 1..stack.len() / FRAME_LEN {
+        stack.copy_within(..FRAME_LEN, j * FRAME_LEN);
+    }
+}
+
+/// Drops the stack's oldest frame and draws the game's as its newest.
+pub fn push_frame(game: &Game, stack: &mut [u8]) {
+    stack.copy_within(FRAME_LEN.., 0);
+    let newest = stack.len() - FRAME_LEN;
+    render_frame(game, &mut stack[newest..]);
+}

@@ -37,7 +37,7 @@ pub mod sprites;
 
 pub use course::{Course, CourseSpec};
 pub use env::{Action, Env, EnvConfig, Rewards, Step};
-pub use frame::{FRAME_LEN, FRAME_SIDE, render_frame};
+pub use frame::{FRAME_LEN, FRAME_SIDE, fill_stack, push_frame, render_frame};
 pub use observe::{Features, GameState};
 pub use physics::{Game, Physics};
 pub use picture::{PictureOptions, render_picture};
