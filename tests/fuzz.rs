@@ -3,12 +3,15 @@
 //! comes (the checksum catches it) and with the header's length and checksum recomputed, so the
 //! payload decoder itself sees the garbage.
 //!
-//! `PROPTEST_CASES=N` sets the inputs per property (default 256 here).
+//! The inputs are drawn from a fixed seed, so a run is the same every time: `PROPTEST_CASES=N`
+//! sets the inputs per property (default 256) and `PROPTEST_RNG_SEED=S` another seed (default
+//! 0), for a longer or different search by hand.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 /// A run folder trained once per agent, reused by every case: (folder, its newest checkpoint).
 fn trained(agent: &str) -> (PathBuf, PathBuf) {
@@ -109,12 +112,21 @@ fn read(path: &Path) -> Vec<u8> {
     std::fs::read(path).unwrap()
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig {
-        cases: std::env::var("PROPTEST_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(256),
+/// Deterministic: a fixed seed, no regression files.
+fn config() -> ProptestConfig {
+    fn var<T: std::str::FromStr>(k: &str) -> Option<T> {
+        std::env::var(k).ok().and_then(|s| s.parse().ok())
+    }
+    ProptestConfig {
+        cases: var("PROPTEST_CASES").unwrap_or(256),
+        rng_seed: RngSeed::Fixed(var("PROPTEST_RNG_SEED").unwrap_or(0)),
         failure_persistence: None,
         ..ProptestConfig::default()
-    })]
+    }
+}
+
+proptest! {
+    #![proptest_config(config())]
 
     #[test]
     fn random_bytes_never_panic_the_checkpoint_loader(bytes in prop::collection::vec(any::<u8>(), 0..4096)) {

@@ -27,3 +27,4 @@ pub use backend::{BackendKind, device};
 pub use cnn::{Cnn, CnnConfig, conv_out};
 pub use mlp::{Ffnn, LinearQ};
 pub use qnet::QNetwork;
+pub(crate) use qnet::without_panics;

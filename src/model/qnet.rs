@@ -1,6 +1,8 @@
 //! The Q-networks, listed once: one Burn module (Burn derives `Module` for enums), so the
 //! learner, the policy and checkpoints are written once for all of them.
 
+use std::sync::Mutex;
+
 use burn::prelude::*;
 use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
@@ -46,15 +48,41 @@ impl QNetwork {
 
     /// This network with the weights of [`QNetwork::to_bytes`]'s record (same shapes).
     pub fn with_bytes(&self, bytes: &[u8]) -> Result<QNetwork, String> {
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
-            .map_err(|e| format!("is unreadable: {e:?}"))?;
-        let fit = |e| format!("does not fit this network: {e:?}");
-        Ok(match self {
-            QNetwork::Linear(m) => {
-                QNetwork::Linear(m.clone().try_load_record(record).map_err(fit)?)
-            }
-            QNetwork::Ffnn(m) => QNetwork::Ffnn(m.clone().try_load_record(record).map_err(fit)?),
-            QNetwork::Cnn(m) => QNetwork::Cnn(m.clone().try_load_record(record).map_err(fit)?),
+        let bytes = Bytes::from_bytes_vec(bytes.to_vec());
+        let record = without_panics(|| ModuleRecord::from_bytes(bytes))
+            .and_then(|r| r.map_err(|e| format!("{e:?}")))
+            .map_err(|e| format!("is unreadable: {e}"))?;
+        let fit = |e: String| format!("does not fit this network: {e}");
+        without_panics(|| {
+            let e = |e| format!("{e:?}");
+            Ok(match self {
+                QNetwork::Linear(m) => {
+                    QNetwork::Linear(m.clone().try_load_record(record).map_err(e)?)
+                }
+                QNetwork::Ffnn(m) => QNetwork::Ffnn(m.clone().try_load_record(record).map_err(e)?),
+                QNetwork::Cnn(m) => QNetwork::Cnn(m.clone().try_load_record(record).map_err(e)?),
+            })
         })
+        .and_then(|r| r)
+        .map_err(fit)
     }
+}
+
+/// Runs `f`, turning a panic into an error: Burn 0.22's record decoders panic on some
+/// malformed records (the optimizer's: `expect` on a missing parameter id) instead of returning
+/// an error.
+/// The panic message is not printed (the caller reports the error).
+pub(crate) fn without_panics<T>(f: impl FnOnce() -> T) -> std::result::Result<T, String> {
+    static HOOK: Mutex<()> = Mutex::new(());
+    let _guard = HOOK.lock().unwrap_or_else(|p| p.into_inner());
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    std::panic::set_hook(hook);
+    result.map_err(|p| {
+        p.downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "a malformed record".into())
+    })
 }

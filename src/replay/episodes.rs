@@ -136,6 +136,60 @@ impl<E: Element> EpisodeReplay<E> {
             .sum()
     }
 
+    /// Checks what every memory holds true, for one read from a file (a damaged checkpoint can
+    /// decode to anything): each episode's lengths agree, actions are below `actions`, the ids
+    /// are in order and below the next one, and the counts are the episodes' sums.
+    pub fn check(&self, actions: u8) -> Result<(), String> {
+        if self.capacity == 0 || self.obs_len == 0 || self.stack == 0 {
+            return Err(format!(
+                "a replay memory of capacity {}, observations of {} elements, stacks of {}",
+                self.capacity, self.obs_len, self.stack
+            ));
+        }
+        let (mut transitions, mut finished) = (0usize, 0usize);
+        let mut previous: Option<u64> = None;
+        for (k, e) in self.episodes.iter().enumerate() {
+            let n = e.steps();
+            let obs = (n + 1).checked_mul(self.obs_len);
+            if e.rewards.len() != n || obs != Some(e.obs.len()) {
+                return Err(format!(
+                    "replay episode {k} holds {n} actions, {} rewards and {} observation elements (observations of {})",
+                    e.rewards.len(),
+                    e.obs.len(),
+                    self.obs_len
+                ));
+            }
+            if let Some(a) = e.actions.iter().find(|&&a| a >= actions) {
+                return Err(format!("replay episode {k} holds action {a}"));
+            }
+            if previous.is_some_and(|p| e.id <= p) || e.id >= self.next_id {
+                return Err(format!(
+                    "replay episode {k} has id {} (previous {previous:?}, next {})",
+                    e.id, self.next_id
+                ));
+            }
+            previous = Some(e.id);
+            transitions += n;
+            if !e.open {
+                finished += n;
+            }
+        }
+        if (transitions, finished) != (self.transitions, self.finished_transitions)
+            || transitions > self.capacity
+        {
+            return Err(format!(
+                "the replay memory counts {} transitions ({} finished), its episodes hold {transitions} ({finished}), its capacity is {}",
+                self.transitions, self.finished_transitions, self.capacity
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether episode `ep` is still being played.
+    pub fn is_open(&self, ep: usize) -> bool {
+        self.episodes[ep].open
+    }
+
     /// Starts an episode at observation `first`; its id names it in [`EpisodeReplay::push`].
     pub fn begin(&mut self, first: &[E]) -> u64 {
         assert_eq!(
@@ -389,6 +443,31 @@ mod tests {
         let mut latest = Vec::new();
         m.write_latest_input(id, &mut latest);
         assert_eq!(latest, [11.0, 11.0]);
+    }
+
+    #[test]
+    fn a_memory_that_does_not_hold_together_fails_its_check() {
+        let mut good = EpisodeReplay::new(10, 1, 2);
+        play(&mut good, 0.0, 3, true);
+        let id = good.begin(&[5.0]);
+        good.push(id, 1, 0.0, &[6.0], false, false);
+        // `play` records action t at step t: four actions here.
+        assert_eq!(good.check(4), Ok(()));
+        let damaged = |f: fn(&mut EpisodeReplay<f32>)| {
+            let mut m = good.clone();
+            f(&mut m);
+            m.check(4).unwrap_err()
+        };
+        assert!(damaged(|m| m.obs_len = 0).contains("observations of 0 elements"));
+        assert!(damaged(|m| m.capacity = 0).contains("capacity 0"));
+        assert!(damaged(|m| m.episodes[0].obs.push(9.0)).contains("episode 0 holds 3 actions"));
+        assert!(damaged(|m| m.episodes[1].rewards.clear()).contains("episode 1 holds 1 actions"));
+        assert!(damaged(|m| m.episodes[0].actions[2] = 4).contains("action 4"));
+        assert!(damaged(|m| m.episodes[1].id = 0).contains("has id 0"));
+        assert!(damaged(|m| m.next_id = 1).contains("next 1"));
+        assert!(damaged(|m| m.transitions = 3).contains("counts 3 transitions"));
+        assert!(damaged(|m| m.episodes[1].open = false).contains("hold 4 (4)"));
+        assert!(damaged(|m| m.capacity = 3).contains("capacity is 3"));
     }
 
     #[test]

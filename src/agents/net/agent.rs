@@ -44,6 +44,11 @@ impl Player {
         Player::on_course(Env::from_course(spec.clone(), course), replay, wall_s)
     }
 
+    /// The episode's id in the replay memory.
+    pub(super) fn episode(&self) -> u64 {
+        self.episode
+    }
+
     fn on_course(env: Env, replay: &mut Replay, wall_s: f64) -> Player {
         let episode = replay.begin(env.game());
         Player {

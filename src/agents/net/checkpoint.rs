@@ -111,7 +111,12 @@ struct EbuCursorV1 {
 }
 
 impl ReplayV1 {
-    fn upgrade(self) -> Replay {
+    /// The memory in today's layout; an error where the old one does not hold together.
+    fn upgrade(self) -> postcard::Result<Replay> {
+        let lengths: usize = self.episodes.iter().sum();
+        if self.capacity == 0 || lengths != self.transitions.len() {
+            return Err(postcard::Error::DeserializeBadEncoding);
+        }
         let mut replay = Replay::new(Input::Features, self.capacity);
         let Replay::Features(m) = &mut replay else {
             unreachable!("a features memory")
@@ -121,8 +126,7 @@ impl ReplayV1 {
         for (k, &len) in self.episodes.iter().enumerate() {
             let open = self.open && k + 1 == n_episodes;
             let mut id = 0;
-            for i in 0..len {
-                let t = rest.next().expect("episode lengths sum to the transitions");
+            for (i, t) in rest.by_ref().take(len).enumerate() {
                 if i == 0 {
                     id = m.begin(&t.state);
                 }
@@ -130,12 +134,48 @@ impl ReplayV1 {
                 m.push(id, t.action, t.reward, &t.next_state, t.terminal, end);
             }
         }
-        replay
+        Ok(replay)
     }
 }
 
-/// Reads a network checkpoint of this or an older format.
+/// Reads a network checkpoint of this or an older format, checked to hold together
+/// ([`NetCheckpoint::check`]).
 pub fn load(path: &Path) -> Result<NetCheckpoint> {
+    let ck = decode(path)?;
+    ck.check()
+        .map_err(|e| Error::invalid(format!("{}: corrupt checkpoint: {e}", path.display())))?;
+    Ok(ck)
+}
+
+impl NetCheckpoint {
+    /// What a checkpoint that decoded must still hold true before a trainer or player uses it
+    /// (a damaged file can decode to anything): its memory stores its input and holds together,
+    /// the backward-update cursor fits the memory, and each game in progress plays its own open
+    /// episode. The networks are checked as they are loaded.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        self.replay.check(self.input)?;
+        self.ebu.check(&self.replay)?;
+        let mut episodes: Vec<u64> = self.players.iter().map(Player::episode).collect();
+        for &id in &episodes {
+            if self
+                .replay
+                .index_of(id)
+                .is_some_and(|ep| !self.replay.is_open(ep))
+            {
+                return Err(format!(
+                    "a game in progress plays the finished episode {id}"
+                ));
+            }
+        }
+        episodes.sort_unstable();
+        if episodes.windows(2).any(|w| w[0] == w[1]) {
+            return Err("two games in progress play the same episode".into());
+        }
+        Ok(())
+    }
+}
+
+fn decode(path: &Path) -> Result<NetCheckpoint> {
     checkpoint::load_with(path, Kind::Network, |version, payload| {
         if version >= 3 {
             return postcard::from_bytes(payload);
@@ -155,7 +195,7 @@ pub fn load(path: &Path) -> Result<NetCheckpoint> {
                 learner: v1.learner,
                 rng: v1.rng,
                 course: v1.course,
-                replay: v1.replay.upgrade(),
+                replay: v1.replay.upgrade()?,
                 ebu: EbuCursor::default(),
             }
         };
@@ -212,4 +252,34 @@ pub fn write_policy_only(src: &Path, dst: &Path, target_network: bool) -> Result
         pending: &ck.pending,
     };
     checkpoint::save(dst, Kind::Network, &small)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agents::net::{NetAgent, NetConfig};
+    use crate::agents::{Agent, Counters};
+    use crate::sim::EnvConfig;
+
+    #[test]
+    fn a_checkpoint_that_decodes_but_does_not_hold_together_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.ckpt");
+        let config = NetConfig {
+            envs: 2,
+            ..NetConfig::default()
+        };
+        let agent = NetAgent::new(AgentKind::Ffnn, &config, &EnvConfig::default(), 3, 0.1).unwrap();
+        agent.save(&path, &Counters::default(), &[], false).unwrap();
+        assert_eq!(load(&path).unwrap().check(), Ok(()));
+        let refused = |f: fn(&mut NetCheckpoint)| {
+            let mut ck = load(&path).unwrap();
+            f(&mut ck);
+            ck.check().unwrap_err()
+        };
+        let frames = refused(|ck| ck.replay = Replay::new(Input::Frames(4), 10));
+        assert!(frames.contains("stores Frames(4)"), "{frames}");
+        let twice = refused(|ck| ck.players[1] = ck.players[0].clone());
+        assert!(twice.contains("the same episode"), "{twice}");
+    }
 }

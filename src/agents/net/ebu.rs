@@ -110,6 +110,22 @@ impl EbuCursor {
         Some(b)
     }
 
+    /// Checks a cursor read from a file against its memory: the targets left are targets of
+    /// the episode it names, while that episode is stored (used up, the cursor is ignored).
+    pub fn check(&self, replay: &Replay) -> Result<(), String> {
+        let steps = replay.find_episode(self.episode).map(|ep| replay.steps(ep));
+        let in_use = self.left > 0 && steps.is_some();
+        if self.left > self.targets.len() || in_use && steps != Some(self.targets.len()) {
+            return Err(format!(
+                "the backward-update cursor holds {} targets, {} left, of episode {} ({steps:?} steps stored)",
+                self.targets.len(),
+                self.left,
+                self.episode
+            ));
+        }
+        Ok(())
+    }
+
     fn start(&mut self, replay: &Replay, ep: usize, learner: &Learner, (gamma, beta): (f32, f32)) {
         let steps = replay.steps(ep);
         let mut next_q = Vec::with_capacity(2 * steps);

@@ -14,7 +14,7 @@ use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::model::{BackendKind, QNetwork, device};
+use crate::model::{BackendKind, QNetwork, device, without_panics};
 
 /// How a gradient step is taken.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -316,24 +316,6 @@ impl ModuleMapper for Blend {
             t * (1.0 - tau) + online.reshape(dims) * tau
         })
     }
-}
-
-/// Runs `f`, turning a panic into an error: Burn 0.22's optimizer record decoder panics on
-/// some malformed records (`expect` on a missing parameter id) instead of returning an error.
-/// The panic message is not printed (the caller reports the error).
-fn without_panics<T>(f: impl FnOnce() -> T) -> std::result::Result<T, String> {
-    static HOOK: Mutex<()> = Mutex::new(());
-    let _guard = HOOK.lock().unwrap_or_else(|p| p.into_inner());
-    let hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
-    std::panic::set_hook(hook);
-    result.map_err(|p| {
-        p.downcast_ref::<String>()
-            .cloned()
-            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_else(|| "a malformed record".into())
-    })
 }
 
 /// A learner's state, for checkpoints. An exported policy leaves `target` and `optim` empty.

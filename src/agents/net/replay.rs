@@ -60,6 +60,23 @@ impl Replay {
         }
     }
 
+    /// Checks a memory read from a file: it stores the observations of `input`, and it holds
+    /// together ([`EpisodeReplay::check`]).
+    pub fn check(&self, input: Input) -> Result<(), String> {
+        let obs_len = each!(self, m => m.obs_len());
+        let expected = match input {
+            Input::Features => 3,
+            Input::Frames(_) => FRAME_LEN,
+        };
+        if self.input() != input || obs_len != expected {
+            return Err(format!(
+                "the replay memory stores {:?} of {obs_len} elements, but the network reads {input:?}",
+                self.input()
+            ));
+        }
+        each!(self, m => m.check(Action::ALL.len() as u8))
+    }
+
     /// Starts an episode at the game's observation; the id of the episode.
     pub fn begin(&mut self, game: &Game) -> u64 {
         match self {
@@ -130,6 +147,10 @@ impl Replay {
 
     pub fn write_latest_input(&self, id: u64, out: &mut Vec<f32>) {
         each!(self, m => m.write_latest_input(id, out))
+    }
+
+    pub fn is_open(&self, ep: usize) -> bool {
+        each!(self, m => m.is_open(ep))
     }
 
     pub fn index_of(&self, id: u64) -> Option<usize> {
