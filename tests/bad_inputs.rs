@@ -500,7 +500,7 @@ fn an_unknown_simd_level_is_refused_at_start() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("FLAPAI_SIMD=\"sse9\": the levels are avx512, avx2 and scalar"),
+        err.contains("FLAPAI_SIMD=\"sse9\": the levels are avx512, avx2, neon and scalar"),
         "{err}"
     );
 }

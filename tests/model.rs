@@ -320,8 +320,7 @@ fn every_simd_level_passes_the_kernel_tests() {
         return; // a child of this test: the kernel tests themselves are the check
     }
     let me = std::env::current_exe().unwrap();
-    let levels = [Level::Avx512, Level::Avx2, Level::Scalar];
-    for level in levels.into_iter().filter(|&l| l <= Level::detected()) {
+    for level in Level::ALL.into_iter().filter(|l| l.available()) {
         let out = std::process::Command::new(&me)
             .env(ENV, level.name())
             .args(["--test-threads", "1", "--exact"])

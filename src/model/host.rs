@@ -1,24 +1,26 @@
 //! The CNN's convolutions on host slices, whichever way this CPU runs them fastest: the direct
-//! AVX-512 kernels of [`super::direct`] where the CPU has AVX-512F and the layer suits them, else
-//! im2col + `gemm` ([`super::im2col`]). Every function here gives the same results either way, up
-//! to rounding (`the_direct_kernels_equal_the_gemm_convolution`).
+//! kernels of [`super::direct`] where the SIMD level ([`super::simd`]) has them and the layer
+//! suits them, else im2col + `gemm` ([`super::im2col`]). Every function here gives the same
+//! results either way, up to rounding (`the_direct_kernels_equal_the_gemm_convolution`).
 
+use super::direct::{self, Isa};
 use super::im2col::{Geometry, backward_gemm, forward_gemm};
 
-/// Whether [`super::direct`] runs `g` here (at the AVX-512 level: [`super::simd`]).
-fn direct(g: &Geometry) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return super::simd::level() == super::simd::Level::Avx512 && super::direct::supports(g);
-    #[cfg(not(target_arch = "x86_64"))]
-    return false;
+/// The direct kernels that run `g` here, if any.
+fn kernels_for(g: &Geometry) -> Option<Isa> {
+    Isa::of(super::simd::level()).filter(|isa| isa.supports(g))
+}
+
+/// The direct kernels that run both `g1` and `g2` here, if any.
+fn kernels_for_both(g1: &Geometry, g2: &Geometry) -> Option<Isa> {
+    kernels_for(g1).filter(|_| kernels_for(g2).is_some())
 }
 
 /// The output `[n, f, oh, ow]` of `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]`, through a
 /// ReLU when `relu`.
 pub fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
-    #[cfg(target_arch = "x86_64")]
-    if direct(g) {
-        return super::direct::forward(x, weight, bias, g, relu);
+    if let Some(isa) = kernels_for(g) {
+        return direct::forward(isa, x, weight, bias, g, relu);
     }
     forward_gemm(x, weight, bias, g, relu)
 }
@@ -33,9 +35,8 @@ pub fn backward(
     g: &Geometry,
     input_grad: bool,
 ) -> (Option<Vec<f32>>, Vec<f32>, Vec<f32>) {
-    #[cfg(target_arch = "x86_64")]
-    if direct(g) {
-        return super::direct::backward(x, weight, dy, y, g, input_grad);
+    if let Some(isa) = kernels_for(g) {
+        return direct::backward(isa, x, weight, dy, y, g, input_grad);
     }
     backward_gemm(x, weight, dy, y, g, input_grad)
 }
@@ -49,9 +50,8 @@ pub fn trunk_forward(
     g1: &Geometry,
     g2: &Geometry,
 ) -> Vec<f32> {
-    #[cfg(target_arch = "x86_64")]
-    if direct(g1) && direct(g2) {
-        return super::direct::trunk_forward(x, layer1, layer2, g1, g2, None, true).0;
+    if let Some(isa) = kernels_for_both(g1, g2) {
+        return direct::trunk_forward(isa, x, layer1, layer2, g1, g2, None, true).0;
     }
     let y1 = forward(x, layer1.0, layer1.1, g1, true);
     forward(&y1, layer2.0, layer2.1, g2, true)
@@ -70,9 +70,8 @@ pub fn trunk_backward(
     g2: &Geometry,
     input_grad: bool,
 ) -> (Option<Vec<f32>>, [Vec<f32>; 4]) {
-    #[cfg(target_arch = "x86_64")]
-    if direct(g1) && direct(g2) {
-        return super::direct::trunk_backward(x, layer1, w2, y2, dy2, g1, g2, input_grad);
+    if let Some(isa) = kernels_for_both(g1, g2) {
+        return direct::trunk_backward(isa, x, layer1, w2, y2, dy2, g1, g2, input_grad);
     }
     let y1 = forward(x, layer1.0, layer1.1, g1, true);
     let (dy1, dw2, db2) = backward(&y1, w2, dy2, Some(y2), g2, true);
@@ -100,10 +99,9 @@ pub fn cnn_forward(
     let (d_in, d_out) = (g2.output_len(), bias.len());
     assert_eq!(weight.len(), d_in * d_out, "cnn: the dense layer's weight");
     let columns = transpose(weight, d_out);
-    #[cfg(target_arch = "x86_64")]
-    if direct(g1) && direct(g2) {
+    if let Some(isa) = kernels_for_both(g1, g2) {
         let head = Some((&columns[..], bias));
-        let (hidden, q) = super::direct::trunk_forward(x, layer1, layer2, g1, g2, head, keep);
+        let (hidden, q) = direct::trunk_forward(isa, x, layer1, layer2, g1, g2, head, keep);
         return (q, keep.then_some(hidden));
     }
     let hidden = trunk_forward(x, layer1, layer2, g1, g2);

@@ -1,69 +1,78 @@
 //! The SIMD level of the CNN's CPU kernels: the best this CPU has, or the one the environment
-//! variable `FLAPAI_SIMD` forces (`avx512`, `avx2` or `scalar`), so that each level can be tested
-//! and measured on one machine. `flapai bench --nets` prints the level it ran.
+//! variable `FLAPAI_SIMD` forces (`avx512`, `avx2`, `neon` or `scalar`), so that each level can
+//! be tested and measured on one machine. `flapai bench --nets` prints the level it ran.
 //!
-//! What each level runs today: `avx512`, flapai's own kernels ([`super::direct`], x86_64 with
-//! AVX-512F); `avx2` and `scalar`, im2col + `gemm` ([`super::im2col`]), whose multiply picks its
-//! own instructions (AVX-512 too, where the CPU has it). Kernels of flapai's own for AVX2 and
-//! NEON are the open part of the issue "Fast on every CPU".
+//! What each level runs: `avx512`, `avx2` and `neon`, flapai's own kernels ([`super::direct`]:
+//! x86_64 with AVX-512F, x86_64 with AVX2 + FMA, aarch64); `scalar`, im2col + `gemm`
+//! ([`super::im2col`]), whose multiply picks its own instructions (whatever the CPU has).
 
 use std::sync::OnceLock;
 
 use crate::error::{Error, Result};
 
-/// A SIMD level, lowest last.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+/// A SIMD level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
-    Scalar,
-    Avx2,
     Avx512,
+    Avx2,
+    Neon,
+    Scalar,
 }
 
 /// The environment variable that forces a level.
 pub const ENV: &str = "FLAPAI_SIMD";
 
+const LEVELS: &str = "the levels are avx512, avx2, neon and scalar";
+
 impl Level {
+    /// Every level, best first.
+    pub const ALL: [Level; 4] = [Level::Avx512, Level::Avx2, Level::Neon, Level::Scalar];
+
     pub fn name(self) -> &'static str {
         match self {
             Level::Avx512 => "avx512",
             Level::Avx2 => "avx2",
+            Level::Neon => "neon",
             Level::Scalar => "scalar",
+        }
+    }
+
+    /// Whether this CPU has the level.
+    pub fn available(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "aarch64")]
+            Level::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+            Level::Scalar => true,
+            #[allow(unreachable_patterns)] // the levels of other CPUs
+            _ => false,
         }
     }
 
     /// The best level this CPU has.
     pub fn detected() -> Level {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Level::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Level::Avx2;
-            }
-        }
-        Level::Scalar
+        Level::ALL
+            .into_iter()
+            .find(|l| l.available())
+            .unwrap_or(Level::Scalar)
     }
 
     /// The level `value` (of `FLAPAI_SIMD`) names, if this CPU has it.
     pub fn parse(value: &str) -> Result<Level> {
-        let level = match value.trim().to_ascii_lowercase().as_str() {
-            "avx512" => Level::Avx512,
-            "avx2" => Level::Avx2,
-            "scalar" => Level::Scalar,
-            _ => {
-                return Err(Error::invalid(format!(
-                    "{ENV}={value:?}: the levels are avx512, avx2 and scalar"
-                )));
-            }
+        let wanted = value.trim().to_ascii_lowercase();
+        let Some(level) = Level::ALL.into_iter().find(|l| l.name() == wanted) else {
+            return Err(Error::invalid(format!("{ENV}={value:?}: {LEVELS}")));
         };
-        let best = Level::detected();
-        if level > best {
+        if !level.available() {
             return Err(Error::invalid(format!(
-                "{ENV}={value}: this CPU's best level is {}",
-                best.name()
+                "{ENV}={value}: this CPU does not have it (its best level is {})",
+                Level::detected().name()
             )));
         }
         Ok(level)
@@ -90,9 +99,9 @@ pub fn check() -> Result<Level> {
     match std::env::var(ENV) {
         Ok(v) => Level::parse(&v),
         Err(std::env::VarError::NotPresent) => Ok(Level::detected()),
-        Err(std::env::VarError::NotUnicode(v)) => Err(Error::invalid(format!(
-            "{ENV}={v:?}: the levels are avx512, avx2 and scalar"
-        ))),
+        Err(std::env::VarError::NotUnicode(v)) => {
+            Err(Error::invalid(format!("{ENV}={v:?}: {LEVELS}")))
+        }
     }
 }
 
@@ -103,15 +112,12 @@ mod tests {
     #[test]
     fn levels_parse_and_a_level_above_the_cpus_is_refused() {
         assert_eq!(Level::parse("scalar").unwrap(), Level::Scalar);
-        assert_eq!(
-            Level::parse(" AVX2 ").ok().is_some(),
-            Level::detected() >= Level::Avx2
-        );
+        assert_eq!(Level::parse(" AVX2 ").is_ok(), Level::Avx2.available());
         let err = Level::parse("sse9").unwrap_err().to_string();
-        assert!(err.contains("avx512, avx2 and scalar"), "{err}");
-        if Level::detected() < Level::Avx512 {
-            let err = Level::parse("avx512").unwrap_err().to_string();
-            assert!(err.contains("this CPU's best level"), "{err}");
+        assert!(err.contains("avx512, avx2, neon and scalar"), "{err}");
+        for missing in Level::ALL.into_iter().filter(|l| !l.available()) {
+            let err = Level::parse(missing.name()).unwrap_err().to_string();
+            assert!(err.contains("this CPU does not have it"), "{err}");
         }
     }
 }

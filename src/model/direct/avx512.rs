@@ -1,0 +1,346 @@
+//! The kernels of [`super::Plan`] in AVX-512 (x86_64 with AVX-512F): 16 lanes, 32 registers.
+//! The multiply kernels are the portable ones ([`super::portable::multiply_kernels`]), tiled for
+//! 32 registers: the forward's 8 filters x 48 pixels (24 accumulators, one broadcast weight and
+//! 3 loads per 24 FMAs), the input gradient's 8 taps x 48 pixels, and the weight gradient's 24
+//! taps x 16 filters or 12 taps x 32 filters. The layout work is AVX-512's own: `dy`
+//! transposed by gathers, input rows split into their column phases by shuffles, the rows'
+//! tails by masked loads and stores.
+
+use std::arch::x86_64::*;
+
+use super::Kernels;
+use super::portable::multiply_kernels;
+use crate::model::im2col::{Geometry, split_phases, unsplit_phases};
+
+/// The AVX-512 kernels.
+pub struct Avx512;
+
+impl Kernels for Avx512 {
+    multiply_kernels!(
+        __m512, [target_feature(enable = "avx512f")]
+        forward: 8 x 3, input_grad: 8, weight_grad: 16 => 24 x 1, 32 => 12 x 2
+    );
+
+    fn here() -> bool {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+
+    unsafe fn split(x: &[f32], g: &Geometry, planes: &mut [f32]) {
+        unsafe { split(x, g, planes) }
+    }
+
+    unsafe fn narrow(
+        wide: &[f32],
+        row_len: usize,
+        g: &Geometry,
+        y: &mut [f32],
+        bias: &[f32],
+        relu: bool,
+    ) {
+        unsafe { narrow_avx512(wide, row_len, g, y, bias, relu) }
+    }
+
+    unsafe fn widen(
+        dy: &[f32],
+        mask: Option<&[f32]>,
+        g: &Geometry,
+        pw: usize,
+        dyw: &mut [f32],
+        db: &mut [f32],
+    ) {
+        unsafe { widen(dy, mask, g, pw, dyw, db) }
+    }
+
+    unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+        unsafe { transpose_grad(dyw, g, pw, dyt) }
+    }
+
+    unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
+        unsafe { unsplit(planes, g, x) }
+    }
+}
+
+/// One sample's `dy [f, oh, ow]`, masked by the ReLU output `mask` where given, on the wide grid,
+/// `dyw [f][pw]`, zero in the extra columns; its sums per filter are added to `db`.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn widen(
+    dy: &[f32],
+    mask: Option<&[f32]>,
+    g: &Geometry,
+    pw: usize,
+    dyw: &mut [f32],
+    db: &mut [f32],
+) {
+    let (phw, ow, oh) = (g.phase_w(), g.ow, g.oh);
+    assert!(dy.len() == g.output_len() && mask.is_none_or(|m| m.len() == dy.len()));
+    assert!(dyw.len() == g.f * pw && oh * phw <= pw && db.len() == g.f && phw >= ow);
+    // Each output row as whole vectors, then one masked vector that also writes the zeros of the
+    // extra columns (`phw - ow` of them).
+    let full = ow / 16;
+    let (valid, store) = (
+        first_lanes(ow - 16 * full),
+        first_lanes((phw - 16 * full).min(16)),
+    );
+    let wide_tail = phw - 16 * full > 16;
+    let zero = _mm512_setzero_ps();
+    for fi in 0..g.f {
+        let mut sum = zero;
+        let row = &mut dyw[fi * pw..][..pw];
+        row[oh * phw..].fill(0.0);
+        for oy in 0..oh {
+            let at = (fi * oh + oy) * ow;
+            // Safety: `ow` floats of `dy` (and of `mask`) from `at`, `phw` of `row` from
+            // `oy * phw`, all inside, as asserted above.
+            unsafe {
+                let (src, dst) = (dy.as_ptr().add(at), row.as_mut_ptr().add(oy * phw));
+                let m = mask.map(|m| m.as_ptr().add(at));
+                let load = |v: usize, lanes: __mmask16| {
+                    let d = _mm512_maskz_loadu_ps(lanes, src.add(16 * v));
+                    match m {
+                        Some(m) => {
+                            let y = _mm512_maskz_loadu_ps(lanes, m.add(16 * v));
+                            _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, zero), d)
+                        }
+                        None => d,
+                    }
+                };
+                for v in 0..full {
+                    let d = load(v, u16::MAX);
+                    sum = _mm512_add_ps(sum, d);
+                    _mm512_storeu_ps(dst.add(16 * v), d);
+                }
+                let d = load(full, valid);
+                sum = _mm512_add_ps(sum, d);
+                _mm512_mask_storeu_ps(dst.add(16 * full), store, d);
+            }
+            if wide_tail {
+                row[oy * phw + 16 * (full + 1)..(oy + 1) * phw].fill(0.0);
+            }
+        }
+        db[fi] += _mm512_reduce_add_ps(sum);
+    }
+}
+
+/// `dyt [oh * ow][f]`: the output pixels' gradients of `dyw [f][pw]`, filters contiguous
+/// (gathered 16 filters at a time).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+    assert!(g.f.is_multiple_of(16) && dyw.len() == g.f * pw && dyt.len() == g.pixels() * g.f);
+    assert!((g.oh - 1) * g.phase_w() + g.ow <= pw);
+    let stride = i32::try_from(pw).expect("a row that fits an i32");
+    let rows = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(stride),
+    );
+    for oy in 0..g.oh {
+        for ox in 0..g.ow {
+            let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * g.f);
+            for v in 0..g.f / 16 {
+                // Safety: rows `16 v..16 v + 16` of `dyw` at column `p < pw`; `dyt[q + 16 v..]`
+                // holds 16 floats, as asserted above.
+                unsafe {
+                    let d = _mm512_i32gather_ps::<4>(rows, dyw.as_ptr().add(16 * v * pw + p));
+                    _mm512_storeu_ps(dyt.as_mut_ptr().add(q + 16 * v), d);
+                }
+            }
+        }
+    }
+}
+
+/// [`split_phases`], with each stride-2 input row split into its two column phases by AVX-512
+/// shuffles, and only the planes' padding zeroed (the generic one is a fifth of a train step).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn split(x: &[f32], g: &Geometry, planes: &mut [f32]) {
+    if g.stride != 2 || g.w < 2 {
+        split_phases(x, g, planes);
+        return;
+    }
+    assert!(x.len() == g.input_len() && planes.len() >= g.planes_len());
+    let (pw, w) = (g.phase_w(), g.w);
+    for ch in 0..g.c {
+        for y in 0..g.h {
+            let row = &x[(ch * g.h + y) * w..][..w];
+            let (even, odd) = (g.plane(y % 2, 0, ch), g.plane(y % 2, 1, ch));
+            let (lo, hi) = planes.split_at_mut(odd);
+            let even = &mut lo[even + y / 2 * pw..][..pw];
+            let odd = &mut hi[y / 2 * pw..][..pw];
+            deinterleave(row, even, odd);
+        }
+    }
+    // Zeros: the rows below the input's, the odd phase's last column when `w` is odd, the tail.
+    for py in 0..2 {
+        let rows = (g.h - py).div_ceil(2);
+        for px in 0..2 {
+            for ch in 0..g.c {
+                let plane = &mut planes[g.plane(py, px, ch)..][..g.plane_len()];
+                plane[rows * pw..].fill(0.0);
+                if px == 1 && w % 2 == 1 {
+                    plane
+                        .iter_mut()
+                        .skip(pw - 1)
+                        .step_by(pw)
+                        .for_each(|v| *v = 0.0);
+                }
+            }
+        }
+    }
+    planes[g.planes_len()..].fill(0.0);
+}
+
+/// `even[i] = row[2 i]`, `odd[i] = row[2 i + 1]`.
+#[target_feature(enable = "avx512f")]
+fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    let pairs = row.len() / 2;
+    let evens = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odds = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let mut i = 0;
+    while i + 16 <= pairs {
+        // Safety: 32 floats from `row[2 i]` and 16 into `even[i]`, `odd[i]`, all in bounds.
+        unsafe {
+            let a = _mm512_loadu_ps(row.as_ptr().add(2 * i));
+            let b = _mm512_loadu_ps(row.as_ptr().add(2 * i + 16));
+            _mm512_storeu_ps(
+                even.as_mut_ptr().add(i),
+                _mm512_permutex2var_ps(a, evens, b),
+            );
+            _mm512_storeu_ps(odd.as_mut_ptr().add(i), _mm512_permutex2var_ps(a, odds, b));
+        }
+        i += 16;
+    }
+    let rest = pairs - i;
+    if rest > 0 {
+        assert!(even.len() >= pairs && odd.len() >= pairs);
+        let (lo, hi) = (
+            first_lanes((2 * rest).min(16)),
+            first_lanes((2 * rest).saturating_sub(16)),
+        );
+        // Safety: the masks touch `row[2 i..2 pairs]`, `even[i..pairs]` and `odd[i..pairs]` (a
+        // masked-off access touches nothing; its address may lie past `row`).
+        unsafe {
+            let a = _mm512_maskz_loadu_ps(lo, row.as_ptr().add(2 * i));
+            let b = _mm512_maskz_loadu_ps(hi, row.as_ptr().wrapping_add(2 * i + 16));
+            let keep = first_lanes(rest);
+            let e = _mm512_permutex2var_ps(a, evens, b);
+            _mm512_mask_storeu_ps(even.as_mut_ptr().add(i), keep, e);
+            let o = _mm512_permutex2var_ps(a, odds, b);
+            _mm512_mask_storeu_ps(odd.as_mut_ptr().add(i), keep, o);
+        }
+    }
+    if row.len() % 2 == 1 {
+        even[pairs] = row[2 * pairs];
+    }
+}
+
+/// The adjoint of [`split`], overwriting `x`: each input pixel is its one phase pixel (stride
+/// 2), or the sum of its phase pixels ([`unsplit_phases`], any stride).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
+    if g.stride != 2 || g.w < 2 {
+        x.fill(0.0);
+        unsplit_phases(planes, g, x);
+        return;
+    }
+    assert!(x.len() == g.input_len() && planes.len() >= g.planes_len());
+    let (pw, w) = (g.phase_w(), g.w);
+    let lows = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    let highs = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    for ch in 0..g.c {
+        for y in 0..g.h {
+            let row = &mut x[(ch * g.h + y) * w..][..w];
+            let even = &planes[g.plane(y % 2, 0, ch) + y / 2 * pw..][..pw];
+            let odd = &planes[g.plane(y % 2, 1, ch) + y / 2 * pw..][..pw];
+            let pairs = w / 2;
+            let mut i = 0;
+            while i + 16 <= pairs {
+                // Safety: 16 floats from `even[i]`, `odd[i]` and 32 into `row[2 i]`, in bounds.
+                unsafe {
+                    let e = _mm512_loadu_ps(even.as_ptr().add(i));
+                    let o = _mm512_loadu_ps(odd.as_ptr().add(i));
+                    let out = row.as_mut_ptr().add(2 * i);
+                    _mm512_storeu_ps(out, _mm512_permutex2var_ps(e, lows, o));
+                    _mm512_storeu_ps(out.add(16), _mm512_permutex2var_ps(e, highs, o));
+                }
+                i += 16;
+            }
+            let rest = pairs - i;
+            if rest > 0 {
+                let lo = first_lanes((2 * rest).min(16));
+                let hi = first_lanes((2 * rest).saturating_sub(16));
+                // Safety: the masks touch `even[i..pairs]`, `odd[i..pairs]`, `row[2 i..2 pairs]`
+                // (a masked-off access touches nothing; its address may lie past `row`).
+                unsafe {
+                    let keep = first_lanes(rest);
+                    let e = _mm512_maskz_loadu_ps(keep, even.as_ptr().add(i));
+                    let o = _mm512_maskz_loadu_ps(keep, odd.as_ptr().add(i));
+                    let out = row.as_mut_ptr().add(2 * i);
+                    _mm512_mask_storeu_ps(out, lo, _mm512_permutex2var_ps(e, lows, o));
+                    _mm512_mask_storeu_ps(
+                        out.wrapping_add(16),
+                        hi,
+                        _mm512_permutex2var_ps(e, highs, o),
+                    );
+                }
+            }
+            if w % 2 == 1 {
+                row[w - 1] = even[pairs];
+            }
+        }
+    }
+}
+
+/// [`crate::model::im2col::narrow`] in AVX-512, each output row as whole vectors and one masked one (the compiled
+/// `narrow` spent most of its time on the rows' scalar tails: 38 and 17 wide).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn narrow_avx512(
+    wide: &[f32],
+    row_len: usize,
+    g: &Geometry,
+    y: &mut [f32],
+    bias: &[f32],
+    relu: bool,
+) {
+    let (ow, phw) = (g.ow, g.phase_w());
+    assert!(y.len() == g.f * g.oh * ow && bias.len() == g.f);
+    assert!(wide.len() >= (g.f - 1) * row_len + (g.oh - 1) * phw + ow);
+    let (full, tail) = (ow / 16, first_lanes(ow % 16));
+    let zero = _mm512_setzero_ps();
+    let finish = |t: __m512| if relu { _mm512_max_ps(t, zero) } else { t };
+    for (fi, b) in bias.iter().enumerate() {
+        let b = _mm512_set1_ps(*b);
+        for oy in 0..g.oh {
+            // Safety: the row's `ow` floats lie inside `wide` and `y`, as asserted above.
+            unsafe {
+                let src = wide.as_ptr().add(fi * row_len + oy * phw);
+                let dst = y.as_mut_ptr().add((fi * g.oh + oy) * ow);
+                for v in 0..full {
+                    let t = _mm512_add_ps(_mm512_loadu_ps(src.add(16 * v)), b);
+                    _mm512_storeu_ps(dst.add(16 * v), finish(t));
+                }
+                if tail != 0 {
+                    let t = _mm512_add_ps(_mm512_maskz_loadu_ps(tail, src.add(16 * full)), b);
+                    _mm512_mask_storeu_ps(dst.add(16 * full), tail, finish(t));
+                }
+            }
+        }
+    }
+}
+
+/// The mask of a vector's first `n` lanes (`n <= 16`).
+fn first_lanes(n: usize) -> __mmask16 {
+    ((1u32 << n) - 1) as __mmask16
+}

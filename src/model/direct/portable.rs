@@ -1,0 +1,544 @@
+//! The kernels of [`super::Plan`] written once over a vector of `f32` lanes ([`Vector`]), and
+//! tiled for each instruction set's registers (accumulators + operand loads + one broadcast):
+//!
+//! | set         | lanes | registers | forward tile      | input-gradient tile | weight-gradient tile |
+//! |-------------|-------|-----------|-------------------|---------------------|----------------------|
+//! | AVX2 + FMA  | 8     | 16        | 4 filters x 16 px | 4 taps x 16 px      | 6 taps x 16 filters  |
+//! | NEON        | 4     | 32        | 8 filters x 12 px | 8 taps x 12 px      | 5 taps x 16 filters  |
+//! | plain `f32` | 1     | -         | 4 x 4             | 4 x 4               | 4 x 4                |
+//!
+//! The AVX2 forward tile is 4 x 16, not the 4 x 24 that 16 registers seem to allow: with 4 x 24
+//! the compiler kept two broadcasts live and spilled an accumulator, a store and reload in the
+//! inner loop (`objdump -d`), and the forward ran 2.5-3x slower (`examples/convprobe.rs`).
+//!
+//! Each kernel is `#[inline(always)]` and generic; each set's entry points carry its
+//! `#[target_feature]`, so the whole kernel is compiled for that set (the vector operations are
+//! inlined into it). The layout work around the multiplies (phase planes, the output's and the
+//! gradient's row cuts, the gradient's transpose) is plain Rust, vectorized by the compiler for
+//! the same set. The `f32` kernels are never chosen to run: they test this code on any CPU.
+
+use super::{Kernels, Plan};
+use crate::model::im2col::{Geometry, narrow, split_phases, unsplit_phases};
+
+/// A vector of `f32` lanes.
+///
+/// # Safety
+/// Every function needs the vector's instruction set; `load` and `store` touch `LANES` floats.
+pub trait Vector: Copy {
+    const LANES: usize;
+    unsafe fn zero() -> Self;
+    unsafe fn splat(x: f32) -> Self;
+    unsafe fn load(p: *const f32) -> Self;
+    unsafe fn store(self, p: *mut f32);
+    /// `self * b + acc`.
+    unsafe fn mul_add(self, b: Self, acc: Self) -> Self;
+    unsafe fn add(self, b: Self) -> Self;
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    /// AVX-512F: 16 lanes.
+    impl super::Vector for __m512 {
+        const LANES: usize = 16;
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { _mm512_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            unsafe { _mm512_set1_ps(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { _mm512_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { _mm512_storeu_ps(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
+            unsafe { _mm512_fmadd_ps(self, b, acc) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, b: Self) -> Self {
+            unsafe { _mm512_add_ps(self, b) }
+        }
+    }
+
+    /// AVX2 + FMA: 8 lanes.
+    impl super::Vector for __m256 {
+        const LANES: usize = 8;
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { _mm256_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            unsafe { _mm256_set1_ps(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { _mm256_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { _mm256_storeu_ps(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
+            unsafe { _mm256_fmadd_ps(self, b, acc) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, b: Self) -> Self {
+            unsafe { _mm256_add_ps(self, b) }
+        }
+    }
+}
+
+#[cfg(target_arch = "aarch64")]
+mod arm {
+    use std::arch::aarch64::*;
+
+    /// NEON: 4 lanes.
+    impl super::Vector for float32x4_t {
+        const LANES: usize = 4;
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { vdupq_n_f32(0.0) }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            unsafe { vdupq_n_f32(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { vld1q_f32(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { vst1q_f32(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
+            unsafe { vfmaq_f32(acc, self, b) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, b: Self) -> Self {
+            unsafe { vaddq_f32(self, b) }
+        }
+    }
+}
+
+/// One lane: what tests the generic kernels on any CPU.
+#[cfg(test)]
+impl Vector for f32 {
+    const LANES: usize = 1;
+    unsafe fn zero() -> Self {
+        0.0
+    }
+    unsafe fn splat(x: f32) -> Self {
+        x
+    }
+    unsafe fn load(p: *const f32) -> Self {
+        unsafe { *p }
+    }
+    unsafe fn store(self, p: *mut f32) {
+        unsafe { *p = self }
+    }
+    unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
+        self * b + acc
+    }
+    unsafe fn add(self, b: Self) -> Self {
+        self + b
+    }
+}
+
+/// The multiply kernels of a [`Kernels`] impl (its `TILE`, `forward_wide`, `input_grad_planes`
+/// and `weight_grad`) for a vector type and its tiles: `forward: F x P` (filters x pixel
+/// vectors), `input_grad: T` (taps, with the forward's pixel vectors), `weight_grad: 16 => T x V,
+/// 32 => T x V` (taps x filter vectors, for 16 and for 32 filters); `$feature`, the entry
+/// points' `target_feature`.
+macro_rules! multiply_kernels {
+    (
+        $v:ty, $([$feature:meta])?
+        forward: $f:literal x $p:literal, input_grad: $dx:literal,
+        weight_grad: 16 => $t16:literal x $v16:literal, 32 => $t32:literal x $v32:literal
+    ) => {
+        const TILE: usize = $p * <$v as $crate::model::direct::portable::Vector>::LANES;
+
+        unsafe fn forward_wide(
+            planes: &[f32],
+            at: &[usize],
+            weight: &[f32],
+            f: usize,
+            pw: usize,
+            wide: &mut [f32],
+        ) {
+            $(#[$feature])?
+            unsafe fn run(p: &[f32], at: &[usize], w: &[f32], f: usize, pw: usize, o: &mut [f32]) {
+                use $crate::model::direct::portable::forward_wide;
+                unsafe { forward_wide::<$v, $f, $p>(p, at, w, f, pw, o) }
+            }
+            unsafe { run(planes, at, weight, f, pw, wide) }
+        }
+
+        unsafe fn weight_grad(
+            samples: &[f32],
+            per: usize,
+            plan: &$crate::model::direct::Plan,
+            dwt: &mut [f32],
+        ) {
+            $(#[$feature])?
+            unsafe fn run(s: &[f32], per: usize, plan: &$crate::model::direct::Plan, dwt: &mut [f32]) {
+                use $crate::model::direct::portable::weight_grad;
+                unsafe {
+                    match plan.g.f {
+                        16 => weight_grad::<$v, $t16, $v16>(s, per, plan, dwt),
+                        32 => weight_grad::<$v, $t32, $v32>(s, per, plan, dwt),
+                        f => unreachable!("direct convolution: {f} filters"),
+                    }
+                }
+            }
+            unsafe { run(samples, per, plan, dwt) }
+        }
+
+        unsafe fn input_grad_planes(
+            dyw: &[f32],
+            weight: &[f32],
+            at: &[usize],
+            f: usize,
+            pw: usize,
+            dplanes: &mut [f32],
+        ) {
+            $(#[$feature])?
+            unsafe fn run(d: &[f32], w: &[f32], at: &[usize], f: usize, pw: usize, o: &mut [f32]) {
+                use $crate::model::direct::portable::input_grad_planes;
+                unsafe { input_grad_planes::<$v, $dx, $p>(d, w, at, f, pw, o) }
+            }
+            unsafe { run(dyw, weight, at, f, pw, dplanes) }
+        }
+    };
+}
+pub(super) use multiply_kernels;
+
+/// A [`Kernels`] type of the multiply kernels ([`multiply_kernels`]) and the portable layout
+/// code, for a vector type and its tiles.
+macro_rules! kernels {
+    (
+        $(#[$doc:meta])* $name:ident: $v:ty, here: $here:expr, $([$feature:meta])?
+        forward: $($tiles:tt)*
+    ) => {
+        $(#[$doc])*
+        pub struct $name;
+
+        impl Kernels for $name {
+            multiply_kernels!($v, $([$feature])? forward: $($tiles)*);
+
+            fn here() -> bool {
+                $here
+            }
+
+            unsafe fn split(x: &[f32], g: &Geometry, planes: &mut [f32]) {
+                split_phases(x, g, planes)
+            }
+
+            unsafe fn narrow(
+                wide: &[f32],
+                row_len: usize,
+                g: &Geometry,
+                y: &mut [f32],
+                bias: &[f32],
+                relu: bool,
+            ) {
+                $(#[$feature])?
+                unsafe fn run(w: &[f32], r: usize, g: &Geometry, y: &mut [f32], b: &[f32], relu: bool) {
+                    narrow(w, r, g, y, b, relu)
+                }
+                unsafe { run(wide, row_len, g, y, bias, relu) }
+            }
+
+            unsafe fn widen(
+                dy: &[f32],
+                mask: Option<&[f32]>,
+                g: &Geometry,
+                pw: usize,
+                dyw: &mut [f32],
+                db: &mut [f32],
+            ) {
+                $(#[$feature])?
+                unsafe fn run(dy: &[f32], m: Option<&[f32]>, g: &Geometry, pw: usize, o: &mut [f32], db: &mut [f32]) {
+                    widen(dy, m, g, pw, o, db)
+                }
+                unsafe { run(dy, mask, g, pw, dyw, db) }
+            }
+
+            unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+                $(#[$feature])?
+                unsafe fn run(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+                    transpose_grad(dyw, g, pw, dyt)
+                }
+                unsafe { run(dyw, g, pw, dyt) }
+            }
+
+            unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
+                x.fill(0.0);
+                unsplit_phases(planes, g, x);
+            }
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+kernels! {
+    /// The AVX2 + FMA kernels.
+    Avx2: std::arch::x86_64::__m256,
+    here: std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+    [target_feature(enable = "avx2,fma")]
+    forward: 4 x 2, input_grad: 4, weight_grad: 16 => 6 x 2, 32 => 6 x 2
+}
+
+#[cfg(target_arch = "aarch64")]
+kernels! {
+    /// The NEON kernels.
+    Neon: std::arch::aarch64::float32x4_t,
+    here: std::arch::is_aarch64_feature_detected!("neon"),
+    [target_feature(enable = "neon")]
+    forward: 8 x 3, input_grad: 8, weight_grad: 16 => 5 x 4, 32 => 5 x 4
+}
+
+#[cfg(test)]
+kernels! {
+    /// The generic kernels on plain `f32`.
+    Scalar: f32,
+    here: true,
+    forward: 4 x 4, input_grad: 4, weight_grad: 16 => 4 x 4, 32 => 4 x 4
+}
+
+/// [`Kernels::forward_wide`] in tiles of `F` filters x `P` vectors of pixels.
+#[inline(always)]
+pub(super) unsafe fn forward_wide<V: Vector, const F: usize, const P: usize>(
+    planes: &[f32],
+    at: &[usize],
+    weight: &[f32],
+    f: usize,
+    pw: usize,
+    wide: &mut [f32],
+) {
+    let (taps, tile) = (at.len(), P * V::LANES);
+    assert!(f.is_multiple_of(F) && pw.is_multiple_of(tile) && weight.len() == f * taps);
+    assert!(wide.len() == f * pw && at.iter().all(|&a| a + pw <= planes.len()));
+    let (x, w, out) = (planes.as_ptr(), weight.as_ptr(), wide.as_mut_ptr());
+    for p0 in (0..pw).step_by(tile) {
+        for f0 in (0..f).step_by(F) {
+            // Safety (all pointer reads and writes here): bounded by the asserts above.
+            unsafe {
+                let mut acc = [[V::zero(); P]; F];
+                for (tap, &a) in at.iter().enumerate() {
+                    let src = x.add(a + p0);
+                    let v: [V; P] = std::array::from_fn(|j| V::load(src.add(j * V::LANES)));
+                    for (i, acc) in acc.iter_mut().enumerate() {
+                        let wi = V::splat(*w.add((f0 + i) * taps + tap));
+                        for j in 0..P {
+                            acc[j] = wi.mul_add(v[j], acc[j]);
+                        }
+                    }
+                }
+                for (i, acc) in acc.iter().enumerate() {
+                    for (j, a) in acc.iter().enumerate() {
+                        a.store(out.add((f0 + i) * pw + p0 + j * V::LANES));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`Kernels::input_grad_planes`] in tiles of `T` taps x `P` vectors of pixels.
+#[inline(always)]
+pub(super) unsafe fn input_grad_planes<V: Vector, const T: usize, const P: usize>(
+    dyw: &[f32],
+    weight: &[f32],
+    at: &[usize],
+    f: usize,
+    pw: usize,
+    dplanes: &mut [f32],
+) {
+    let (taps, tile) = (at.len(), P * V::LANES);
+    assert!(pw.is_multiple_of(tile) && weight.len() == f * taps && dyw.len() == f * pw);
+    assert!(at.iter().all(|&a| a + pw <= dplanes.len()));
+    for p0 in (0..pw).step_by(tile) {
+        let mut t0 = 0;
+        while t0 < taps {
+            let block = T.min(taps - t0);
+            // Safety: bounded by the asserts above. A whole tile is a call of its own, so that
+            // its `block` is the constant `T` and its loops have no exits.
+            unsafe {
+                if block == T {
+                    input_grad_tile::<V, T, P>(dyw, weight, at, (f, pw), (t0, p0), T, dplanes)
+                } else {
+                    input_grad_tile::<V, T, P>(dyw, weight, at, (f, pw), (t0, p0), block, dplanes)
+                }
+            }
+            t0 += block;
+        }
+    }
+}
+
+/// [`input_grad_planes`] for taps `t0..t0 + block` (`block <= T`) and pixels `p0..p0 + P * LANES`.
+#[inline(always)]
+unsafe fn input_grad_tile<V: Vector, const T: usize, const P: usize>(
+    dyw: &[f32],
+    weight: &[f32],
+    at: &[usize],
+    (f, pw): (usize, usize),
+    (t0, p0): (usize, usize),
+    block: usize,
+    dplanes: &mut [f32],
+) {
+    let taps = at.len();
+    let (d, w, out) = (dyw.as_ptr(), weight.as_ptr(), dplanes.as_mut_ptr());
+    // Safety: `input_grad_planes` asserted the bounds.
+    unsafe {
+        let mut acc = [[V::zero(); P]; T];
+        for fi in 0..f {
+            let src = d.add(fi * pw + p0);
+            let v: [V; P] = std::array::from_fn(|j| V::load(src.add(j * V::LANES)));
+            for (i, acc) in acc.iter_mut().enumerate().take(block) {
+                let wi = V::splat(*w.add(fi * taps + t0 + i));
+                for j in 0..P {
+                    acc[j] = wi.mul_add(v[j], acc[j]);
+                }
+            }
+        }
+        // Taps overlap in the planes: each one's sums are added in turn.
+        for (i, acc) in acc.iter().enumerate().take(block) {
+            let dst = out.add(at[t0 + i] + p0);
+            for (j, a) in acc.iter().enumerate() {
+                let p = dst.add(j * V::LANES);
+                V::load(p).add(*a).store(p);
+            }
+        }
+    }
+}
+
+/// [`Kernels::weight_grad`] in tiles of `T` taps x `VF` vectors of filters (the taps that do
+/// not fill a tile, one at a time).
+#[inline(always)]
+pub(super) unsafe fn weight_grad<V: Vector, const T: usize, const VF: usize>(
+    samples: &[f32],
+    per: usize,
+    plan: &Plan,
+    dwt: &mut [f32],
+) {
+    let (g, taps) = (&plan.g, plan.at.len());
+    assert!(samples.len().is_multiple_of(per) && dwt.len() == taps * g.f);
+    assert!(per == plan.pl + g.f * plan.pw + g.pixels() * g.f);
+    assert!(plan.at.iter().all(|&a| a + g.wide() <= plan.pl));
+    assert!(g.f.is_multiple_of(VF * V::LANES));
+    for f0 in (0..g.f).step_by(VF * V::LANES) {
+        let mut t0 = 0;
+        while t0 < taps {
+            // Safety: the asserts above bound every access.
+            t0 += unsafe {
+                if taps - t0 >= T {
+                    weight_tile::<V, T, VF>(samples, per, plan, (t0, f0), dwt)
+                } else {
+                    weight_tile::<V, 1, VF>(samples, per, plan, (t0, f0), dwt)
+                }
+            };
+        }
+    }
+}
+
+/// [`weight_grad`] for taps `t0..t0 + T` and filters `f0..f0 + VF * LANES`; returns `T`.
+#[inline(always)]
+unsafe fn weight_tile<V: Vector, const T: usize, const VF: usize>(
+    samples: &[f32],
+    per: usize,
+    plan: &Plan,
+    (t0, f0): (usize, usize),
+    dwt: &mut [f32],
+) -> usize {
+    let (g, f) = (&plan.g, plan.g.f);
+    let mut tap_at = [0usize; T];
+    tap_at.copy_from_slice(&plan.at[t0..t0 + T]);
+    // Safety: `dyt` is each sample's last `pixels * f` floats; the reads of `x` at `at + p`,
+    // `p < wide`, stay inside its planes, and the filters `f0..` inside `f`, as `weight_grad`
+    // asserted.
+    unsafe {
+        let mut acc = [[V::zero(); VF]; T];
+        for s in samples.chunks_exact(per) {
+            let x = s.as_ptr();
+            let dyt = x.add(plan.pl + f * plan.pw + f0);
+            for oy in 0..g.oh {
+                for ox in 0..g.ow {
+                    let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * f);
+                    let d: [V; VF] = std::array::from_fn(|j| V::load(dyt.add(q + j * V::LANES)));
+                    for (acc, a) in acc.iter_mut().zip(&tap_at) {
+                        let xi = V::splat(*x.add(a + p));
+                        for (acc, d) in acc.iter_mut().zip(&d) {
+                            *acc = xi.mul_add(*d, *acc);
+                        }
+                    }
+                }
+            }
+        }
+        for (i, acc) in acc.iter().enumerate() {
+            for (j, a) in acc.iter().enumerate() {
+                a.store(dwt.as_mut_ptr().add((t0 + i) * f + f0 + j * V::LANES));
+            }
+        }
+    }
+    T
+}
+
+/// [`Kernels::widen`].
+#[inline(always)]
+fn widen(
+    dy: &[f32],
+    mask: Option<&[f32]>,
+    g: &Geometry,
+    pw: usize,
+    dyw: &mut [f32],
+    db: &mut [f32],
+) {
+    let (phw, ow, oh) = (g.phase_w(), g.ow, g.oh);
+    assert!(dy.len() == g.output_len() && mask.is_none_or(|m| m.len() == dy.len()));
+    assert!(dyw.len() == g.f * pw && oh * phw <= pw && db.len() == g.f && phw >= ow);
+    for (fi, (row, db)) in dyw.chunks_exact_mut(pw).zip(db).enumerate() {
+        row.fill(0.0);
+        let mut sum = 0.0;
+        for oy in 0..oh {
+            let at = (fi * oh + oy) * ow;
+            let (src, dst) = (&dy[at..][..ow], &mut row[oy * phw..][..ow]);
+            match mask {
+                Some(m) => {
+                    for ((d, s), y) in dst.iter_mut().zip(src).zip(&m[at..][..ow]) {
+                        *d = if *y > 0.0 { *s } else { 0.0 };
+                    }
+                }
+                None => dst.copy_from_slice(src),
+            }
+            sum += dst.iter().sum::<f32>();
+        }
+        *db += sum;
+    }
+}
+
+/// [`Kernels::transpose_grad`].
+#[inline(always)]
+fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+    assert!(dyw.len() == g.f * pw && dyt.len() == g.pixels() * g.f);
+    assert!((g.oh - 1) * g.phase_w() + g.ow <= pw);
+    for oy in 0..g.oh {
+        for ox in 0..g.ow {
+            let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * g.f);
+            for (fi, d) in dyt[q..][..g.f].iter_mut().enumerate() {
+                *d = dyw[fi * pw + p];
+            }
+        }
+    }
+}
