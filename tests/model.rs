@@ -332,7 +332,16 @@ fn every_simd_level_passes_the_kernel_tests() {
             .output()
             .unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{}: {text}", level.name());
+        let err = String::from_utf8_lossy(&out.stderr);
+        // Under qemu-user without binfmt_misc an emulated process cannot start another: the
+        // child ends at once with no output (docs/design.md, "Other CPUs").
+        let hint = if text.is_empty() && err.is_empty() {
+            "the child printed nothing: could it start? (under qemu-user, run the kernel tests \
+             with FLAPAI_SIMD set, by hand)"
+        } else {
+            ""
+        };
+        assert!(out.status.success(), "{}: {hint}{text}{err}", level.name());
         assert!(text.contains("3 passed"), "{}: {text}", level.name());
     }
 }
