@@ -10,7 +10,8 @@ use std::arch::x86_64::*;
 
 use super::Kernels;
 use super::portable::multiply_kernels;
-use crate::model::im2col::{Geometry, split_phases, unsplit_phases};
+use super::portable::{split_by_rows, unsplit_by_rows};
+use crate::model::im2col::Geometry;
 
 /// The AVX-512 kernels.
 pub struct Avx512;
@@ -153,47 +154,14 @@ unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) 
     }
 }
 
-/// [`split_phases`], with each stride-2 input row split into its two column phases by AVX-512
-/// shuffles, and only the planes' padding zeroed (the generic one is a fifth of a train step).
+/// [`super::portable::split_by_rows`] with each stride-2 input row split into its two column
+/// phases by AVX-512 shuffles.
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
 #[target_feature(enable = "avx512f")]
 unsafe fn split(x: &[f32], g: &Geometry, planes: &mut [f32]) {
-    if g.stride != 2 || g.w < 2 {
-        split_phases(x, g, planes);
-        return;
-    }
-    assert!(x.len() == g.input_len() && planes.len() >= g.planes_len());
-    let (pw, w) = (g.phase_w(), g.w);
-    for ch in 0..g.c {
-        for y in 0..g.h {
-            let row = &x[(ch * g.h + y) * w..][..w];
-            let (even, odd) = (g.plane(y % 2, 0, ch), g.plane(y % 2, 1, ch));
-            let (lo, hi) = planes.split_at_mut(odd);
-            let even = &mut lo[even + y / 2 * pw..][..pw];
-            let odd = &mut hi[y / 2 * pw..][..pw];
-            deinterleave(row, even, odd);
-        }
-    }
-    // Zeros: the rows below the input's, the odd phase's last column when `w` is odd, the tail.
-    for py in 0..2 {
-        let rows = (g.h - py).div_ceil(2);
-        for px in 0..2 {
-            for ch in 0..g.c {
-                let plane = &mut planes[g.plane(py, px, ch)..][..g.plane_len()];
-                plane[rows * pw..].fill(0.0);
-                if px == 1 && w % 2 == 1 {
-                    plane
-                        .iter_mut()
-                        .skip(pw - 1)
-                        .step_by(pw)
-                        .for_each(|v| *v = 0.0);
-                }
-            }
-        }
-    }
-    planes[g.planes_len()..].fill(0.0);
+    split_by_rows(x, g, planes, |row, even, odd| deinterleave(row, even, odd));
 }
 
 /// `even[i] = row[2 i]`, `odd[i] = row[2 i + 1]`.
@@ -240,63 +208,58 @@ fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
     }
 }
 
-/// The adjoint of [`split`], overwriting `x`: each input pixel is its one phase pixel (stride
-/// 2), or the sum of its phase pixels ([`unsplit_phases`], any stride).
+/// [`super::portable::unsplit_by_rows`] with each stride-2 input row woven from its two column
+/// phases by AVX-512 shuffles.
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
 #[target_feature(enable = "avx512f")]
 unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
-    if g.stride != 2 || g.w < 2 {
-        x.fill(0.0);
-        unsplit_phases(planes, g, x);
-        return;
-    }
-    assert!(x.len() == g.input_len() && planes.len() >= g.planes_len());
-    let (pw, w) = (g.phase_w(), g.w);
+    unsplit_by_rows(planes, g, x, |even, odd, row| interleave(even, odd, row));
+}
+
+/// `row[2 i] = even[i]`, `row[2 i + 1] = odd[i]` (and the last pixel of an odd-length row from
+/// `even`).
+#[target_feature(enable = "avx512f")]
+fn interleave(even: &[f32], odd: &[f32], row: &mut [f32]) {
     let lows = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
     let highs = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
-    for ch in 0..g.c {
-        for y in 0..g.h {
-            let row = &mut x[(ch * g.h + y) * w..][..w];
-            let even = &planes[g.plane(y % 2, 0, ch) + y / 2 * pw..][..pw];
-            let odd = &planes[g.plane(y % 2, 1, ch) + y / 2 * pw..][..pw];
-            let pairs = w / 2;
-            let mut i = 0;
-            while i + 16 <= pairs {
-                // Safety: 16 floats from `even[i]`, `odd[i]` and 32 into `row[2 i]`, in bounds.
-                unsafe {
-                    let e = _mm512_loadu_ps(even.as_ptr().add(i));
-                    let o = _mm512_loadu_ps(odd.as_ptr().add(i));
-                    let out = row.as_mut_ptr().add(2 * i);
-                    _mm512_storeu_ps(out, _mm512_permutex2var_ps(e, lows, o));
-                    _mm512_storeu_ps(out.add(16), _mm512_permutex2var_ps(e, highs, o));
-                }
-                i += 16;
-            }
-            let rest = pairs - i;
-            if rest > 0 {
-                let lo = first_lanes((2 * rest).min(16));
-                let hi = first_lanes((2 * rest).saturating_sub(16));
-                // Safety: the masks touch `even[i..pairs]`, `odd[i..pairs]`, `row[2 i..2 pairs]`
-                // (a masked-off access touches nothing; its address may lie past `row`).
-                unsafe {
-                    let keep = first_lanes(rest);
-                    let e = _mm512_maskz_loadu_ps(keep, even.as_ptr().add(i));
-                    let o = _mm512_maskz_loadu_ps(keep, odd.as_ptr().add(i));
-                    let out = row.as_mut_ptr().add(2 * i);
-                    _mm512_mask_storeu_ps(out, lo, _mm512_permutex2var_ps(e, lows, o));
-                    _mm512_mask_storeu_ps(
-                        out.wrapping_add(16),
-                        hi,
-                        _mm512_permutex2var_ps(e, highs, o),
-                    );
-                }
-            }
-            if w % 2 == 1 {
-                row[w - 1] = even[pairs];
-            }
+    let w = row.len();
+    let pairs = w / 2;
+    assert!(even.len() >= w.div_ceil(2) && odd.len() >= pairs);
+    let mut i = 0;
+    while i + 16 <= pairs {
+        // Safety: 16 floats from `even[i]`, `odd[i]` and 32 into `row[2 i]`, in bounds.
+        unsafe {
+            let e = _mm512_loadu_ps(even.as_ptr().add(i));
+            let o = _mm512_loadu_ps(odd.as_ptr().add(i));
+            let out = row.as_mut_ptr().add(2 * i);
+            _mm512_storeu_ps(out, _mm512_permutex2var_ps(e, lows, o));
+            _mm512_storeu_ps(out.add(16), _mm512_permutex2var_ps(e, highs, o));
         }
+        i += 16;
+    }
+    let rest = pairs - i;
+    if rest > 0 {
+        let lo = first_lanes((2 * rest).min(16));
+        let hi = first_lanes((2 * rest).saturating_sub(16));
+        // Safety: the masks touch `even[i..pairs]`, `odd[i..pairs]`, `row[2 i..2 pairs]` (a
+        // masked-off access touches nothing; its address may lie past `row`).
+        unsafe {
+            let keep = first_lanes(rest);
+            let e = _mm512_maskz_loadu_ps(keep, even.as_ptr().add(i));
+            let o = _mm512_maskz_loadu_ps(keep, odd.as_ptr().add(i));
+            let out = row.as_mut_ptr().add(2 * i);
+            _mm512_mask_storeu_ps(out, lo, _mm512_permutex2var_ps(e, lows, o));
+            _mm512_mask_storeu_ps(
+                out.wrapping_add(16),
+                hi,
+                _mm512_permutex2var_ps(e, highs, o),
+            );
+        }
+    }
+    if w % 2 == 1 {
+        row[w - 1] = even[pairs];
     }
 }
 

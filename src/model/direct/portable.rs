@@ -242,7 +242,11 @@ macro_rules! kernels {
             }
 
             unsafe fn split(x: &[f32], g: &Geometry, planes: &mut [f32]) {
-                split_phases(x, g, planes)
+                $(#[$feature])?
+                unsafe fn run(x: &[f32], g: &Geometry, planes: &mut [f32]) {
+                    split_by_rows(x, g, planes, deinterleave)
+                }
+                unsafe { run(x, g, planes) }
             }
 
             unsafe fn narrow(
@@ -284,8 +288,11 @@ macro_rules! kernels {
             }
 
             unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
-                x.fill(0.0);
-                unsplit_phases(planes, g, x);
+                $(#[$feature])?
+                unsafe fn run(planes: &[f32], g: &Geometry, x: &mut [f32]) {
+                    unsplit_by_rows(planes, g, x, interleave)
+                }
+                unsafe { run(planes, g, x) }
             }
         }
     };
@@ -540,5 +547,112 @@ fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
                 *d = dyw[fi * pw + p];
             }
         }
+    }
+}
+
+/// [`split_phases`] (the planes of `x`, zeros elsewhere), stride 2 row by row: each input row
+/// split into its two column phases by `deinterleave(row, even, odd)`, and only the planes'
+/// padding zeroed (the generic walk, which zeroes everything first and steps through each row,
+/// was a fifth of an AVX-512 train step). Other strides take the generic walk.
+#[inline(always)]
+pub(super) fn split_by_rows(
+    x: &[f32],
+    g: &Geometry,
+    planes: &mut [f32],
+    deinterleave: impl Fn(&[f32], &mut [f32], &mut [f32]),
+) {
+    if g.stride != 2 || g.w < 2 {
+        split_phases(x, g, planes);
+        return;
+    }
+    assert!(x.len() == g.input_len() && planes.len() >= g.planes_len());
+    let (pw, w) = (g.phase_w(), g.w);
+    for ch in 0..g.c {
+        for y in 0..g.h {
+            let row = &x[(ch * g.h + y) * w..][..w];
+            let (even, odd) = (g.plane(y % 2, 0, ch), g.plane(y % 2, 1, ch));
+            let (lo, hi) = planes.split_at_mut(odd);
+            let even = &mut lo[even + y / 2 * pw..][..pw];
+            let odd = &mut hi[y / 2 * pw..][..pw];
+            deinterleave(row, even, odd);
+        }
+    }
+    // Zeros: the rows below the input's, the odd phase's last column when `w` is odd, the tail.
+    for py in 0..2 {
+        let rows = (g.h - py).div_ceil(2);
+        for px in 0..2 {
+            for ch in 0..g.c {
+                let plane = &mut planes[g.plane(py, px, ch)..][..g.plane_len()];
+                plane[rows * pw..].fill(0.0);
+                if px == 1 && w % 2 == 1 {
+                    plane
+                        .iter_mut()
+                        .skip(pw - 1)
+                        .step_by(pw)
+                        .for_each(|v| *v = 0.0);
+                }
+            }
+        }
+    }
+    planes[g.planes_len()..].fill(0.0);
+}
+
+/// The adjoint of [`split_by_rows`], overwriting `x`: at stride 2 each input pixel is its one
+/// phase pixel, each row woven by `interleave(even, odd, row)`; at other strides, the sum of
+/// its phase pixels ([`unsplit_phases`]).
+#[inline(always)]
+pub(super) fn unsplit_by_rows(
+    planes: &[f32],
+    g: &Geometry,
+    x: &mut [f32],
+    interleave: impl Fn(&[f32], &[f32], &mut [f32]),
+) {
+    if g.stride != 2 || g.w < 2 {
+        x.fill(0.0);
+        unsplit_phases(planes, g, x);
+        return;
+    }
+    assert!(x.len() == g.input_len() && planes.len() >= g.planes_len());
+    let (pw, w) = (g.phase_w(), g.w);
+    for ch in 0..g.c {
+        for y in 0..g.h {
+            let row = &mut x[(ch * g.h + y) * w..][..w];
+            let even = &planes[g.plane(y % 2, 0, ch) + y / 2 * pw..][..pw];
+            let odd = &planes[g.plane(y % 2, 1, ch) + y / 2 * pw..][..pw];
+            interleave(even, odd, row);
+        }
+    }
+}
+
+/// `even[i] = row[2 i]`, `odd[i] = row[2 i + 1]` (and an odd-length row's last pixel into
+/// `even`), in a loop the compiler vectorizes with shuffles.
+#[inline(always)]
+fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    let pairs = row.len() / 2;
+    for ((pair, e), o) in row
+        .chunks_exact(2)
+        .zip(&mut even[..pairs])
+        .zip(&mut odd[..pairs])
+    {
+        (*e, *o) = (pair[0], pair[1]);
+    }
+    if row.len() % 2 == 1 {
+        even[pairs] = row[2 * pairs];
+    }
+}
+
+/// The inverse of [`deinterleave`].
+#[inline(always)]
+fn interleave(even: &[f32], odd: &[f32], row: &mut [f32]) {
+    let pairs = row.len() / 2;
+    for ((pair, e), o) in row
+        .chunks_exact_mut(2)
+        .zip(&even[..pairs])
+        .zip(&odd[..pairs])
+    {
+        (pair[0], pair[1]) = (*e, *o);
+    }
+    if row.len() % 2 == 1 {
+        row[2 * pairs] = even[pairs];
     }
 }
