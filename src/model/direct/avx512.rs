@@ -19,7 +19,7 @@ pub struct Avx512;
 impl Kernels for Avx512 {
     multiply_kernels!(
         __m512, [target_feature(enable = "avx512f")]
-        forward: 8 x 3, input_grad: 8, weight_grad: 16 => 24 x 1, 32 => 12 x 2
+        forward: 8 x 3, input_grad: 8 x 3, weight_grad: 16 => 24 x 1, 32 => 12 x 2
     );
 
     fn here() -> bool {

@@ -9,7 +9,8 @@
 //!
 //! The AVX2 forward tile is 4 x 16, not the 4 x 24 that 16 registers seem to allow: with 4 x 24
 //! the compiler kept two broadcasts live and spilled an accumulator, a store and reload in the
-//! inner loop (`objdump -d`), and the forward ran 2.5-3x slower (`examples/convprobe.rs`).
+//! inner loop (`objdump -d`), and the forward ran 2.5-3x slower (`examples/convprobe.rs`); 2 x 48
+//! (12 accumulators too) ran the whole CNN's forward 1.6x slower than 4 x 16.
 //!
 //! Each kernel is `#[inline(always)]` and generic; each set's entry points carry its
 //! `#[target_feature]`, so the whole kernel is compiled for that set (the vector operations are
@@ -158,13 +159,13 @@ impl Vector for f32 {
 
 /// The multiply kernels of a [`Kernels`] impl (its `TILE`, `forward_wide`, `input_grad_planes`
 /// and `weight_grad`) for a vector type and its tiles: `forward: F x P` (filters x pixel
-/// vectors), `input_grad: T` (taps, with the forward's pixel vectors), `weight_grad: 16 => T x V,
+/// vectors), `input_grad: T x P` (taps x pixel vectors, `P` dividing the forward's), `weight_grad: 16 => T x V,
 /// 32 => T x V` (taps x filter vectors, for 16 and for 32 filters); `$feature`, the entry
 /// points' `target_feature`.
 macro_rules! multiply_kernels {
     (
         $v:ty, $([$feature:meta])?
-        forward: $f:literal x $p:literal, input_grad: $dx:literal,
+        forward: $f:literal x $p:literal, input_grad: $dx:literal x $dxp:literal,
         weight_grad: 16 => $t16:literal x $v16:literal, 32 => $t32:literal x $v32:literal
     ) => {
         const TILE: usize = $p * <$v as $crate::model::direct::portable::Vector>::LANES;
@@ -216,7 +217,7 @@ macro_rules! multiply_kernels {
             $(#[$feature])?
             unsafe fn run(d: &[f32], w: &[f32], at: &[usize], f: usize, pw: usize, o: &mut [f32]) {
                 use $crate::model::direct::portable::input_grad_planes;
-                unsafe { input_grad_planes::<$v, $dx, $p>(d, w, at, f, pw, o) }
+                unsafe { input_grad_planes::<$v, $dx, $dxp>(d, w, at, f, pw, o) }
             }
             unsafe { run(dyw, weight, at, f, pw, dplanes) }
         }
@@ -304,7 +305,7 @@ kernels! {
     Avx2: std::arch::x86_64::__m256,
     here: std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
     [target_feature(enable = "avx2,fma")]
-    forward: 4 x 2, input_grad: 4, weight_grad: 16 => 6 x 2, 32 => 6 x 2
+    forward: 4 x 2, input_grad: 4 x 2, weight_grad: 16 => 6 x 2, 32 => 6 x 2
 }
 
 #[cfg(target_arch = "aarch64")]
@@ -313,7 +314,7 @@ kernels! {
     Neon: std::arch::aarch64::float32x4_t,
     here: std::arch::is_aarch64_feature_detected!("neon"),
     [target_feature(enable = "neon")]
-    forward: 8 x 3, input_grad: 8, weight_grad: 16 => 5 x 4, 32 => 5 x 4
+    forward: 8 x 3, input_grad: 8 x 3, weight_grad: 16 => 5 x 4, 32 => 5 x 4
 }
 
 #[cfg(test)]
@@ -321,7 +322,7 @@ kernels! {
     /// The generic kernels on plain `f32`.
     Scalar: f32,
     here: true,
-    forward: 4 x 4, input_grad: 4, weight_grad: 16 => 4 x 4, 32 => 4 x 4
+    forward: 4 x 4, input_grad: 4 x 4, weight_grad: 16 => 4 x 4, 32 => 4 x 4
 }
 
 /// [`Kernels::forward_wide`] in tiles of `F` filters x `P` vectors of pixels.
