@@ -3,9 +3,12 @@
 //!
 //! | set         | lanes | registers | forward tile      | input-gradient tile | weight-gradient tile |
 //! |-------------|-------|-----------|-------------------|---------------------|----------------------|
+//! | AVX-512F    | 16    | 32        | 8 filters x 48 px | 8 taps x 48 px      | 24 x 16, 12 x 32     |
 //! | AVX2 + FMA  | 8     | 16        | 4 filters x 16 px | 4 taps x 16 px      | 6 taps x 16 filters  |
 //! | NEON        | 4     | 32        | 8 filters x 12 px | 8 taps x 12 px      | 5 taps x 16 filters  |
 //! | plain `f32` | 1     | -         | 4 x 4             | 4 x 4               | 4 x 4                |
+//!
+//! (AVX-512's kernels are [`super::avx512`]'s: these multiplies, with layout code of its own.)
 //!
 //! The AVX2 forward tile is 4 x 16, not the 4 x 24 that 16 registers seem to allow: with 4 x 24
 //! the compiler kept two broadcasts live and spilled an accumulator, a store and reload in the
