@@ -1,6 +1,6 @@
 //! Where the CNN's time goes on a CPU backend: each layer's forward, and forward + backward, as
-//! Burn's `Conv2d`, as flapai's host convolution (the AVX-512 kernels where the CPU has them,
-//! else im2col + gemm), and as the variants tried and rejected; then the whole CNN as flapai's
+//! Burn's `Conv2d`, as flapai's host convolution (the direct kernels at the SIMD level, see
+//! `FLAPAI_SIMD`, else im2col + gemm), and as the variants tried and rejected; then the whole CNN as flapai's
 //! one fused operation (`conv::cnn_q`) against Burn's layers.
 //! `cargo run --release --example convprobe [flex|ndarray] [batch]`
 #![allow(deprecated)]

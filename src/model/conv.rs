@@ -1,6 +1,6 @@
 //! The CNN on CPU backends as a Burn backend extension ([`HostConv`]): one convolution, or the
 //! whole CNN as one operation, computed on the host
-//! by [`super::host`] (the AVX-512 kernels of [`super::direct`], or im2col + `gemm`), with the
+//! by [`super::host`] (the SIMD kernels of [`super::direct`], or im2col + `gemm`), with the
 //! backward written by hand (Burn 0.22's `#[backend_extension]`; the autodiff steps follow
 //! Burn's own `backend_extension_runtime` test).
 //!

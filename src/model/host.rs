@@ -202,7 +202,7 @@ mod tests {
     use super::*;
     use crate::model::im2col::test_data::{close, values};
 
-    /// The fused trunk (direct kernels where the CPU has AVX-512F) against its two layers run
+    /// The fused trunk (direct kernels at this CPU's SIMD level) against its two layers run
     /// one after the other through im2col + `gemm`: the output and all five gradients.
     #[test]
     fn the_trunk_equals_its_two_layers_through_gemm() {

@@ -8,7 +8,8 @@
 //! Why per sample: one big `[n * pixels, taps]` patch matrix (15 MB for conv2 at batch 32)
 //! spends more time faulting in and copying its pages than multiplying, and per-sample patches
 //! stay in cache (`cargo run --release --example convprobe`; `docs/speed.md`). Where the CPU has
-//! AVX-512F, [`super::direct`]'s kernels replace the patches and `gemm` calls.
+//! AVX-512F, AVX2 + FMA or NEON ([`super::simd`]), [`super::direct`]'s kernels replace the
+//! patches and `gemm` calls.
 
 use rayon::prelude::*;
 
@@ -530,7 +531,7 @@ mod tests {
                 values(f, 3),
             );
             let want = direct(&x, &wt, &b, &g);
-            // What runs here (the direct kernels where the CPU has AVX-512F), and the gemm path.
+            // What runs here (the direct kernels at this CPU's SIMD level), and the gemm path.
             for got in [
                 super::super::host::forward(&x, &wt, &b, &g, false),
                 forward_gemm(&x, &wt, &b, &g, false),
