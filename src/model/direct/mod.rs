@@ -587,4 +587,51 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn the_fused_trunk_equals_its_two_layers_at_every_instruction_set() {
+        // The CNN's trunk on 1 frame, a small batch, and a dense head of 2 outputs.
+        let (n, c) = (3, 1);
+        let g1 = Geometry::new([n, c, 80, 80], [16, c, 5, 5], 2);
+        let g2 = g1.then([32, 16, 5, 5], 2);
+        let (w1, b1) = (values(16 * c * 25, 5), values(16, 6));
+        let (w2, b2) = (values(32 * 16 * 25, 7), values(32, 8));
+        let x = values(n * g1.input_len(), 9);
+        let d_in = g2.output_len();
+        let columns = values(2 * d_in, 10);
+        let bias = [0.25, -0.5];
+        let dy2 = values(n * d_in, 11);
+        for isa in isas_here() {
+            let what = |part: &str| format!("{isa:?}: {part}");
+            let y1 = forward_gemm(&x, &w1, &b1, &g1, true);
+            let y2 = forward_gemm(&y1, &w2, &b2, &g2, true);
+            let head = Some((&columns[..], &bias[..]));
+            let (trunk, q) = trunk_forward(isa, &x, (&w1, &b1), (&w2, &b2), &g1, &g2, head, true);
+            close(&trunk, &y2, &what("trunk output"));
+            let want_q: Vec<f32> = y2
+                .chunks(d_in)
+                .flat_map(|h| {
+                    columns
+                        .chunks(d_in)
+                        .zip(bias)
+                        .map(|(w, b)| b + h.iter().zip(w).map(|(h, w)| h * w).sum::<f32>())
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            close(&q, &want_q, &what("head output"));
+            let (dy1, dw2, db2) = backward_gemm(&y1, &w2, &dy2, Some(&y2), &g2, true);
+            let (dx, dw1, db1) = backward_gemm(&x, &w1, &dy1.unwrap(), Some(&y1), &g1, true);
+            let (got_dx, grads) =
+                trunk_backward(isa, &x, (&w1, &b1), &w2, &y2, &dy2, &g1, &g2, true);
+            close(&got_dx.unwrap(), &dx.unwrap(), &what("input gradient"));
+            for (got, want, part) in [
+                (&grads[0], &dw1, "w1"),
+                (&grads[1], &db1, "b1"),
+                (&grads[2], &dw2, "w2"),
+                (&grads[3], &db2, "b2"),
+            ] {
+                close(got, want, &what(part));
+            }
+        }
+    }
 }
