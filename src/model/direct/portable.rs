@@ -39,100 +39,76 @@ pub trait Vector: Copy {
     unsafe fn add(self, b: Self) -> Self;
 }
 
+/// A [`Vector`] impl from its intrinsics (each needs the set's `target_feature`, which the
+/// kernels' entry points enable).
+macro_rules! vector {
+    (
+        $(#[$doc:meta])* $t:ty: $lanes:literal lanes, zero: $zero:expr, splat: $splat:path,
+        load: $load:path, store: $store:path,
+        mul_add: |$a:ident, $b:ident, $acc:ident| $fma:expr, add: $add:path
+    ) => {
+        $(#[$doc])*
+        impl Vector for $t {
+            const LANES: usize = $lanes;
+            #[inline(always)]
+            unsafe fn zero() -> Self {
+                unsafe { $zero }
+            }
+            #[inline(always)]
+            unsafe fn splat(x: f32) -> Self {
+                unsafe { $splat(x) }
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> Self {
+                unsafe { $load(p) }
+            }
+            #[inline(always)]
+            unsafe fn store(self, p: *mut f32) {
+                unsafe { $store(p, self) }
+            }
+            #[inline(always)]
+            unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
+                let ($a, $b, $acc) = (self, b, acc);
+                unsafe { $fma }
+            }
+            #[inline(always)]
+            unsafe fn add(self, b: Self) -> Self {
+                unsafe { $add(self, b) }
+            }
+        }
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
+    use super::Vector;
     use std::arch::x86_64::*;
 
-    /// AVX-512F: 16 lanes.
-    impl super::Vector for __m512 {
-        const LANES: usize = 16;
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            unsafe { _mm512_setzero_ps() }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            unsafe { _mm512_set1_ps(x) }
-        }
-        #[inline(always)]
-        unsafe fn load(p: *const f32) -> Self {
-            unsafe { _mm512_loadu_ps(p) }
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f32) {
-            unsafe { _mm512_storeu_ps(p, self) }
-        }
-        #[inline(always)]
-        unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
-            unsafe { _mm512_fmadd_ps(self, b, acc) }
-        }
-        #[inline(always)]
-        unsafe fn add(self, b: Self) -> Self {
-            unsafe { _mm512_add_ps(self, b) }
-        }
+    vector! {
+        /// AVX-512F: 16 lanes.
+        __m512: 16 lanes, zero: _mm512_setzero_ps(), splat: _mm512_set1_ps,
+        load: _mm512_loadu_ps, store: _mm512_storeu_ps,
+        mul_add: |a, b, acc| _mm512_fmadd_ps(a, b, acc), add: _mm512_add_ps
     }
 
-    /// AVX2 + FMA: 8 lanes.
-    impl super::Vector for __m256 {
-        const LANES: usize = 8;
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            unsafe { _mm256_setzero_ps() }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            unsafe { _mm256_set1_ps(x) }
-        }
-        #[inline(always)]
-        unsafe fn load(p: *const f32) -> Self {
-            unsafe { _mm256_loadu_ps(p) }
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f32) {
-            unsafe { _mm256_storeu_ps(p, self) }
-        }
-        #[inline(always)]
-        unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
-            unsafe { _mm256_fmadd_ps(self, b, acc) }
-        }
-        #[inline(always)]
-        unsafe fn add(self, b: Self) -> Self {
-            unsafe { _mm256_add_ps(self, b) }
-        }
+    vector! {
+        /// AVX2 + FMA: 8 lanes.
+        __m256: 8 lanes, zero: _mm256_setzero_ps(), splat: _mm256_set1_ps,
+        load: _mm256_loadu_ps, store: _mm256_storeu_ps,
+        mul_add: |a, b, acc| _mm256_fmadd_ps(a, b, acc), add: _mm256_add_ps
     }
 }
 
 #[cfg(target_arch = "aarch64")]
 mod arm {
+    use super::Vector;
     use std::arch::aarch64::*;
 
-    /// NEON: 4 lanes.
-    impl super::Vector for float32x4_t {
-        const LANES: usize = 4;
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            unsafe { vdupq_n_f32(0.0) }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            unsafe { vdupq_n_f32(x) }
-        }
-        #[inline(always)]
-        unsafe fn load(p: *const f32) -> Self {
-            unsafe { vld1q_f32(p) }
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f32) {
-            unsafe { vst1q_f32(p, self) }
-        }
-        #[inline(always)]
-        unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
-            unsafe { vfmaq_f32(acc, self, b) }
-        }
-        #[inline(always)]
-        unsafe fn add(self, b: Self) -> Self {
-            unsafe { vaddq_f32(self, b) }
-        }
+    vector! {
+        /// NEON: 4 lanes.
+        float32x4_t: 4 lanes, zero: vdupq_n_f32(0.0), splat: vdupq_n_f32,
+        load: vld1q_f32, store: vst1q_f32,
+        mul_add: |a, b, acc| vfmaq_f32(acc, a, b), add: vaddq_f32
     }
 }
 
