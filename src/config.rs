@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agents::net::{LearnMode, NetConfig, PolicyNet};
 use crate::agents::tabular::{Discretization, TabularConfig, TabularFeatures};
-use crate::agents::{AgentKind, Input};
+use crate::agents::{AgentKind, FeatureScale, Input};
 use crate::error::{Error, Result};
 use crate::model::BackendKind;
 use crate::replay::Order;
@@ -282,6 +282,7 @@ impl RunConfig {
                 let input = match n.input(self.agent) {
                     Input::Frames(k) => format!(" frames={k}"),
                     Input::Features => String::new(),
+                    Input::GapFeatures => " feature-scale=gap".into(),
                 };
                 format!(
                     "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={physics}{}",
@@ -510,6 +511,7 @@ impl From<LegacyConfig> for RunConfig {
                 policy_net: o.policy_net,
                 envs: o.envs,
                 frames: o.frames,
+                feature_scale: FeatureScale::Screen,
                 order: o.order,
                 checkpoint_replay: !o.no_checkpoint_replay,
             })

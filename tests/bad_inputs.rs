@@ -271,6 +271,14 @@ fn bad_arguments_are_refused_before_any_work() {
             &["--agent", "cnn", "--frames", "0"],
             "--frames must be in 1..=8",
         ),
+        (
+            &["--agent", "cnn", "--feature-scale", "gap"],
+            "--feature-scale is for the networks of features",
+        ),
+        (
+            &["--agent", "ffnn", "--feature-scale", "pixels"],
+            "invalid value 'pixels'",
+        ),
         (&["--discretization", "0"], "not 0"),
         (&["--discretization", "ten"], "--discretization"),
         (

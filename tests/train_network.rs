@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use flapai::agents::AgentKind;
 use flapai::agents::net::{LearnMode, NetConfig};
+use flapai::agents::{AgentKind, FeatureScale};
 use flapai::config::RunConfig;
 use flapai::metrics::{DeterministicRow, deterministic_rows};
 use flapai::model::BackendKind;
@@ -47,10 +47,11 @@ fn rows(dir: &Path) -> Vec<DeterministicRow> {
 
 #[test]
 fn every_mode_trains_and_resumes_exactly() {
-    for (agent, mode) in [
-        (AgentKind::Ffnn, LearnMode::Ebu),
-        (AgentKind::Ffnn, LearnMode::Dqn),
-        (AgentKind::Linear, LearnMode::Paper),
+    for (agent, mode, scale) in [
+        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Screen),
+        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Gap),
+        (AgentKind::Ffnn, LearnMode::Dqn, FeatureScale::Screen),
+        (AgentKind::Linear, LearnMode::Paper, FeatureScale::Screen),
     ] {
         let tmp = tempfile::tempdir().unwrap();
         let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
@@ -58,6 +59,7 @@ fn every_mode_trains_and_resumes_exactly() {
         let config = net(small(agent, mode, 40), |n| {
             n.lr_final = Some(1e-4);
             n.lr_steps = 2_000;
+            n.feature_scale = scale;
         });
         let out = train_new(&config, &whole, false).unwrap();
         assert_eq!(out.episodes, 40);

@@ -26,7 +26,7 @@ use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
-use flapai::agents::{AnyPolicy, Input, Policy as _, View, epsilon_greedy, normalize_features};
+use flapai::agents::{AnyPolicy, Input, Policy as _, View, epsilon_greedy};
 use flapai::eval::tie_generator;
 use flapai::replay::Element;
 use flapai::run;
@@ -606,7 +606,7 @@ impl Policy {
                 let px = frames.as_slice()?;
                 Ok((px.iter().map(|&p| p.to_input()).collect(), n))
             }
-            View::Net(Input::Features) | View::Cells(_) | View::Features => {
+            View::Net(Input::Features | Input::GapFeatures) | View::Cells(_) | View::Features => {
                 let needs_gaps = matches!(view, View::Cells(c) if c.needs_gaps());
                 let (n, width) = match shape.as_slice() {
                     [n, w] => (*n, *w),
@@ -652,7 +652,9 @@ impl Policy {
                         (f, o[6] - o[3])
                     };
                     match view {
-                        View::Net(_) => rows.extend(normalize_features(features)),
+                        View::Net(input) => {
+                            rows.extend(input.scaled_features(features).expect("features"))
+                        }
                         View::Cells(coder) => {
                             rows.extend(coder.cells_of(features, || gap_jump).map(|c| c as f32))
                         }

@@ -2,6 +2,7 @@
 //! 80 x 80 frames), a table's discretized cells, or the raw features; and the [`Observer`] that
 //! keeps the observation rows of the games being played.
 
+use clap::ValueEnum;
 use serde::{Deserialize, Serialize};
 
 use super::tabular::StateCoder;
@@ -12,30 +13,65 @@ use crate::sim::{FRAME_LEN, Features, Game, render_frame};
 /// (-255..292 px) / 512... as px over the screen size, and y_vel (-9..10 px/frame) / 10.
 pub const FEATURE_SCALE: [f32; 3] = [1.0 / 288.0, 1.0 / 512.0, 1.0 / 10.0];
 
+/// Scales in units of the pipe gap: x_diff and y_diff over the gap's 100 px (0..3.7 and
+/// -2.6..2.9), y_vel over 10 px/frame. The distances that decide a flap, a few px, are then
+/// 5 times larger in the network's input than with [`FEATURE_SCALE`].
+pub const GAP_FEATURE_SCALE: [f32; 3] = [1.0 / 100.0, 1.0 / 100.0, 1.0 / 10.0];
+
 /// The network input of one observation: the features times [`FEATURE_SCALE`].
 pub fn normalize_features(f: Features) -> [f32; 3] {
+    scale_features(f, FEATURE_SCALE)
+}
+
+fn scale_features(f: Features, scale: [f32; 3]) -> [f32; 3] {
     let a = f.to_array();
-    [
-        a[0] * FEATURE_SCALE[0],
-        a[1] * FEATURE_SCALE[1],
-        a[2] * FEATURE_SCALE[2],
-    ]
+    [a[0] * scale[0], a[1] * scale[1], a[2] * scale[2]]
+}
+
+/// The units in which a network reads the paper's three features (`--feature-scale`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum FeatureScale {
+    /// Over the screen's size ([`FEATURE_SCALE`]): the shipped FFNN's input.
+    #[default]
+    Screen,
+    /// Over the pipe gap ([`GAP_FEATURE_SCALE`]).
+    Gap,
 }
 
 /// A network's input (stored in network checkpoints: the variants keep their order).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Input {
-    /// The paper's three features, normalized ([`FEATURE_SCALE`]).
+    /// The paper's three features over the screen's size ([`FEATURE_SCALE`]).
     Features,
     /// The `k` most recent frames, oldest first, pixels in [0, 1].
     Frames(usize),
+    /// The paper's three features over the pipe gap ([`GAP_FEATURE_SCALE`]).
+    GapFeatures,
 }
 
 impl Input {
+    /// The features of this scale.
+    pub fn features(scale: FeatureScale) -> Input {
+        match scale {
+            FeatureScale::Screen => Input::Features,
+            FeatureScale::Gap => Input::GapFeatures,
+        }
+    }
+
+    /// The network input of one observation of the features, `None` for frames.
+    pub fn scaled_features(self, f: Features) -> Option<[f32; 3]> {
+        match self {
+            Input::Features => Some(scale_features(f, FEATURE_SCALE)),
+            Input::GapFeatures => Some(scale_features(f, GAP_FEATURE_SCALE)),
+            Input::Frames(_) => None,
+        }
+    }
+
     /// Values of one observation.
     pub fn obs_len(self) -> usize {
         match self {
-            Input::Features => 3,
+            Input::Features | Input::GapFeatures => 3,
             Input::Frames(_) => FRAME_LEN,
         }
     }
@@ -43,7 +79,7 @@ impl Input {
     /// Observations per input.
     pub fn stack(self) -> usize {
         match self {
-            Input::Features => 1,
+            Input::Features | Input::GapFeatures => 1,
             Input::Frames(k) => k,
         }
     }
@@ -91,7 +127,9 @@ impl View {
     /// The game's current observation, written into `out` (`obs_len` values).
     pub fn observe(self, game: &Game, out: &mut [f32]) {
         match self {
-            View::Net(Input::Features) => out.copy_from_slice(&normalize_features(game.features())),
+            View::Net(input @ (Input::Features | Input::GapFeatures)) => {
+                out.copy_from_slice(&input.scaled_features(game.features()).expect("features"))
+            }
             View::Net(Input::Frames(_)) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);
@@ -152,5 +190,42 @@ impl Observer {
     pub fn row(&self, i: usize) -> &[f32] {
         let len = self.view.row_len();
         &self.data[i * len..(i + 1) * len]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agents::net::Replay;
+    use crate::sim::{Action, Physics};
+
+    #[test]
+    fn the_gap_scale_reads_the_distances_over_the_gap_and_its_memory_stores_them() {
+        let game = Game::new(Physics::Ple, [180, 120, 200]);
+        let f = game.features().to_array();
+        let (mut screen, mut gap) = ([0.0; 3], [0.0; 3]);
+        View::Net(Input::Features).observe(&game, &mut screen);
+        View::Net(Input::GapFeatures).observe(&game, &mut gap);
+        for k in 0..3 {
+            assert_eq!(screen[k], f[k] * FEATURE_SCALE[k]);
+            assert_eq!(gap[k], f[k] * GAP_FEATURE_SCALE[k]);
+        }
+        assert!(
+            f[1] != 0.0 && (gap[1] / screen[1] - 5.12).abs() < 1e-5,
+            "{gap:?} {screen:?}"
+        );
+        assert_eq!(gap[2], screen[2]);
+
+        let mut memory = Replay::new(Input::GapFeatures, 10);
+        let id = memory.begin(&game);
+        memory.push(id, &game, (Action::Idle, 0.1), true, true);
+        let mut row = Vec::new();
+        memory.write_input(0, 0, &mut row);
+        assert_eq!(row, gap);
+        assert_eq!(memory.input(), Input::GapFeatures);
+        assert_eq!(memory.emptied().input(), Input::GapFeatures);
+        assert!(memory.check(Input::GapFeatures).is_ok());
+        let err = memory.check(Input::Features).unwrap_err();
+        assert!(err.contains("GapFeatures"), "{err}");
     }
 }

@@ -7,9 +7,9 @@ use std::path::PathBuf;
 use anyhow::{Result, bail};
 use clap::Args;
 
-use flapai::agents::AgentKind;
 use flapai::agents::net::{LearnMode, NetConfig, PolicyNet};
 use flapai::agents::tabular::{Discretization, TabularConfig, TabularFeatures};
+use flapai::agents::{AgentKind, FeatureScale};
 use flapai::config::{AgentConfig, Preset, RunConfig};
 use flapai::model::BackendKind;
 use flapai::replay::Order;
@@ -172,6 +172,10 @@ pub struct TrainArgs {
     /// CNN: frames per input, the k most recent (1 is the paper's input; default 2).
     #[arg(long)]
     frames: Option<usize>,
+    /// Linear and FFNN: the units of the features, over the screen's size (default) or over
+    /// the pipe gap (5 times finer in y).
+    #[arg(long, value_enum)]
+    feature_scale: Option<FeatureScale>,
     /// Networks: leave the replay memory out of checkpoints (small files; a resume starts with
     /// an empty memory, so it is no longer exact).
     #[arg(long)]
@@ -292,7 +296,8 @@ impl TrainArgs {
             grad_clip,
             policy_net,
             envs,
-            frames
+            frames,
+            feature_scale
         );
         set!(
             epsilon_decay,
@@ -402,7 +407,8 @@ impl TrainArgs {
             target_every => target_every, target_tau => target_tau,
             epsilon_start => epsilon_start, epsilon => epsilon_final,
             epsilon_steps => epsilon_steps, ebu_beta => ebu_beta, grad_clip => grad_clip,
-            policy_net => policy_net, envs => envs, frames => frames, order => order);
+            policy_net => policy_net, envs => envs, frames => frames,
+            feature_scale => feature_scale, order => order);
         if self.net_lr_final.is_some() {
             n.lr_final = self.net_lr_final;
         }
@@ -443,6 +449,7 @@ const NET_FLAGS: &[&str] = &[
     "policy_net",
     "envs",
     "frames",
+    "feature_scale",
     "no_checkpoint_replay",
 ];
 

@@ -19,7 +19,7 @@ pub use ebu::{EbuCursor, TargetBatch, batch_of, ebu_targets};
 pub use learner::{Batch, Learner, LearnerConfig, LearnerRecord};
 pub use replay::Replay;
 
-use super::{AgentKind, Input, Policy, View};
+use super::{AgentKind, FeatureScale, Input, Policy, View};
 use crate::error::{Error, Result};
 use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, QNetwork};
 use crate::replay::Order;
@@ -107,6 +107,9 @@ pub struct NetConfig {
     pub envs: usize,
     /// CNN: frames per input.
     pub frames: usize,
+    /// Linear and FFNN: the units the features are read in (configs before it: screen).
+    #[serde(default)]
+    pub feature_scale: FeatureScale,
     /// Paper mode: the order of the updates over an episode.
     pub order: Order,
     /// Keep the replay memory in checkpoints (exact resume; large files for frames).
@@ -139,6 +142,7 @@ impl Default for NetConfig {
             policy_net: PolicyNet::Online,
             envs: 1,
             frames: 2,
+            feature_scale: FeatureScale::Screen,
             order: Order::Backward,
             checkpoint_replay: true,
         }
@@ -173,6 +177,12 @@ impl NetConfig {
         if !(1..=4096).contains(&self.envs) {
             return bad(format!("--envs must be in 1..=4096, not {}", self.envs));
         }
+        if agent.sees_frames() && self.feature_scale != FeatureScale::Screen {
+            return bad(format!(
+                "--feature-scale is for the networks of features (linear, ffnn), not {}",
+                agent.name()
+            ));
+        }
         if agent.sees_frames() && !(1..=8).contains(&self.frames) {
             return bad(format!("--frames must be in 1..=8, not {}", self.frames));
         }
@@ -194,7 +204,7 @@ impl NetConfig {
         if agent.sees_frames() {
             Input::Frames(self.frames)
         } else {
-            Input::Features
+            Input::features(self.feature_scale)
         }
     }
 

@@ -4,7 +4,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::agents::observe::{Input, normalize_features};
+use crate::agents::observe::Input;
 use crate::replay::{EpisodeReplay, Slot};
 use crate::sim::{Action, FRAME_LEN, Game, render_frame};
 
@@ -13,12 +13,14 @@ use crate::sim::{Action, FRAME_LEN, Game, render_frame};
 pub enum Replay {
     Features(EpisodeReplay<f32>),
     Frames(EpisodeReplay<u8>),
+    /// Features over the pipe gap (a variant of its own: the memory knows what it stores).
+    GapFeatures(EpisodeReplay<f32>),
 }
 
 macro_rules! each {
     ($self:expr, $m:ident => $e:expr) => {
         match $self {
-            Replay::Features($m) => $e,
+            Replay::Features($m) | Replay::GapFeatures($m) => $e,
             Replay::Frames($m) => $e,
         }
     };
@@ -28,6 +30,7 @@ impl Replay {
     pub fn new(input: Input, capacity: usize) -> Replay {
         match input {
             Input::Features => Replay::Features(EpisodeReplay::new(capacity, 3, 1)),
+            Input::GapFeatures => Replay::GapFeatures(EpisodeReplay::new(capacity, 3, 1)),
             Input::Frames(k) => Replay::Frames(EpisodeReplay::new(capacity, FRAME_LEN, k)),
         }
     }
@@ -36,7 +39,7 @@ impl Replay {
     /// and rewards; episode bookkeeping aside).
     pub fn bytes_when_full(input: Input, capacity: usize) -> u64 {
         let obs = match input {
-            Input::Features => 3 * 4,
+            Input::Features | Input::GapFeatures => 3 * 4,
             Input::Frames(_) => FRAME_LEN,
         };
         capacity as u64 * (obs as u64 + 1 + 4)
@@ -44,18 +47,14 @@ impl Replay {
 
     /// The same memory, emptied.
     pub fn emptied(&self) -> Replay {
-        match self {
-            Replay::Features(m) => Replay::Features(EpisodeReplay::new(m.capacity(), 3, 1)),
-            Replay::Frames(m) => {
-                Replay::Frames(EpisodeReplay::new(m.capacity(), FRAME_LEN, m.stack()))
-            }
-        }
+        Replay::new(self.input(), self.capacity())
     }
 
     /// The input this memory stores.
     pub fn input(&self) -> Input {
         match self {
             Replay::Features(_) => Input::Features,
+            Replay::GapFeatures(_) => Input::GapFeatures,
             Replay::Frames(m) => Input::Frames(m.stack()),
         }
     }
@@ -64,10 +63,7 @@ impl Replay {
     /// together ([`EpisodeReplay::check`]).
     pub fn check(&self, input: Input) -> Result<(), String> {
         let obs_len = each!(self, m => m.obs_len());
-        let expected = match input {
-            Input::Features => 3,
-            Input::Frames(_) => FRAME_LEN,
-        };
+        let expected = input.obs_len();
         if self.input() != input || obs_len != expected {
             return Err(format!(
                 "the replay memory stores {:?} of {obs_len} elements, but the network reads {input:?}",
@@ -79,8 +75,11 @@ impl Replay {
 
     /// Starts an episode at the game's observation; the id of the episode.
     pub fn begin(&mut self, game: &Game) -> u64 {
+        let input = self.input();
         match self {
-            Replay::Features(m) => m.begin(&normalize_features(game.features())),
+            Replay::Features(m) | Replay::GapFeatures(m) => {
+                m.begin(&input.scaled_features(game.features()).expect("features"))
+            }
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);
@@ -92,15 +91,12 @@ impl Replay {
     /// Records a step of episode `id` that led to the game's current observation.
     pub fn push(&mut self, id: u64, game: &Game, step: (Action, f32), terminal: bool, end: bool) {
         let (a, reward) = (step.0.index() as u8, step.1);
+        let input = self.input();
         match self {
-            Replay::Features(m) => m.push(
-                id,
-                a,
-                reward,
-                &normalize_features(game.features()),
-                terminal,
-                end,
-            ),
+            Replay::Features(m) | Replay::GapFeatures(m) => {
+                let obs = input.scaled_features(game.features()).expect("features");
+                m.push(id, a, reward, &obs, terminal, end)
+            }
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);
