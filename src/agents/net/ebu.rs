@@ -197,7 +197,13 @@ mod tests {
             };
             let step = env.step(a);
             let end = step.terminated || t + 1 == steps;
-            replay.push(id, env.game(), (a, step.reward), step.terminated, end);
+            replay.push(
+                id,
+                env.game(),
+                (a, step.reward as f32),
+                step.terminated,
+                end,
+            );
             if end {
                 break;
             }
