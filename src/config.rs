@@ -505,7 +505,6 @@ impl From<LegacyConfig> for RunConfig {
                 epsilon_final: o.epsilon,
                 epsilon_steps: o.epsilon_steps,
                 ebu_beta: o.ebu_beta,
-                ebu_window: 0,
                 double_dqn: o.double_dqn,
                 huber: !o.mse,
                 grad_clip: o.grad_clip,

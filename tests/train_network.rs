@@ -47,12 +47,11 @@ fn rows(dir: &Path) -> Vec<DeterministicRow> {
 
 #[test]
 fn every_mode_trains_and_resumes_exactly() {
-    // The features over the gap with windowed sweeps: a resume picks up mid-window.
-    for (agent, mode, scale, window) in [
-        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Screen, 0),
-        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Gap, 30),
-        (AgentKind::Ffnn, LearnMode::Dqn, FeatureScale::Screen, 0),
-        (AgentKind::Linear, LearnMode::Paper, FeatureScale::Screen, 0),
+    for (agent, mode, scale) in [
+        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Screen),
+        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Gap),
+        (AgentKind::Ffnn, LearnMode::Dqn, FeatureScale::Screen),
+        (AgentKind::Linear, LearnMode::Paper, FeatureScale::Screen),
     ] {
         let tmp = tempfile::tempdir().unwrap();
         let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
@@ -61,7 +60,6 @@ fn every_mode_trains_and_resumes_exactly() {
             n.lr_final = Some(1e-4);
             n.lr_steps = 2_000;
             n.feature_scale = scale;
-            n.ebu_window = window;
         });
         let out = train_new(&config, &whole, false).unwrap();
         assert_eq!(out.episodes, 40);

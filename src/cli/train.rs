@@ -152,10 +152,6 @@ pub struct TrainArgs {
     /// Networks (ebu): diffusion factor beta of the backward targets (default 0.5).
     #[arg(long)]
     ebu_beta: Option<f64>,
-    /// Networks (ebu): sweep only the last N transitions of each sampled episode (default 0:
-    /// the whole episode).
-    #[arg(long)]
-    ebu_window: Option<usize>,
     /// Networks (dqn): double-DQN targets.
     #[arg(long)]
     double_dqn: bool,
@@ -297,7 +293,6 @@ impl TrainArgs {
             epsilon_start,
             epsilon_steps,
             ebu_beta,
-            ebu_window,
             grad_clip,
             policy_net,
             envs,
@@ -411,8 +406,7 @@ impl TrainArgs {
             learning_starts => learning_starts, train_every => train_every,
             target_every => target_every, target_tau => target_tau,
             epsilon_start => epsilon_start, epsilon => epsilon_final,
-            epsilon_steps => epsilon_steps, ebu_beta => ebu_beta, ebu_window => ebu_window,
-            grad_clip => grad_clip,
+            epsilon_steps => epsilon_steps, ebu_beta => ebu_beta, grad_clip => grad_clip,
             policy_net => policy_net, envs => envs, frames => frames,
             feature_scale => feature_scale, order => order);
         if self.net_lr_final.is_some() {
@@ -449,7 +443,6 @@ const NET_FLAGS: &[&str] = &[
     "epsilon_start",
     "epsilon_steps",
     "ebu_beta",
-    "ebu_window",
     "double_dqn",
     "mse",
     "grad_clip",

@@ -15,7 +15,7 @@ use clap::ValueEnum;
 use serde::{Deserialize, Serialize};
 
 pub use agent::{NetAgent, Player};
-pub use ebu::{EbuCursor, Sweep, TargetBatch, batch_of, ebu_targets};
+pub use ebu::{EbuCursor, TargetBatch, batch_of, ebu_targets};
 pub use learner::{Batch, Learner, LearnerConfig, LearnerRecord};
 pub use replay::Replay;
 
@@ -95,10 +95,6 @@ pub struct NetConfig {
     pub epsilon_steps: u64,
     /// EBU's diffusion factor beta.
     pub ebu_beta: f64,
-    /// EBU: sweep only a sampled episode's last this many transitions (0: the whole episode;
-    /// configs before it: 0).
-    #[serde(default)]
-    pub ebu_window: usize,
     /// Double-DQN targets (dqn).
     pub double_dqn: bool,
     /// Huber loss (delta 1); false: the squared error.
@@ -140,7 +136,6 @@ impl Default for NetConfig {
             epsilon_final: 0.0,
             epsilon_steps: 50_000,
             ebu_beta: 0.5,
-            ebu_window: 0,
             double_dqn: false,
             huber: true,
             grad_clip: 10.0,
