@@ -155,6 +155,58 @@ fn an_interrupted_experiment_resumes_with_the_same_command() {
     assert!(log.contains("stopped at episode"), "{log}");
 }
 
+/// The pid of the process whose command line holds `needle` (Linux's /proc).
+fn pid_of(needle: &str) -> Option<u32> {
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+        text.contains(needle).then_some(pid)
+    })
+}
+
+/// One run's process stopped on its own (a signal to it alone) checkpoints and exits 0 before
+/// its end: the experiment stops as on Ctrl-C instead of reporting that run as finished.
+#[test]
+fn a_run_stopped_on_its_own_is_not_reported_as_finished() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    let args = ["--episodes", "20000"];
+    let child = command(&out, &args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let metrics = out.join("seed-0/metrics.csv");
+    let started = std::time::Instant::now();
+    while !std::fs::read_to_string(&metrics).is_ok_and(|t| t.lines().count() > 100)
+        && started.elapsed() < Duration::from_secs(60)
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let run = format!("{} ", out.join("seed-0").display());
+    let pid = pid_of(&format!("--run-dir {run}")).expect("seed 0's training process");
+    let kill = Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
+    assert!(kill.unwrap().success());
+    let stopped = child.wait_with_output().unwrap();
+    let text = ok(&stopped);
+    let err = String::from_utf8_lossy(&stopped.stderr);
+    assert!(err.contains("seed 0: stopped at episode"), "{err}");
+    assert!(!err.contains("seed 0: finished"), "{err}");
+    assert!(text.contains("stopped"), "{text}");
+    assert!(!out.join("report.json").exists());
+    // The same command finishes it, seed 0 resumed.
+    let done = seeds(&out, &args);
+    ok(&done);
+    let r = report(&out);
+    let results = r["results"].as_array().unwrap();
+    assert!(results.iter().all(|x| x["status"] == "finished"), "{r}");
+    let rows = std::fs::read_to_string(&metrics).unwrap().lines().count();
+    assert_eq!(rows, 20_001, "seed 0 ran to its end");
+}
+
 /// A variant of a preset (flags after `--`) reaches every run, and is checked before any starts.
 #[test]
 fn a_variant_passes_its_flags_to_every_run() {

@@ -261,7 +261,14 @@ pub fn run_seeds(plan: &SeedsPlan, out: &Path, jobs: usize, exe: &Path) -> Resul
             };
             let (seed, _, started) = running.swap_remove(k);
             let minutes = started.elapsed().as_secs_f64() / 60.0;
-            if status.success() {
+            if status.success() && !matches!(stage(out, seed)?, Stage::Done) {
+                // Its own process was stopped (a signal to it alone): it checkpointed and left
+                // before its end. The experiment stops as on Ctrl-C, to be resumed; a report
+                // now would count an unfinished run.
+                let done = episodes_done(out, seed);
+                eprintln!("seed {seed}: stopped at episode {done}, its checkpoint saved");
+                STOP.store(true, Ordering::Relaxed);
+            } else if status.success() {
                 eprintln!("seed {seed}: finished ({minutes:.1} min in this session)");
             } else {
                 let why = last_line(&out.join("logs").join(format!("seed-{seed}.log")));
