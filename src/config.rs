@@ -505,6 +505,7 @@ impl From<LegacyConfig> for RunConfig {
                 epsilon_final: o.epsilon,
                 epsilon_steps: o.epsilon_steps,
                 ebu_beta: o.ebu_beta,
+                advantage_alpha: 0.0,
                 double_dqn: o.double_dqn,
                 huber: !o.mse,
                 grad_clip: o.grad_clip,

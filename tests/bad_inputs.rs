@@ -272,6 +272,21 @@ fn bad_arguments_are_refused_before_any_work() {
             "--frames must be in 1..=8",
         ),
         (
+            &[
+                "--agent",
+                "ffnn",
+                "--mode",
+                "dqn",
+                "--advantage-alpha",
+                "0.9",
+            ],
+            "--advantage-alpha is for --mode ebu",
+        ),
+        (
+            &["--agent", "ffnn", "--advantage-alpha", "1.5"],
+            "--advantage-alpha must be in [0, 1]",
+        ),
+        (
             &["--agent", "cnn", "--feature-scale", "gap"],
             "--feature-scale is for the networks of features",
         ),

@@ -60,6 +60,10 @@ fn every_mode_trains_and_resumes_exactly() {
             n.lr_final = Some(1e-4);
             n.lr_steps = 2_000;
             n.feature_scale = scale;
+            // Advantage learning rides with the gap scale (both EBU on features).
+            if scale == FeatureScale::Gap {
+                n.advantage_alpha = 0.9;
+            }
         });
         let out = train_new(&config, &whole, false).unwrap();
         assert_eq!(out.episodes, 40);

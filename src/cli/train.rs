@@ -152,6 +152,10 @@ pub struct TrainArgs {
     /// Networks (ebu): diffusion factor beta of the backward targets (default 0.5).
     #[arg(long)]
     ebu_beta: Option<f64>,
+    /// Networks (ebu): advantage learning, each target lowered by ALPHA times the target
+    /// network's action gap at its state (Bellemare et al. 2016; 0 to 1, default 0: off).
+    #[arg(long)]
+    advantage_alpha: Option<f64>,
     /// Networks (dqn): double-DQN targets.
     #[arg(long)]
     double_dqn: bool,
@@ -293,6 +297,7 @@ impl TrainArgs {
             epsilon_start,
             epsilon_steps,
             ebu_beta,
+            advantage_alpha,
             grad_clip,
             policy_net,
             envs,
@@ -406,7 +411,8 @@ impl TrainArgs {
             learning_starts => learning_starts, train_every => train_every,
             target_every => target_every, target_tau => target_tau,
             epsilon_start => epsilon_start, epsilon => epsilon_final,
-            epsilon_steps => epsilon_steps, ebu_beta => ebu_beta, grad_clip => grad_clip,
+            epsilon_steps => epsilon_steps, ebu_beta => ebu_beta,
+            advantage_alpha => advantage_alpha, grad_clip => grad_clip,
             policy_net => policy_net, envs => envs, frames => frames,
             feature_scale => feature_scale, order => order);
         if self.net_lr_final.is_some() {
@@ -443,6 +449,7 @@ const NET_FLAGS: &[&str] = &[
     "epsilon_start",
     "epsilon_steps",
     "ebu_beta",
+    "advantage_alpha",
     "double_dqn",
     "mse",
     "grad_clip",

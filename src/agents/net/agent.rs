@@ -9,7 +9,7 @@ use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{self, NetCheckpoint, NetCheckpointRef};
-use super::ebu::{EbuCursor, batch_of};
+use super::ebu::{EbuCursor, Sweep, batch_of};
 use super::learner::Learner;
 use super::replay::Replay;
 use super::{LearnMode, NetConfig, NetPolicy};
@@ -219,9 +219,14 @@ impl NetAgent {
                 (!slots.is_empty()).then(|| self.learner.train_dqn(&batch_of(&self.replay, &slots)))
             }
             LearnMode::Ebu => {
-                let shape = (c.batch_size, c.gamma as f32, c.ebu_beta as f32);
+                let sweep = Sweep {
+                    batch_size: c.batch_size,
+                    gamma: c.gamma as f32,
+                    beta: c.ebu_beta as f32,
+                    advantage_alpha: c.advantage_alpha as f32,
+                };
                 self.ebu
-                    .next_batch(&self.replay, &self.learner, shape, &mut self.rng)
+                    .next_batch(&self.replay, &self.learner, sweep, &mut self.rng)
                     .map(|b| {
                         self.learner
                             .train_on_targets(&b.obs, &b.actions, &b.targets)

@@ -31,14 +31,15 @@ const TARGET_CHUNK: usize = 256;
 /// With Q~_k = Q_target(s_{k+1}, .) for every transition k: y_T = r_T (+ gamma max Q~_T if the
 /// episode was truncated), and going back, Q~_k[a_{k+1}] = beta y_{k+1} + (1 - beta) Q~_k[a_{k+1}],
 /// y_k = r_k + gamma max Q~_k. beta = 1 is a pure Monte-Carlo-like backward sweep, beta = 0 the
-/// one-step DQN target. `terminal`: s_T is a death.
+/// one-step DQN target. `terminal`: s_T is a death. `penalty[k]`, when given, is taken off
+/// y_k (advantage learning, [`advantage_penalties`]).
 pub fn ebu_targets(
     actions: &[u8],
     rewards: &[f32],
     terminal: bool,
     next_q: &[f32],
-    gamma: f32,
-    beta: f32,
+    (gamma, beta): (f32, f32),
+    penalty: Option<&[f32]>,
 ) -> Vec<f32> {
     let t = actions.len();
     let mut y = vec![0.0f32; t];
@@ -53,8 +54,27 @@ pub fn ebu_targets(
             }
             rewards[k] + gamma * q[0].max(q[1])
         };
+        if let Some(p) = penalty {
+            y[k] -= p[k];
+        }
     }
     y
+}
+
+/// Advantage learning (Bellemare et al., AAAI 2016, "Increasing the action gap"): each
+/// transition's target lowered by `alpha` times the target network's action gap at its own
+/// state, alpha (max_b Q(s_k, b) - Q(s_k, a_k)). The greedy action's target is unchanged and the
+/// other one's pushed down, so that the approximation's errors flip fewer greedy actions.
+/// `q[2k..2k + 2]`: Q_target(s_k, .).
+pub fn advantage_penalties(actions: &[u8], q: &[f32], alpha: f32) -> Vec<f32> {
+    actions
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| {
+            let (q0, q1) = (q[2 * k], q[2 * k + 1]);
+            alpha * (q0.max(q1) - q[2 * k + a as usize])
+        })
+        .collect()
 }
 
 /// Episodic backward update (Lee et al., NeurIPS 2019, algorithm 2): the targets of a whole
@@ -67,6 +87,18 @@ pub struct EbuCursor {
     targets: Vec<f32>,
     /// Transitions of this episode not yet trained on (they are the first `left`).
     left: usize,
+}
+
+/// What the backward sweeps are made of.
+#[derive(Clone, Copy, Debug)]
+pub struct Sweep {
+    /// Transitions per minibatch.
+    pub batch_size: usize,
+    pub gamma: f32,
+    /// EBU's diffusion factor.
+    pub beta: f32,
+    /// Advantage learning's alpha (0: plain EBU targets).
+    pub advantage_alpha: f32,
 }
 
 /// One minibatch of an episode's backward targets.
@@ -83,7 +115,7 @@ impl EbuCursor {
         &mut self,
         replay: &Replay,
         learner: &Learner,
-        (batch_size, gamma, beta): (usize, f32, f32),
+        sweep: Sweep,
         rng: &mut impl Rng,
     ) -> Option<TargetBatch> {
         let current = replay.find_episode(self.episode).filter(|_| self.left > 0);
@@ -91,12 +123,12 @@ impl EbuCursor {
             Some(ep) => ep,
             None => {
                 let ep = replay.sample_episode(rng)?;
-                self.start(replay, ep, learner, (gamma, beta));
+                self.start(replay, ep, learner, sweep);
                 ep
             }
         };
         let end = self.left;
-        let start = end.saturating_sub(batch_size);
+        let start = end.saturating_sub(sweep.batch_size);
         self.left = start;
         let mut b = TargetBatch {
             obs: Vec::new(),
@@ -126,18 +158,23 @@ impl EbuCursor {
         Ok(())
     }
 
-    fn start(&mut self, replay: &Replay, ep: usize, learner: &Learner, (gamma, beta): (f32, f32)) {
+    fn start(&mut self, replay: &Replay, ep: usize, learner: &Learner, sweep: Sweep) {
         let steps = replay.steps(ep);
-        let mut next_q = Vec::with_capacity(2 * steps);
-        let mut rows = Vec::new();
-        for first in (0..steps).step_by(TARGET_CHUNK) {
-            let end = (first + TARGET_CHUNK).min(steps);
-            rows.clear();
-            for t in first..end {
-                replay.write_input(ep, t + 1, &mut rows);
+        // Q_target of the observations `shift`..`shift + steps` of the episode.
+        let target_q = |shift: usize| {
+            let mut q = Vec::with_capacity(2 * steps);
+            let mut rows = Vec::new();
+            for first in (0..steps).step_by(TARGET_CHUNK) {
+                let end = (first + TARGET_CHUNK).min(steps);
+                rows.clear();
+                for t in first..end {
+                    replay.write_input(ep, t + shift, &mut rows);
+                }
+                q.extend(learner.target_q_values(&rows, end - first));
             }
-            next_q.extend(learner.target_q_values(&rows, end - first));
-        }
+            q
+        };
+        let next_q = target_q(1);
         let (mut actions, mut rewards) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
         let mut terminal = false;
         for t in 0..steps {
@@ -146,8 +183,49 @@ impl EbuCursor {
             rewards.push(r);
             terminal = dead;
         }
-        self.targets = ebu_targets(&actions, &rewards, terminal, &next_q, gamma, beta);
+        let penalty = (sweep.advantage_alpha > 0.0)
+            .then(|| advantage_penalties(&actions, &target_q(0), sweep.advantage_alpha));
+        let shape = (sweep.gamma, sweep.beta);
+        self.targets = ebu_targets(
+            &actions,
+            &rewards,
+            terminal,
+            &next_q,
+            shape,
+            penalty.as_deref(),
+        );
         self.episode = replay.episode_id(ep);
         self.left = steps;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A three-step episode ending in a death, by hand: gamma 0.5, beta 1 (y_k bootstraps on
+    /// y_{k+1} through the next action).
+    #[test]
+    fn advantage_learning_lowers_each_target_by_alpha_times_the_action_gap_at_its_state() {
+        let (actions, rewards) = ([0u8, 1, 0], [1.0f32, 1.0, -1.0]);
+        // Q_target(s_{k+1}, .) for k = 0, 1 (s_3 is the death: unused).
+        let next_q = [2.0f32, 4.0, 8.0, 6.0, 0.0, 0.0];
+        let shape = (0.5, 1.0);
+        let plain = ebu_targets(&actions, &rewards, true, &next_q, shape, None);
+        // y_2 = -1; y_1 = 1 + 0.5 max(8 -> y_2 = -1, 6) = 4; y_0 = 1 + 0.5 max(2, 4 -> y_1 = 4) = 3.
+        assert_eq!(plain, [3.0, 4.0, -1.0]);
+        // Q_target(s_k, .): the gaps of the actions taken are 1, 0 and 3.
+        let q = [1.0f32, 2.0, 5.0, 7.0, 3.0, 6.0];
+        let penalty = advantage_penalties(&actions, &q, 0.5);
+        assert_eq!(penalty, [0.5, 0.0, 1.5]);
+        let al = ebu_targets(&actions, &rewards, true, &next_q, shape, Some(&penalty));
+        // y_2 = -1 - 1.5; y_1 = 1 + 0.5 max(-2.5, 6) - 0 = 4; y_0 = 1 + 0.5 max(2, 4) - 0.5.
+        assert_eq!(al, [2.5, 4.0, -2.5]);
+        // Alpha 0 is the plain target, bit for bit.
+        let zero = advantage_penalties(&actions, &q, 0.0);
+        assert_eq!(
+            ebu_targets(&actions, &rewards, true, &next_q, shape, Some(&zero)),
+            plain
+        );
     }
 }

@@ -15,7 +15,7 @@ use clap::ValueEnum;
 use serde::{Deserialize, Serialize};
 
 pub use agent::{NetAgent, Player};
-pub use ebu::{EbuCursor, TargetBatch, batch_of, ebu_targets};
+pub use ebu::{EbuCursor, Sweep, TargetBatch, advantage_penalties, batch_of, ebu_targets};
 pub use learner::{Batch, Learner, LearnerConfig, LearnerRecord};
 pub use replay::Replay;
 
@@ -95,6 +95,10 @@ pub struct NetConfig {
     pub epsilon_steps: u64,
     /// EBU's diffusion factor beta.
     pub ebu_beta: f64,
+    /// EBU: advantage learning's alpha, targets lowered by alpha times the target network's
+    /// action gap (0: off; configs before it: 0).
+    #[serde(default)]
+    pub advantage_alpha: f64,
     /// Double-DQN targets (dqn).
     pub double_dqn: bool,
     /// Huber loss (delta 1); false: the squared error.
@@ -136,6 +140,7 @@ impl Default for NetConfig {
             epsilon_final: 0.0,
             epsilon_steps: 50_000,
             ebu_beta: 0.5,
+            advantage_alpha: 0.0,
             double_dqn: false,
             huber: true,
             grad_clip: 10.0,
@@ -157,6 +162,7 @@ impl NetConfig {
             ("epsilon-start", self.epsilon_start),
             ("epsilon", self.epsilon_final),
             ("ebu-beta", self.ebu_beta),
+            ("advantage-alpha", self.advantage_alpha),
             ("gamma", self.gamma),
             ("target-tau", self.target_tau),
         ] {
@@ -181,6 +187,12 @@ impl NetConfig {
             return bad(format!(
                 "--feature-scale is for the networks of features (linear, ffnn), not {}",
                 agent.name()
+            ));
+        }
+        if self.advantage_alpha > 0.0 && self.mode != LearnMode::Ebu {
+            return bad(format!(
+                "--advantage-alpha is for --mode ebu, not {:?}",
+                self.mode
             ));
         }
         if agent.sees_frames() && !(1..=8).contains(&self.frames) {
