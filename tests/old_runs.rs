@@ -134,3 +134,31 @@ fn an_old_network_run_resumes_exactly() {
         (BackendKind::Ndarray, LearnMode::Dqn, 100, Some(1e-4));
     an_old_run_resumes_exactly(c, 20);
 }
+
+/// Every model committed under `docs/results/` (each experiment's chosen models, exported) still
+/// loads and plays: its config and checkpoint are read by this flapai.
+#[test]
+fn every_committed_result_model_still_loads_and_plays() {
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results");
+    let mut models = Vec::new();
+    for experiment in std::fs::read_dir(&results).unwrap().flatten() {
+        if let Ok(dirs) = std::fs::read_dir(experiment.path().join("models")) {
+            models.extend(dirs.flatten().map(|d| d.path()));
+        }
+    }
+    assert!(models.len() >= 5, "models under {}", results.display());
+    for model in models {
+        let out = std::process::Command::new(assert_cmd::cargo::cargo_bin("flapai"))
+            .arg("eval")
+            .arg(&model)
+            .args(["--episodes", "1", "--max-score", "1", "--json"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            model.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
