@@ -332,8 +332,9 @@ pub enum Preset {
     /// A tabular recipe that never dies: Q-learning on the lookahead features, r = 10,
     /// gamma 0.99, 30,000 episodes truncated at score 1000 (`docs/results.md`).
     Solved,
-    /// The shipped FFNN's recipe: EBU, rewards scaled to +0.1 / +1 / -1, Adam 2.5e-4, epsilon
-    /// 1 -> 0.001 over 200,000 steps, hard target copies every 1000 updates, 20,000 episodes.
+    /// The FFNN's recipe: EBU, rewards scaled to +0.1 / +1 / -1, Adam 2.5e-4, epsilon 1 -> 0.001
+    /// over 200,000 steps, hard target copies every 1000 updates, training episodes truncated
+    /// at 30 pipes, an evaluation every 250 episodes, 8000 episodes (4 of 5 seeds past 1000).
     Ffnn,
     /// The shipped CNN's recipe (run D): 2 frames, EBU, a 200,000-frame replay, soft target
     /// updates (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a
@@ -376,12 +377,18 @@ impl Preset {
                 c.env.train_max_score = 1000;
                 c.schedule.episodes = 30_000;
             }
+            // Truncating training episodes at 30 pipes keeps episode starts (the first pipe's
+            // far x distances, which no later frame shows) in the memory: with long episodes
+            // the network forgets them and collapses (`docs/results.md`, session 9).
             Preset::Ffnn => {
                 c = RunConfig::new(AgentKind::Ffnn);
-                c.env = scaled;
-                c.schedule.episodes = 20_000;
+                c.env = EnvSettings {
+                    train_max_score: 30,
+                    ..scaled
+                };
+                c.schedule.episodes = 8000;
                 c.evaluation = Evaluation {
-                    every: 1000,
+                    every: 250,
                     episodes: 20,
                     max_score: 1000,
                     ..c.evaluation
