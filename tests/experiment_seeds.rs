@@ -104,6 +104,21 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     let err = String::from_utf8_lossy(&other.stderr);
     assert!(err.contains("it holds another experiment"), "{err}");
     assert_eq!(report(&out), r);
+    // An experiment started when the preset was another recipe is not resumed on today's.
+    let manifest = out.join("experiment.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    assert!(m["preset_config"].is_object(), "{m}");
+    m["preset_config"]["seed"] = serde_json::json!(99);
+    std::fs::write(&manifest, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    let changed = seeds(&out, &["--episodes", "300"]);
+    assert!(!changed.status.success());
+    let err = String::from_utf8_lossy(&changed.stderr);
+    assert!(
+        err.contains("--preset paper has changed since this experiment started"),
+        "{err}"
+    );
+    assert_eq!(report(&out), r);
 }
 
 #[cfg(unix)]

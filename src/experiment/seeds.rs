@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use super::stats::{Aggregate, aggregate};
 use crate::checkpoint::write_atomic;
-use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset};
+use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, read_rows};
@@ -71,6 +71,11 @@ impl SeedsPlan {
 struct Manifest {
     flapai: String,
     plan: SeedsPlan,
+    /// The preset's config when the experiment started: the plan names the preset, and a
+    /// flapai whose preset has changed since must not start the remaining runs on another
+    /// recipe (manifests before it: not checked).
+    #[serde(default)]
+    preset_config: Option<RunConfig>,
 }
 
 /// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
@@ -158,6 +163,19 @@ fn open(out: &Path, plan: &SeedsPlan) -> Result<()> {
                 found.plan
             )));
         }
+        if found
+            .preset_config
+            .is_some_and(|c| c != plan.preset.config())
+        {
+            return Err(Error::invalid(format!(
+                "{}: --preset {} has changed since this experiment started (with flapai {}): \
+                 the runs not yet started would train another recipe; resume it with that \
+                 flapai, or pick another --out",
+                out.display(),
+                plan.preset.name(),
+                found.flapai
+            )));
+        }
         return Ok(());
     }
     if out.exists()
@@ -176,6 +194,7 @@ fn open(out: &Path, plan: &SeedsPlan) -> Result<()> {
     let m = Manifest {
         flapai: env!("CARGO_PKG_VERSION").into(),
         plan: plan.clone(),
+        preset_config: Some(plan.preset.config()),
     };
     let json = serde_json::to_vec_pretty(&m).expect("a plan always serializes");
     write_atomic(&manifest, &json)
