@@ -121,26 +121,33 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     assert_eq!(report(&out), r);
 }
 
+/// The experiment started in the background, once each of `seeds` has recorded 100 episodes
+/// (or a minute has passed).
+fn spawn_until_rows(out: &Path, args: &[&str], seeds: &[u64]) -> std::process::Child {
+    let child = command(out, args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    let has_rows = |k: &u64| {
+        std::fs::read_to_string(out.join(format!("seed-{k}/metrics.csv")))
+            .is_ok_and(|t| t.lines().count() > 100)
+    };
+    while !seeds.iter().all(has_rows) && started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child
+}
+
 #[cfg(unix)]
 #[test]
 fn an_interrupted_experiment_resumes_with_the_same_command() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("exp");
     let args = ["--episodes", "20000"];
-    let child = command(&out, &args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
     // Once both runs have recorded episodes, stop the experiment as a scheduler would.
-    let started = std::time::Instant::now();
-    let has_rows = |k: u64| {
-        std::fs::read_to_string(out.join(format!("seed-{k}/metrics.csv")))
-            .is_ok_and(|t| t.lines().count() > 100)
-    };
-    while !(has_rows(0) && has_rows(1)) && started.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let child = spawn_until_rows(&out, &args, &[0, 1]);
     assert!(
         Command::new("kill")
             .args(["-TERM", &child.id().to_string()])
@@ -187,18 +194,8 @@ fn a_run_stopped_on_its_own_is_not_reported_as_finished() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("exp");
     let args = ["--episodes", "20000"];
-    let child = command(&out, &args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_until_rows(&out, &args, &[0]);
     let metrics = out.join("seed-0/metrics.csv");
-    let started = std::time::Instant::now();
-    while !std::fs::read_to_string(&metrics).is_ok_and(|t| t.lines().count() > 100)
-        && started.elapsed() < Duration::from_secs(60)
-    {
-        std::thread::sleep(Duration::from_millis(20));
-    }
     let run = format!("{} ", out.join("seed-0").display());
     let pid = pid_of(&format!("--run-dir {run}")).expect("seed 0's training process");
     let kill = Command::new("kill")

@@ -20,9 +20,7 @@ use clap::ValueEnum;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-pub use observe::{
-    FEATURE_SCALE, FeatureScale, GAP_FEATURE_SCALE, Input, Observer, View, normalize_features,
-};
+pub use observe::{FEATURE_SCALE, FeatureScale, GAP_FEATURE_SCALE, Input, Observer, View};
 
 use crate::error::Result;
 use crate::metrics::EpisodeRow;

@@ -18,11 +18,6 @@ pub const FEATURE_SCALE: [f32; 3] = [1.0 / 288.0, 1.0 / 512.0, 1.0 / 10.0];
 /// 5 times larger in the network's input than with [`FEATURE_SCALE`].
 pub const GAP_FEATURE_SCALE: [f32; 3] = [1.0 / 100.0, 1.0 / 100.0, 1.0 / 10.0];
 
-/// The network input of one observation: the features times [`FEATURE_SCALE`].
-pub fn normalize_features(f: Features) -> [f32; 3] {
-    scale_features(f, FEATURE_SCALE)
-}
-
 fn scale_features(f: Features, scale: [f32; 3]) -> [f32; 3] {
     let a = f.to_array();
     [a[0] * scale[0], a[1] * scale[1], a[2] * scale[2]]
