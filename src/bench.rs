@@ -113,6 +113,9 @@ pub struct SimBench {
     pub physics: &'static str,
     /// Threads of the vectorized cases (the machine's cores).
     pub threads: usize,
+    /// The SIMD level the batches' physics ran at ([`crate::model::simd`]; one env is plain
+    /// `f64` at every level).
+    pub simd: &'static str,
     pub seconds_per_case: f64,
     /// One env on one thread: feature steps per second (each step waits for the last).
     pub feature_steps_per_s: f64,
@@ -146,6 +149,7 @@ pub fn run(config: &EnvConfig, seconds: f64) -> SimBench {
     SimBench {
         physics: config.physics.name(),
         threads: cores,
+        simd: crate::model::simd::level().name(),
         seconds_per_case: seconds,
         feature_steps_per_s: feature_steps_per_s(config, min),
         frame_steps_per_s: frame_steps_per_s(config, min),

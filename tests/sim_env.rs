@@ -1,6 +1,7 @@
 //! The env contract: an env checker, same-seed rollouts, limits, and the vectorized env.
 
 use flapai::bench::random_actions;
+use flapai::model::simd::Level;
 use flapai::sim::{
     Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, render_frame,
 };
@@ -249,6 +250,7 @@ fn vec_env_autoreset_modes_and_frame_stacks() {
             frames: k,
             autoreset: mode,
             threads: Some(2),
+            ..VecOptions::default()
         };
         let mut venv = VecEnv::with_options(&config, n, 7, options);
         let mut envs: Vec<Env> = (0..n)
@@ -334,10 +336,142 @@ fn vec_env_reset_all_reseeds_each_env() {
     venv.reset_all(Some(100));
     for i in 0..4 {
         let env = Env::new(config.clone(), 100 + i as u64);
-        assert_eq!(venv.env(i).game().pipes, env.game().pipes);
+        assert_eq!(venv.game(i).state(), env.game().state());
         assert_eq!(
             &venv.features()[i * 3..i * 3 + 3],
             &env.features().to_array()
         );
+    }
+}
+
+/// At every SIMD level this CPU has, the batch's lanes are the single envs to the bit: both
+/// physics, a steering policy that passes many pipes (so pipes are recycled again and again),
+/// score and step limits, a list course that runs out, the three autoreset modes, one and two
+/// threads, a batch that is not a multiple of the vector width.
+#[test]
+fn vec_env_lanes_equal_single_envs_at_every_simd_level() {
+    let configs = [
+        EnvConfig::default(),
+        EnvConfig {
+            physics: Physics::Classic,
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            max_score: Some(7),
+            rewards: Rewards {
+                alive: 0.1,
+                pipe: 1.0,
+                death: -1.0,
+            },
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            physics: Physics::Classic,
+            max_steps: Some(300),
+            ..EnvConfig::default()
+        },
+        EnvConfig {
+            course: CourseSpec::List(vec![40, 120, 90, 60, 150, 30, 100, 80, 110, 70]),
+            ..EnvConfig::default()
+        },
+    ];
+    let levels: Vec<Level> = Level::ALL.into_iter().filter(|l| l.available()).collect();
+    let noise = random_actions(21);
+    let n = 37;
+    for &level in &levels {
+        for (c, config) in configs.iter().enumerate() {
+            for (m, mode) in [
+                Autoreset::SameStep,
+                Autoreset::NextStep,
+                Autoreset::Disabled,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let options = VecOptions {
+                    autoreset: mode,
+                    threads: Some(1 + (c + m) % 2),
+                    simd: Some(level),
+                    ..VecOptions::default()
+                };
+                let mut venv = VecEnv::with_options(config, n, 5, options);
+                let mut envs: Vec<Env> = (0..n)
+                    .map(|i| Env::new(config.clone(), 5 + i as u64))
+                    .collect();
+                let mut pending = vec![false; n];
+                let (mut ended, mut best) = (0, 0);
+                for t in 0..2000 {
+                    // Flap below a per-env height in the gap, with a little noise.
+                    let batch: Vec<Action> = (0..n)
+                        .map(|i| {
+                            let y_diff = venv.features()[i * 3 + 1];
+                            let steer = y_diff < 12.0 + (i % 5) as f32 * 6.0;
+                            let flip = noise[(t * n + i) % noise.len()] == Action::Flap
+                                && (t + i) % 3 == 0;
+                            if steer != flip {
+                                Action::Flap
+                            } else {
+                                Action::Idle
+                            }
+                        })
+                        .collect();
+                    venv.step(&batch);
+                    let what = format!("{level:?} config {c} {mode:?} t {t}");
+                    for (i, env) in envs.iter_mut().enumerate() {
+                        let (reward, end) = if pending[i] {
+                            env.reset(None);
+                            pending[i] = false;
+                            (0.0, (false, false))
+                        } else {
+                            let s = env.step(batch[i]);
+                            (s.reward, (s.terminated, s.truncated))
+                        };
+                        assert_eq!(venv.rewards()[i], reward, "{what} env {i}");
+                        assert_eq!(
+                            (venv.terminated(i), venv.truncated(i)),
+                            end,
+                            "{what} env {i}"
+                        );
+                        if end.0 || end.1 {
+                            ended += 1;
+                            best = best.max(env.game().score);
+                            assert_eq!(venv.final_features(i), env.features(), "{what} env {i}");
+                            assert_eq!(venv.final_state(i), env.game().state(), "{what} env {i}");
+                            match mode {
+                                Autoreset::SameStep => {
+                                    env.reset(None);
+                                }
+                                Autoreset::NextStep => pending[i] = true,
+                                Autoreset::Disabled => {
+                                    env.reset(None);
+                                    venv.reset(i, None);
+                                }
+                            }
+                        }
+                        assert_eq!(
+                            &venv.features()[i * 3..i * 3 + 3],
+                            &env.features().to_array(),
+                            "{what} env {i}"
+                        );
+                        assert_eq!(venv.scores()[i], env.game().score, "{what} env {i}");
+                        let (g, h) = (venv.game(i), env.game());
+                        assert_eq!(
+                            (g.y, g.vel, g.flapped, g.thrusting, g.score, g.ticks),
+                            (h.y, h.vel, h.flapped, h.thrusting, h.score, h.ticks),
+                            "{what} env {i}"
+                        );
+                        assert_eq!(g.pipes_from_next(), h.pipes_from_next(), "{what} env {i}");
+                    }
+                }
+                assert!(
+                    ended > n,
+                    "{level:?} config {c} {mode:?}: {ended} episodes ended"
+                );
+                assert!(
+                    best >= 5,
+                    "{level:?} config {c} {mode:?}: best score {best}"
+                );
+            }
+        }
     }
 }

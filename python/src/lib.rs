@@ -350,7 +350,7 @@ impl VecSim {
                 .into_any(),
             Obs::State => {
                 let states: Vec<f64> = (0..n)
-                    .flat_map(|i| state_array(self.venv.env(i).game().state()))
+                    .flat_map(|i| state_array(self.venv.game(i).state()))
                     .collect();
                 PyArray1::from_vec(py, states)
                     .reshape([n, STATE_LEN])?
@@ -404,6 +404,7 @@ impl VecSim {
             frames: obs.frames(),
             autoreset,
             threads,
+            simd: None,
         };
         Ok(VecSim {
             venv: VecEnv::with_options(&config, num_envs, seed, options),
@@ -548,7 +549,7 @@ impl VecSim {
                 self.venv.len()
             )));
         }
-        Ok(picture(py, self.venv.env(i).game()))
+        Ok(picture(py, &self.venv.game(i)))
     }
 
     #[getter]

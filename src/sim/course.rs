@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use super::physics::Physics;
+use super::physics::{Game, Physics};
 
 /// Where the gap tops come from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -86,6 +86,12 @@ impl Course {
                 }
             },
         }
+    }
+
+    /// A new game on this course: its next three gaps are the three initial pipes.
+    pub fn start_game(&mut self) -> Game {
+        let gaps = [self.next_gap(), self.next_gap(), self.next_gap()];
+        Game::new(self.physics, gaps)
     }
 
     /// A list course needed more gaps than it has since the last restart.

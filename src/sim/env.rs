@@ -118,7 +118,7 @@ impl Env {
     /// A new env that goes on with `course` where it stood (a checkpoint's course): the same
     /// game as `reset(None)` on the env that course came from.
     pub fn from_course(config: EnvConfig, mut course: Course) -> Env {
-        let game = Self::new_game(config.physics, &mut course);
+        let game = course.start_game();
         Env {
             max_steps: config.max_steps.unwrap_or(u64::MAX),
             max_score: config.max_score.unwrap_or(u32::MAX),
@@ -130,16 +130,11 @@ impl Env {
         }
     }
 
-    fn new_game(physics: Physics, course: &mut Course) -> Game {
-        let gaps = [course.next_gap(), course.next_gap(), course.next_gap()];
-        Game::new(physics, gaps)
-    }
-
     /// Starts a new episode. With a seed, a random course is reseeded; without one it goes on
     /// with its stream (seed once, then never again). A list course restarts from its start.
     pub fn reset(&mut self, seed: Option<u64>) -> Features {
         self.course.restart(seed);
-        self.game = Self::new_game(self.config.physics, &mut self.course);
+        self.game = self.course.start_game();
         self.steps = 0;
         self.over = false;
         self.game.features()

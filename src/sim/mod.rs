@@ -29,6 +29,7 @@
 pub mod course;
 pub mod env;
 pub mod frame;
+pub mod lanes;
 pub mod observe;
 pub mod physics;
 pub mod picture;

@@ -8,6 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::lanes::Lanes;
+
 /// Screen width of every variant, px.
 pub const SCREEN_WIDTH: u32 = 288;
 /// Screen height of every variant, px.
@@ -125,6 +127,108 @@ const CLASSIC_BEHIND_X: f64 = BIRD_X - PIPE_WIDTH;
 const AFTER: [usize; 3] = [1, 2, 0];
 const BEFORE: [usize; 3] = [2, 0, 1];
 
+/// The moving parts of one game, or (over a vector type) of several: the bird and the pipes'
+/// x, in the order next, after next, before next (the only pipe that can be recycled). The gaps
+/// stay with the caller: a frame reads only the next pipe's.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Flight<L: Lanes> {
+    pub y: L,
+    pub vel: L,
+    pub flapped: L::Mask,
+    pub thrusting: L::Mask,
+    pub x: [L; 3],
+}
+
+/// What a frame did to a [`Flight`], per lane.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Frame<M> {
+    /// The next pipe was passed (score one).
+    pub passed: M,
+    pub died: M,
+    /// The pipe before the next one was recycled to the right edge: its gap is the caller's to
+    /// draw.
+    pub recycled: M,
+    /// The next pipe is now behind the bird: the one after it is the next (the caller rotates).
+    pub moved_on: M,
+}
+
+/// PLE's `FlappyBird.step` (physics.md 3.1): collisions are tested on the positions from the
+/// previous frame, then the bird and the pipes move. `gap` is the next pipe's gap top.
+#[inline(always)]
+pub(crate) fn ple_frame<L: Lanes>(f: &mut Flight<L>, gap: L, flap: L::Mask) -> Frame<L::Mask> {
+    let c = L::splat;
+    let y = f.y;
+    let flap = flap & y.above(c(FLAP_CEILING));
+    f.vel = L::pick(flap, c(0.0), f.vel);
+    f.flapped = f.flapped | flap;
+    // PLE loops over the pipes testing `is_in_pipe` (p.x - 46 <= 57 < p.x + 26) with the outer
+    // pipe and the gap with every pipe whose rect overlaps the bird's (the rect is centred at
+    // round(x), pygame 2.6 rounding half away from zero, so it overlaps the bird's 40..74 iff
+    // 14.5 <= x < 99.5). With pipes 144+ px apart only the next pipe can pass both tests, so a
+    // pipe death is: next pipe centre in (31, 99.5) and the bird outside (gap, gap + 76]. PLE's
+    // extra condition that the rects overlap vertically (-12 < y < 524) only fails where the
+    // ceiling or the ground kills anyway.
+    let p = f.x[0];
+    let in_zone = (p - c(26.0) - c(20.0)).at_most(c(BIRD_X))
+        & c(BIRD_X).below(p + c(26.0))
+        & p.below(c(99.5));
+    let gap_miss = y.at_most(gap) | (y + c(BIRD_HEIGHT)).above(gap + c(PIPE_GAP));
+    let passed = (p - c(26.0)).at_most(c(BIRD_X)) & c(BIRD_X).below(p - c(26.0) + c(4.0));
+    let recycled = f.x[2].below(c(-PIPE_WIDTH));
+    f.x[2] = L::pick(recycled, c(PIPE_RESPAWN_X), f.x[2]);
+    let died = (in_zone & gap_miss) | y.at_least(c(BASE_Y - BIRD_HEIGHT)) | y.at_most(c(0.0));
+
+    // BirdPlayer.update: gravity unless the thrust was applied last frame, then the thrust in
+    // exactly one frame (dt is exactly 1/30 s).
+    let fall = f.vel.below(c(MAX_DROP_SPEED)) & !f.thrusting;
+    f.vel = L::pick(fall, f.vel + c(1.0), f.vel);
+    let thrust = f.flapped & !f.thrusting;
+    f.vel = L::pick(thrust, f.vel - c(FLAP_POWER), f.vel);
+    (f.thrusting, f.flapped) = (thrust, thrust);
+    f.y = f.y + f.vel;
+    f.x = f.x.map(|x| x - c(PIPE_SPEED));
+    Frame {
+        passed,
+        died,
+        recycled,
+        moved_on: f.x[0].at_most(c(PLE_BEHIND_X)),
+    }
+}
+
+/// flappy-bird-gymnasium 0.4's `step` (physics.md 3.2): score on the old positions, move, then
+/// test the crash on the new positions. `gap` is the next pipe's gap top.
+#[inline(always)]
+pub(crate) fn classic_frame<L: Lanes>(f: &mut Flight<L>, gap: L, flap: L::Mask) -> Frame<L::Mask> {
+    let c = L::splat;
+    let flap = flap & f.y.above(c(FLAP_CEILING));
+    f.vel = L::pick(flap, c(-FLAP_POWER), f.vel);
+    f.flapped = f.flapped | flap;
+    let bird_mid = c(BIRD_X + BIRD_WIDTH / 2.0);
+    let mid = f.x[0] + c(PIPE_WIDTH / 2.0);
+    let passed = mid.at_most(bird_mid) & bird_mid.below(mid + c(4.0));
+    let fall = f.vel.below(c(MAX_DROP_SPEED)) & !f.flapped;
+    f.vel = L::pick(fall, f.vel + c(1.0), f.vel);
+    f.flapped = L::none();
+    f.y = f.y + f.vel.min(c(BASE_Y) - f.y - c(BIRD_HEIGHT));
+    f.x = f.x.map(|x| x - c(PIPE_SPEED));
+    let recycled = f.x[2].below(c(-PIPE_WIDTH));
+    f.x[2] = L::pick(recycled, c(PIPE_RESPAWN_X), f.x[2]);
+    // pygame rects truncate their float arguments toward zero (integer sums below are exact in
+    // f64).
+    let (top, left, gap) = (f.y.trunc(), f.x[0].trunc(), gap.trunc());
+    let overlaps_x = c(57.0).below(left + c(52.0)) & (c(57.0) + c(34.0)).above(left);
+    let hits_upper = top.below(gap) & (top + c(24.0)).above(gap - c(320.0));
+    let hits_lower = top.below(gap + c(100.0) + c(320.0)) & (top + c(24.0)).above(gap + c(100.0));
+    let died =
+        (f.y + c(BIRD_HEIGHT)).at_least(c(BASE_Y - 1.0)) | overlaps_x & (hits_upper | hits_lower);
+    Frame {
+        passed,
+        died,
+        recycled,
+        moved_on: f.x[0].at_most(c(CLASSIC_BEHIND_X)),
+    }
+}
+
 /// One pipe pair: its x (PLE: centre; classic: left edge) and the y of its gap's top edge.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pipe {
@@ -226,14 +330,6 @@ impl Game {
         (self.pipes[self.next], self.pipes[AFTER[self.next]])
     }
 
-    /// After the pipes moved: the next pipe moves on once it is behind the bird.
-    #[inline]
-    fn advance_next(&mut self, behind_x: f64) {
-        if self.pipes[self.next].x <= behind_x {
-            self.next = AFTER[self.next];
-        }
-    }
-
     /// Plays one frame. `next_gap` is called once for every pipe that is recycled.
     #[inline]
     pub fn advance(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
@@ -244,95 +340,96 @@ impl Game {
         }
     }
 
-    /// PLE's `FlappyBird.step` (physics.md 3.1). Collisions are tested on the positions from the
-    /// previous frame, then the bird and the pipes move.
-    #[inline]
-    fn advance_ple(&mut self, flap: bool, mut next_gap: impl FnMut() -> u32) -> FrameOutcome {
-        let y = self.y;
-        if flap && y > FLAP_CEILING {
-            self.vel = 0.0;
-            self.flapped = true;
+    /// The moving parts of this game as one lane of [`Flight`] (pipes from the next one on).
+    #[inline(always)]
+    pub(crate) fn flight(&self) -> Flight<f64> {
+        let n = self.next;
+        Flight {
+            y: self.y,
+            vel: self.vel,
+            flapped: self.flapped,
+            thrusting: self.thrusting,
+            x: [n, AFTER[n], BEFORE[n]].map(|i| self.pipes[i].x),
         }
-        // PLE loops over the pipes testing `is_in_pipe` (p.x - 46 <= 57 < p.x + 26) with the
-        // outer pipe and the gap with every pipe whose rect overlaps the bird's (the rect is
-        // centred at round(x), pygame 2.6 rounding half away from zero, so it overlaps the
-        // bird's 40..74 iff 14.5 <= x < 99.5). With pipes 144+ px apart only the next pipe can
-        // pass both tests, so a pipe death is: next pipe centre in (31, 99.5) and the bird
-        // outside (gap, gap + 76]. PLE's extra condition that the rects overlap vertically
-        // (-12 < y < 524) only fails where the ceiling or the ground kills anyway.
-        let p = self.pipes[self.next];
-        let in_zone = p.x - 26.0 - 20.0 <= BIRD_X && BIRD_X < p.x + 26.0 && p.x < 99.5;
-        let gap_miss = y <= p.gap || y + BIRD_HEIGHT > p.gap + PIPE_GAP;
-        let passed = (p.x - 26.0 <= BIRD_X && BIRD_X < p.x - 26.0 + 4.0) as u32;
-        let prev = BEFORE[self.next];
-        if self.pipes[prev].x < -PIPE_WIDTH {
-            self.pipes[prev] = Pipe {
-                x: PIPE_RESPAWN_X,
-                gap: next_gap() as f64,
-            };
-        }
-        let died = (in_zone && gap_miss) || y >= BASE_Y - BIRD_HEIGHT || y <= 0.0;
-
-        // BirdPlayer.update: gravity unless the thrust was applied last frame, then the thrust
-        // in exactly one frame (dt is exactly 1/30 s).
-        if self.vel < MAX_DROP_SPEED && !self.thrusting {
-            self.vel += 1.0;
-        }
-        if self.flapped && !self.thrusting {
-            self.thrusting = true;
-            self.vel -= FLAP_POWER;
-        } else {
-            self.thrusting = false;
-            self.flapped = false;
-        }
-        self.y += self.vel;
-        for p in &mut self.pipes {
-            p.x -= PIPE_SPEED;
-        }
-        self.advance_next(PLE_BEHIND_X);
-        self.score += passed;
-        FrameOutcome { passed, died }
     }
 
-    /// flappy-bird-gymnasium 0.4's `step` (physics.md 3.2): score on the old positions, move,
-    /// then test the crash on the new positions.
-    #[inline]
-    fn advance_classic(&mut self, flap: bool, mut next_gap: impl FnMut() -> u32) -> FrameOutcome {
-        if flap && self.y > FLAP_CEILING {
-            self.vel = -FLAP_POWER;
-            self.flapped = true;
+    /// The pipes from the next one on: next, after next, before next (the same game whatever
+    /// index the next pipe has in [`Game::pipes`]).
+    pub fn pipes_from_next(&self) -> [Pipe; 3] {
+        let n = self.next;
+        [n, AFTER[n], BEFORE[n]].map(|i| self.pipes[i])
+    }
+
+    /// The gap tops in [`Flight`]'s order (next, after next, before next).
+    pub(crate) fn flight_gaps(&self) -> [f64; 3] {
+        let n = self.next;
+        [n, AFTER[n], BEFORE[n]].map(|i| self.pipes[i].gap)
+    }
+
+    /// The game of one lane of a batch: `f` and `gaps` in [`Flight`]'s order.
+    pub(crate) fn from_flight(
+        physics: Physics,
+        f: Flight<f64>,
+        gaps: [f64; 3],
+        score: u32,
+        ticks: u32,
+    ) -> Game {
+        Game {
+            physics,
+            y: f.y,
+            vel: f.vel,
+            flapped: f.flapped,
+            thrusting: f.thrusting,
+            pipes: [0, 1, 2].map(|i| Pipe {
+                x: f.x[i],
+                gap: gaps[i],
+            }),
+            next: 0,
+            score,
+            ticks,
         }
-        // Only the next pipe can score or hit the bird, and only the one before it can be
-        // recycled (see `next`).
-        let bird_mid = BIRD_X + BIRD_WIDTH / 2.0;
-        let mid = self.pipes[self.next].x + PIPE_WIDTH / 2.0;
-        let passed = (mid <= bird_mid && bird_mid < mid + 4.0) as u32;
-        if self.vel < MAX_DROP_SPEED && !self.flapped {
-            self.vel += 1.0;
+    }
+
+    /// Takes back a frame played on [`Game::flight`]: the new positions, the recycled pipe's gap
+    /// drawn from `next_gap`, the next pipe moved on.
+    #[inline(always)]
+    fn land(
+        &mut self,
+        f: Flight<f64>,
+        out: Frame<bool>,
+        next_gap: impl FnOnce() -> u32,
+    ) -> FrameOutcome {
+        let n = self.next;
+        (self.y, self.vel, self.flapped, self.thrusting) = (f.y, f.vel, f.flapped, f.thrusting);
+        for (i, x) in [n, AFTER[n], BEFORE[n]].into_iter().zip(f.x) {
+            self.pipes[i].x = x;
         }
-        self.flapped = false;
-        self.y += self.vel.min(BASE_Y - self.y - BIRD_HEIGHT);
-        for p in &mut self.pipes {
-            p.x -= PIPE_SPEED;
+        if out.recycled {
+            self.pipes[BEFORE[n]].gap = f64::from(next_gap());
         }
-        let prev = BEFORE[self.next];
-        if self.pipes[prev].x < -PIPE_WIDTH {
-            self.pipes[prev] = Pipe {
-                x: PIPE_RESPAWN_X,
-                gap: next_gap() as f64,
-            };
+        if out.moved_on {
+            self.next = AFTER[n];
         }
-        // pygame rects truncate their float arguments toward zero.
-        let top = self.y as i32;
-        let p = self.pipes[self.next];
-        let (left, gap) = (p.x as i32, p.gap as i32);
-        let overlaps_x = 57 < left + 52 && 57 + 34 > left;
-        let hits_upper = top < gap && top + 24 > gap - 320;
-        let hits_lower = top < gap + 100 + 320 && top + 24 > gap + 100;
-        let died = self.y + BIRD_HEIGHT >= BASE_Y - 1.0 || overlaps_x && (hits_upper || hits_lower);
-        self.advance_next(CLASSIC_BEHIND_X);
+        let passed = u32::from(out.passed);
         self.score += passed;
-        FrameOutcome { passed, died }
+        FrameOutcome {
+            passed,
+            died: out.died,
+        }
+    }
+
+    #[inline]
+    fn advance_ple(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
+        let mut f = self.flight();
+        let out = ple_frame(&mut f, self.pipes[self.next].gap, flap);
+        self.land(f, out, next_gap)
+    }
+
+    #[inline]
+    fn advance_classic(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
+        let mut f = self.flight();
+        let out = classic_frame(&mut f, self.pipes[self.next].gap, flap);
+        self.land(f, out, next_gap)
     }
 
     /// Index of the bird sprite frame shown now (0 upflap, 1 midflap, 2 downflap).

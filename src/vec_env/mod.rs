@@ -7,14 +7,23 @@
 //! tensor or a numpy array. Each env owns its course (seeded with `seed + i`). What happens when
 //! an episode ends is the [`Autoreset`] mode, Gymnasium's three: reset in the same step (the
 //! observation that ended the episode kept in `final_*`, so that a truncated episode can still be
-//! bootstrapped), in the next step, or only when asked. Large batches are split over a
-//! [`SpinPool`] of persistent threads, one fixed part of the envs per thread; the parts are
-//! disjoint slices of every buffer, so this module is safe code.
+//! bootstrapped), in the next step, or only when asked.
+//!
+//! The envs are split into one [`block`] per thread, each a fixed range of envs whose games are
+//! kept as structure-of-arrays lanes and stepped by the physics compiled for the SIMD level of
+//! the process ([`crate::model::simd`]: four games per AVX2 instruction, two per NEON one), on a
+//! [`SpinPool`] of persistent threads; each block writes disjoint slices of every buffer.
+
+mod block;
+mod simd;
 
 use std::sync::Mutex;
 
+use block::{Block, Out};
+
 use crate::model::pool::SpinPool;
-use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, Features, GameState, fill_stack, push_frame};
+use crate::model::simd::Level;
+use crate::sim::{Action, EnvConfig, FRAME_LEN, Features, Game, GameState};
 
 /// Env steps per batch step (a frame counts as ~100 feature steps) below which the batch is
 /// stepped on the calling thread: smaller work does not pay for handing it to another core.
@@ -45,6 +54,9 @@ pub struct VecOptions {
     /// Threads that step the batch (the caller's included); `None`: every core when the batch
     /// is large enough to pay for it.
     pub threads: Option<usize>,
+    /// The SIMD level of the physics; `None`: the process's ([`crate::model::simd::level`],
+    /// which `FLAPAI_SIMD` can force).
+    pub simd: Option<Level>,
 }
 
 /// How an episode that just ended went.
@@ -58,19 +70,6 @@ pub struct EpisodeEnd {
     pub ret: f64,
     /// Ended by death (otherwise truncated).
     pub terminated: bool,
-}
-
-/// One env and its running episode totals.
-#[derive(Clone, Debug)]
-struct Slot {
-    env: Env,
-    ret: f64,
-    final_features: Features,
-    final_state: GameState,
-    /// Score, steps and return of the episode that ended last.
-    last_episode: (u32, u64, f64),
-    /// [`Autoreset::NextStep`]: the episode ended in the last step; the next step resets it.
-    reset_next: bool,
 }
 
 /// Per-env results of the last step, one array each so they can be handed out as slices.
@@ -92,49 +91,18 @@ const CUT: u8 = 2;
 
 /// A batch of envs with shared output buffers.
 pub struct VecEnv {
-    slots: Vec<Slot>,
+    /// One per thread, in env order.
+    blocks: Vec<Mutex<Block>>,
+    n: usize,
     out: Outputs,
     ended: Vec<EpisodeEnd>,
     /// Frames per env's stack (0: no frames).
     stack: usize,
     autoreset: Autoreset,
+    level: Level,
     /// Envs whose episode is over and waits for [`VecEnv::reset`] ([`Autoreset::Disabled`]).
     waiting: usize,
     pool: Option<SpinPool>,
-}
-
-/// One thread's part of a step: the same envs' entries of every buffer.
-struct Part<'a> {
-    slots: &'a mut [Slot],
-    actions: &'a [Action],
-    features: &'a mut [f32],
-    rewards: &'a mut [f32],
-    ends: &'a mut [u8],
-    scores: &'a mut [u32],
-    frames: &'a mut [u8],
-    final_frames: &'a mut [u8],
-}
-
-impl Part<'_> {
-    fn step(&mut self, stack: usize, autoreset: Autoreset) {
-        let len = stack * FRAME_LEN;
-        for (k, slot) in self.slots.iter_mut().enumerate() {
-            let frames = (stack > 0).then(|| {
-                let px = k * len..(k + 1) * len;
-                (&mut self.frames[px.clone()], &mut self.final_frames[px])
-            });
-            step_slot(
-                slot,
-                self.actions[k],
-                autoreset,
-                &mut self.features[k * 3..k * 3 + 3],
-                &mut self.rewards[k],
-                &mut self.ends[k],
-                frames,
-            );
-            self.scores[k] = slot.env.game().score;
-        }
-    }
 }
 
 /// Cuts the first `len` entries off the front of `rest`.
@@ -190,19 +158,6 @@ impl VecEnv {
             let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
             if work >= PARALLEL_MIN_WORK { cores } else { 1 }
         });
-        let slots: Vec<Slot> = (0..n)
-            .map(|i| {
-                let env = Env::new(config.clone(), seed.wrapping_add(i as u64));
-                Slot {
-                    final_features: Features::default(),
-                    final_state: env.game().state(),
-                    env,
-                    ret: 0.0,
-                    last_episode: (0, 0, 0.0),
-                    reset_next: false,
-                }
-            })
-            .collect();
         let frame_bytes = n * stack * FRAME_LEN;
         let out = Outputs {
             features: vec![0.0; n * 3],
@@ -213,12 +168,27 @@ impl VecEnv {
             final_frames: vec![0; frame_bytes],
         };
         let threads = threads.clamp(1, n);
+        let level = options.simd.unwrap_or_else(crate::model::simd::level);
+        assert!(
+            level.available(),
+            "VecEnv: this CPU has no {} level",
+            level.name()
+        );
+        let blocks = (0..threads)
+            .map(|p| {
+                let first = p * n / threads;
+                let len = (p + 1) * n / threads - first;
+                Mutex::new(Block::new(config, first, len, seed))
+            })
+            .collect();
         let mut venv = VecEnv {
-            slots,
+            blocks,
+            n,
             out,
             ended: Vec::new(),
             stack,
             autoreset: options.autoreset,
+            level,
             waiting: 0,
             pool: (threads > 1).then(|| SpinPool::new(threads)),
         };
@@ -228,31 +198,56 @@ impl VecEnv {
         venv
     }
 
+    /// The block holding env `i` (locked), and `i`'s lane in it.
+    fn locate(blocks: &[Mutex<Block>], i: usize) -> (std::sync::MutexGuard<'_, Block>, usize) {
+        let p = blocks.partition_point(|b| {
+            let b = lock(b);
+            b.first() + b.len() <= i
+        });
+        let block = lock(&blocks[p]);
+        let lane = i - block.first();
+        (block, lane)
+    }
+
+    /// Env `i`'s game now.
+    ///
+    /// # Panics
+    /// If there is no env `i`.
+    pub fn game(&self, i: usize) -> Game {
+        assert!(i < self.n, "env {i} of {} envs", self.n);
+        let (block, lane) = Self::locate(&self.blocks, i);
+        block.game(lane)
+    }
+
     /// Writes env `i`'s first observation of an episode into the buffers.
     fn observe_first(&mut self, i: usize) {
-        let game = self.slots[i].env.game();
+        let game = self.game(i);
         self.out.features[i * 3..i * 3 + 3].copy_from_slice(&game.features().to_array());
         let len = self.stack * FRAME_LEN;
         if len > 0 {
-            fill_stack(game, &mut self.out.frames[i * len..(i + 1) * len]);
+            crate::sim::fill_stack(&game, &mut self.out.frames[i * len..(i + 1) * len]);
         }
     }
 
     /// Starts a new episode of env `i` now, its course reseeded with `seed` if given (else going
     /// on with its stream); its reward and end flags of the last step are cleared.
     pub fn reset(&mut self, i: usize, seed: Option<u64>) {
-        let slot = &mut self.slots[i];
-        if slot.env.is_over() && !slot.reset_next {
+        let len = self.stack * FRAME_LEN;
+        let (mut b, lane) = Self::locate(&self.blocks, i);
+        if b.is_over(lane) && !b.resets_next(lane) {
             self.waiting -= 1;
         }
-        slot.env.reset(seed);
-        slot.ret = 0.0;
-        slot.reset_next = false;
+        b.reset(
+            lane,
+            seed,
+            &mut self.out.features[i * 3..i * 3 + 3],
+            &mut self.out.frames[i * len..(i + 1) * len],
+        );
+        drop(b);
         self.out.rewards[i] = 0.0;
         self.out.ends[i] = GOES_ON;
         self.out.scores[i] = 0;
         self.ended.retain(|e| e.env != i);
-        self.observe_first(i);
     }
 
     /// Resets every env, env `i` reseeded with `seed + i` if a seed is given.
@@ -268,9 +263,10 @@ impl VecEnv {
         if self.waiting == 0 {
             return None;
         }
-        self.slots
-            .iter()
-            .position(|s| s.env.is_over() && !s.reset_next)
+        (0..self.n).find(|&i| {
+            let (b, lane) = Self::locate(&self.blocks, i);
+            b.is_over(lane) && !b.resets_next(lane)
+        })
     }
 
     /// The autoreset mode.
@@ -285,7 +281,7 @@ impl VecEnv {
 
     /// Number of envs.
     pub fn len(&self) -> usize {
-        self.slots.len()
+        self.n
     }
 
     /// Never true: a VecEnv has at least one env.
@@ -300,16 +296,13 @@ impl VecEnv {
     /// If `actions.len()` differs from the number of envs, or (under [`Autoreset::Disabled`]) an
     /// env's episode is over ([`VecEnv::first_over`]).
     pub fn step(&mut self, actions: &[Action]) {
-        assert_eq!(actions.len(), self.slots.len(), "one action per env");
+        assert_eq!(actions.len(), self.n, "one action per env");
         if let Some(i) = self.first_over() {
             panic!("VecEnv::step: env {i}'s episode is over; reset it first");
         }
-        let n = self.slots.len();
-        let (stack, autoreset) = (self.stack, self.autoreset);
-        let o = &mut self.out;
-        let parts = self.pool.as_ref().map_or(1, SpinPool::parts);
+        let (stack, autoreset, level) = (self.stack, self.autoreset, self.level);
         let frame_len = stack * FRAME_LEN;
-        let (mut slots, mut actions) = (&mut self.slots[..], actions);
+        let o = &mut self.out;
         let (mut features, mut rewards, mut ends, mut scores) = (
             &mut o.features[..],
             &mut o.rewards[..],
@@ -317,45 +310,43 @@ impl VecEnv {
             &mut o.scores[..],
         );
         let (mut frames, mut final_frames) = (&mut o.frames[..], &mut o.final_frames[..]);
-        // Part p: envs p*n/parts .. (p+1)*n/parts, locked only by the thread that runs it.
-        let split: Vec<Mutex<Part>> = (0..parts)
-            .map(|p| {
-                let len = (p + 1) * n / parts - p * n / parts;
-                let (a, rest) = actions.split_at(len);
-                actions = rest;
-                Mutex::new(Part {
-                    slots: take(&mut slots, len),
-                    actions: a,
-                    features: take(&mut features, 3 * len),
-                    rewards: take(&mut rewards, len),
-                    ends: take(&mut ends, len),
-                    scores: take(&mut scores, len),
-                    frames: take(&mut frames, frame_len * len),
-                    final_frames: take(&mut final_frames, frame_len * len),
-                })
+        let mut rest = actions;
+        // Block p's entries of every buffer, locked only by the thread that steps it.
+        let parts: Vec<Mutex<(&[Action], Out)>> = self
+            .blocks
+            .iter_mut()
+            .map(|b| {
+                let len = b.get_mut().unwrap_or_else(|e| e.into_inner()).len();
+                let (a, tail) = rest.split_at(len);
+                rest = tail;
+                Mutex::new((
+                    a,
+                    Out {
+                        features: take(&mut features, 3 * len),
+                        rewards: take(&mut rewards, len),
+                        ends: take(&mut ends, len),
+                        scores: take(&mut scores, len),
+                        frames: take(&mut frames, frame_len * len),
+                        final_frames: take(&mut final_frames, frame_len * len),
+                    },
+                ))
             })
             .collect();
+        let blocks = &self.blocks;
         let part = |p: usize| {
-            let mut part = split[p].lock().unwrap_or_else(|e| e.into_inner());
-            part.step(stack, autoreset);
+            let mut block = lock(&blocks[p]);
+            let mut part = parts[p].lock().unwrap_or_else(|e| e.into_inner());
+            let (actions, out) = &mut *part;
+            step_block(&mut block, actions, out, stack, autoreset, level);
         };
         match &self.pool {
             Some(pool) => pool.run(&part),
             None => part(0),
         }
-        drop(split);
+        drop(parts);
         self.ended.clear();
-        for (i, &e) in self.out.ends.iter().enumerate() {
-            if e != GOES_ON {
-                let (score, steps, ret) = self.slots[i].last_episode;
-                self.ended.push(EpisodeEnd {
-                    env: i,
-                    score,
-                    steps,
-                    ret,
-                    terminated: e == DIED,
-                });
-            }
+        for b in &self.blocks {
+            self.ended.extend_from_slice(&lock(b).ended);
         }
         if autoreset == Autoreset::Disabled {
             self.waiting = self.ended.len();
@@ -417,12 +408,14 @@ impl VecEnv {
 
     /// The features that ended env `i`'s last episode (valid when it just ended).
     pub fn final_features(&self, i: usize) -> Features {
-        self.slots[i].final_features
+        let (block, lane) = Self::locate(&self.blocks, i);
+        block.final_features(lane)
     }
 
     /// The game state that ended env `i`'s last episode (valid when it just ended).
     pub fn final_state(&self, i: usize) -> GameState {
-        self.slots[i].final_state
+        let (block, lane) = Self::locate(&self.blocks, i);
+        block.final_state(lane)
     }
 
     /// The frame stack that ended env `i`'s last episode, `[k, 80, 80]` (valid when it just
@@ -436,60 +429,30 @@ impl VecEnv {
     pub fn ended(&self) -> &[EpisodeEnd] {
         &self.ended
     }
-
-    /// Env `i` itself.
-    pub fn env(&self, i: usize) -> &Env {
-        &self.slots[i].env
-    }
 }
 
-#[inline]
-fn step_slot(
-    s: &mut Slot,
-    action: Action,
+/// A block's lock (a panic in another thread's step leaves the data as it was written).
+fn lock(block: &Mutex<Block>) -> std::sync::MutexGuard<'_, Block> {
+    block.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Steps `block` at `level`'s SIMD width.
+fn step_block(
+    block: &mut Block,
+    actions: &[Action],
+    out: &mut Out,
+    stack: usize,
     autoreset: Autoreset,
-    features: &mut [f32],
-    reward: &mut f32,
-    end: &mut u8,
-    frames: Option<(&mut [u8], &mut [u8])>,
+    level: Level,
 ) {
-    *end = GOES_ON;
-    if s.reset_next {
-        s.reset_next = false;
-        s.env.reset(None);
-        *reward = 0.0;
-        features.copy_from_slice(&s.env.features().to_array());
-        if let Some((stack, _)) = frames {
-            fill_stack(s.env.game(), stack);
-        }
-        return;
-    }
-    let step = s.env.step(action);
-    *reward = step.reward;
-    s.ret += step.reward as f64;
-    features.copy_from_slice(&step.observation.to_array());
-    let frames = frames.map(|(stack, final_stack)| {
-        push_frame(s.env.game(), stack);
-        (stack, final_stack)
-    });
-    if !(step.terminated || step.truncated) {
-        return;
-    }
-    *end = if step.terminated { DIED } else { CUT };
-    s.final_features = step.observation;
-    s.final_state = s.env.game().state();
-    s.last_episode = (step.score, s.env.steps(), s.ret);
-    s.ret = 0.0;
-    match autoreset {
-        Autoreset::SameStep => {
-            s.env.reset(None);
-            features.copy_from_slice(&s.env.features().to_array());
-            if let Some((stack, final_stack)) = frames {
-                final_stack.copy_from_slice(stack);
-                fill_stack(s.env.game(), stack);
-            }
-        }
-        Autoreset::NextStep => s.reset_next = true,
-        Autoreset::Disabled => {}
+    match level {
+        // SAFETY: `VecEnv::with_options` checked that the CPU has the level.
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 | Level::Avx2 => unsafe {
+            simd::avx2::step(block, actions, out, stack, autoreset)
+        },
+        #[cfg(target_arch = "aarch64")]
+        Level::Neon => unsafe { simd::neon::step(block, actions, out, stack, autoreset) },
+        _ => block.step::<f64>(actions, out, stack, autoreset),
     }
 }

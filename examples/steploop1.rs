@@ -1,0 +1,22 @@
+//! One VecEnv of 4096 feature envs on one thread, stepped for a while (for `perf`).
+use flapai::sim::{Action, EnvConfig};
+use flapai::vec_env::VecEnv;
+fn main() {
+    let n = 4096;
+    let mut v = VecEnv::with_threads(&EnvConfig::default(), n, 0, false, 1);
+    let acts = flapai::bench::random_actions(3);
+    let mut batch = vec![Action::Idle; n];
+    let mut k = 0;
+    let t = std::time::Instant::now();
+    for _ in 0..20000 {
+        for a in batch.iter_mut() {
+            *a = acts[k & (acts.len() - 1)];
+            k += 1;
+        }
+        v.step(&batch);
+    }
+    println!(
+        "{:.1} M/s",
+        20000.0 * n as f64 / t.elapsed().as_secs_f64() / 1e6
+    );
+}
