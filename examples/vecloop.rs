@@ -1,4 +1,4 @@
-//! One VecEnv of 4096 feature envs on one thread, stepped for a while (for `perf`).
+//! Steps one VecEnv of 4096 feature envs on one thread (`FLAPAI_SIMD` picks the lanes): for `perf record`.
 use flapai::sim::{Action, EnvConfig};
 use flapai::vec_env::VecEnv;
 fn main() {
