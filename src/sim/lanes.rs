@@ -40,6 +40,14 @@ pub trait Lanes: Copy + Add<Output = Self> + Sub<Output = Self> {
     fn bits(mask: Self::Mask) -> u32;
     /// Every lane false.
     fn none() -> Self::Mask;
+    /// Writes the lanes as `f32` into the first `LANES` values of `to`.
+    fn store_f32(self, to: &mut [f32]);
+    /// Writes the lanes, rounded toward zero, as `u32` into the first `LANES` values of `to`
+    /// (each lane in `0..2^31`).
+    fn store_u32(self, to: &mut [u32]);
+    /// Writes `a`, `b` and `c` as `f32`, interleaved (`a0 b0 c0 a1 b1 c1 ...`), into the first
+    /// `3 * LANES` values of `to`: rows of three values, one row per lane.
+    fn store_rows_f32(a: Self, b: Self, c: Self, to: &mut [f32]);
 
     /// Per lane `self > b`.
     #[inline(always)]
@@ -99,5 +107,17 @@ impl Lanes for f64 {
     #[inline(always)]
     fn none() -> bool {
         false
+    }
+    #[inline(always)]
+    fn store_f32(self, to: &mut [f32]) {
+        to[0] = self as f32;
+    }
+    #[inline(always)]
+    fn store_u32(self, to: &mut [u32]) {
+        to[0] = self as u32;
+    }
+    #[inline(always)]
+    fn store_rows_f32(a: f64, b: f64, c: f64, to: &mut [f32]) {
+        to[..3].copy_from_slice(&[a as f32, b as f32, c as f32]);
     }
 }

@@ -62,6 +62,8 @@ pub(super) struct Block {
     ticks: Vec<f64>,
     steps: Vec<f64>,
     ret: Vec<f64>,
+    /// This step's actions (1.0: flap; padding lanes never flap).
+    flaps: Vec<f64>,
     cold: Vec<Cold>,
     events: Vec<Event>,
     /// Lanes whose frame stack this step already set (a new episode's).
@@ -103,6 +105,7 @@ impl Block {
             ticks: vec![0.0; lanes],
             steps: vec![0.0; lanes],
             ret: vec![0.0; lanes],
+            flaps: vec![0.0; lanes],
             cold: Vec::with_capacity(n),
             events: Vec::new(),
             drawn: Vec::new(),
@@ -278,17 +281,15 @@ impl Block {
         let (features, rewards) = (&mut out.features[..3 * n], &mut out.rewards[..n]);
         let (ends, out_scores) = (&mut out.ends[..n], &mut out.scores[..n]);
         let events = &mut self.events;
+        ends.fill(GOES_ON); // the rare lanes below set theirs
+        let flaps = &mut self.flaps[..lanes];
+        for (f, &a) in flaps.iter_mut().zip(actions) {
+            *f = if a == Action::Flap { 1.0 } else { 0.0 };
+        }
         let mut i = 0;
-        while i < lanes {
+        while i < n {
+            // i + w <= lanes: the arrays are padded to a multiple of every width.
             let live = w.min(n.saturating_sub(i));
-            let mut flap = [0.0; PAD];
-            for (j, f) in flap.iter_mut().enumerate().take(live) {
-                *f = if actions[i + j] == Action::Flap {
-                    1.0
-                } else {
-                    0.0
-                };
-            }
             let mut f = Flight {
                 y: L::load(&y[i..]),
                 vel: L::load(&vel[i..]),
@@ -297,7 +298,7 @@ impl Block {
                 x: [0, 1, 2].map(|k| L::load(&xs[k][i..])),
             };
             let gap = [0, 1, 2].map(|k| L::load(&gs[k][i..]));
-            let flap = L::load(&flap).above(half);
+            let flap = L::load(&flaps[i..]).above(half);
             let o: Frame<L::Mask> = match physics {
                 Physics::Ple => ple_frame(&mut f, gap[0], flap),
                 Physics::Classic => classic_frame(&mut f, gap[0], flap),
@@ -329,36 +330,35 @@ impl Block {
             (L::load(&ticks[i..]) + one).store(&mut ticks[i..]);
             (L::load(&ret[i..]) + reward).store(&mut ret[i..]);
             // The observation (`Game::features`): distance to the next pipe's right edge, to its
-            // gap's bottom, and the velocity; then the reward, the end and the score.
-            let mut o4 = [[0.0; PAD]; 6];
-            (x[0] + edge - c(57.0)).store(&mut o4[0]);
-            (gap[0] + c(PIPE_GAP) - f.y).store(&mut o4[1]);
-            f.vel.store(&mut o4[2]);
-            reward.store(&mut o4[3]);
-            L::pick(
-                o.died,
-                c(f64::from(DIED)),
-                L::pick(cut, c(f64::from(CUT)), zero),
-            )
-            .store(&mut o4[4]);
-            score.store(&mut o4[5]);
-            #[allow(clippy::needless_range_loop)] // j indexes six arrays and four outputs
-            for j in 0..live {
-                let lane = i + j;
-                features[lane * 3..lane * 3 + 3].copy_from_slice(&[
-                    o4[0][j] as f32,
-                    o4[1][j] as f32,
-                    o4[2][j] as f32,
-                ]);
-                rewards[lane] = o4[3][j] as f32;
-                ends[lane] = o4[4][j] as u8;
-                out_scores[lane] = o4[5][j] as u32;
+            // gap's bottom, and the velocity; the reward and the score.
+            let obs = [x[0] + edge - c(57.0), gap[0] + c(PIPE_GAP) - f.y, f.vel];
+            if live == w {
+                L::store_rows_f32(obs[0], obs[1], obs[2], &mut features[3 * i..]);
+                reward.store_f32(&mut rewards[i..]);
+                score.store_u32(&mut out_scores[i..]);
+            } else {
+                // The last lanes of the block (the arrays above are not padded).
+                let (mut rows, mut r, mut sc) = ([0.0; 3 * PAD], [0.0; PAD], [0; PAD]);
+                L::store_rows_f32(obs[0], obs[1], obs[2], &mut rows);
+                reward.store_f32(&mut r);
+                score.store_u32(&mut sc);
+                features[3 * i..3 * (i + live)].copy_from_slice(&rows[..3 * live]);
+                rewards[i..i + live].copy_from_slice(&r[..live]);
+                out_scores[i..i + live].copy_from_slice(&sc[..live]);
             }
-            let rare = L::bits(o.died | cut | o.recycled) & ((1 << live) - 1);
+            let (died, cut) = (L::bits(o.died), L::bits(cut));
+            let rare = (died | cut | L::bits(o.recycled)) & ((1 << live) - 1);
             if rare != 0 {
                 let (recycled, moved_on) = (L::bits(o.recycled), L::bits(m));
                 for j in (0..live).filter(|j| rare >> j & 1 != 0) {
                     let bit = |b: u32| b >> j & 1 != 0;
+                    ends[i + j] = if bit(died) {
+                        DIED
+                    } else if bit(cut) {
+                        CUT
+                    } else {
+                        GOES_ON
+                    };
                     events.push(Event {
                         lane: i + j,
                         recycled: bit(recycled),

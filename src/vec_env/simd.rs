@@ -14,7 +14,10 @@ macro_rules! lanes {
         splat: $splat:path, load: $load:path, store: $store:path,
         below: $lt:expr, at_most: $le:expr, trunc: $trunc:expr,
         pick: |$mask:ident, $yes:ident, $no:ident| $pick:expr,
-        bits: |$bm:ident| $bits:expr, none: $none:expr
+        bits: |$bm:ident| $bits:expr, none: $none:expr,
+        store_f32: |$sf_to:ident, $sf_v:ident| $store_f32:expr,
+        store_u32: |$su_to:ident, $su_v:ident| $store_u32:expr,
+        store_rows_f32: |$sr_to:ident, $sr_a:ident, $sr_b:ident, $sr_c:ident| $store_rows:expr
     ) => {
         $(#[$doc])*
         #[derive(Clone, Copy)]
@@ -116,6 +119,21 @@ macro_rules! lanes {
             fn none() -> $m {
                 $m(unsafe { $none })
             }
+            #[inline(always)]
+            fn store_f32(self, to: &mut [f32]) {
+                let ($sf_to, $sf_v) = (to[..$lanes].as_mut_ptr(), self.0);
+                unsafe { $store_f32 }
+            }
+            #[inline(always)]
+            fn store_u32(self, to: &mut [u32]) {
+                let ($su_to, $su_v) = (to[..$lanes].as_mut_ptr(), self.0);
+                unsafe { $store_u32 }
+            }
+            #[inline(always)]
+            fn store_rows_f32(a: $t, b: $t, c: $t, to: &mut [f32]) {
+                let ($sr_to, $sr_a, $sr_b, $sr_c) = (to[..3 * $lanes].as_mut_ptr(), a.0, b.0, c.0);
+                unsafe { $store_rows }
+            }
         }
 
         /// [`Block::step`] at this width.
@@ -155,7 +173,25 @@ pub(super) mod avx2 {
         below: _mm256_cmp_pd::<_CMP_LT_OQ>, at_most: _mm256_cmp_pd::<_CMP_LE_OQ>,
         trunc: _mm256_round_pd::<{ _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC }>,
         pick: |mask, yes, no| _mm256_blendv_pd(no, yes, mask),
-        bits: |m| _mm256_movemask_pd(m) as u32, none: _mm256_setzero_pd()
+        bits: |m| _mm256_movemask_pd(m) as u32, none: _mm256_setzero_pd(),
+        store_f32: |to, v| _mm_storeu_ps(to, _mm256_cvtpd_ps(v)),
+        store_u32: |to, v| _mm_storeu_si128(to.cast(), _mm256_cvttpd_epi32(v)),
+        store_rows_f32: |to, a, b, c| {
+            let (a, b, c) = (_mm256_cvtpd_ps(a), _mm256_cvtpd_ps(b), _mm256_cvtpd_ps(c));
+            // Rows a0 b0 c0 | a1 b1 c1 | a2 b2 c2 | a3 b3 c3 as three vectors of four.
+            let ab = _mm_unpacklo_ps(a, b); // a0 b0 a1 b1
+            let ca = _mm_shuffle_ps::<0b01_01_00_00>(c, a); // c0 c0 a1 a1
+            let r0 = _mm_shuffle_ps::<0b10_00_01_00>(ab, ca); // a0 b0 c0 a1
+            let bc = _mm_shuffle_ps::<0b01_01_01_01>(b, c); // b1 b1 c1 c1
+            let ab2 = _mm_shuffle_ps::<0b10_10_10_10>(a, b); // a2 a2 b2 b2
+            let r1 = _mm_shuffle_ps::<0b10_00_10_00>(bc, ab2); // b1 c1 a2 b2
+            let ca3 = _mm_shuffle_ps::<0b11_11_10_10>(c, a); // c2 c2 a3 a3
+            let bc3 = _mm_shuffle_ps::<0b11_11_11_11>(b, c); // b3 b3 c3 c3
+            let r2 = _mm_shuffle_ps::<0b10_00_10_00>(ca3, bc3); // c2 a3 b3 c3
+            _mm_storeu_ps(to, r0);
+            _mm_storeu_ps(to.add(4), r1);
+            _mm_storeu_ps(to.add(8), r2);
+        }
     }
 }
 
@@ -178,6 +214,11 @@ pub(super) mod neon {
         below: vcltq_f64, at_most: vcleq_f64, trunc: vrndq_f64,
         pick: |mask, yes, no| vbslq_f64(mask, yes, no),
         bits: |m| ((vgetq_lane_u64::<0>(m) & 1) | (vgetq_lane_u64::<1>(m) & 1) << 1) as u32,
-        none: vdupq_n_u64(0)
+        none: vdupq_n_u64(0),
+        store_f32: |to, v| vst1_f32(to, vcvt_f32_f64(v)),
+        store_u32: |to, v| vst1_u32(to, vmovn_u64(vcvtq_u64_f64(v))),
+        store_rows_f32: |to, a, b, c| {
+            vst3_f32(to, float32x2x3_t(vcvt_f32_f64(a), vcvt_f32_f64(b), vcvt_f32_f64(c)))
+        }
     }
 }
