@@ -18,6 +18,7 @@ bin=${FLAPAI_BIN:-${CARGO_TARGET_DIR:-$here/target}/release/flapai}
 py=${REF_PY:-/tmp/flapai-ref-venv/bin/python}
 ref=${REF_DIR:-$here/../shared/reference}
 out=${OUT:-$(mktemp -d /tmp/cnn-window.XXXX)}
+mkdir -p "$out"
 [ -x "$bin" ] || { echo "no flapai binary at $bin (cargo build --release, or FLAPAI_BIN=...)" >&2; exit 1; }
 [ -x "$py" ] || { echo "no reference python at $py (../shared/reference/setup.sh, or REF_PY=...)" >&2; exit 1; }
 [ -f "$ref/cnn_step.py" ] || { echo "no $ref/cnn_step.py (REF_DIR=...)" >&2; exit 1; }

@@ -473,16 +473,16 @@ impl VecSim {
                 given.len()
             )));
         }
+        // Checked, then converted: two straight loops the compiler vectorizes (a match per
+        // action cost a quarter of a 4096-env step).
+        if given.iter().fold(false, |bad, &a| bad | (a as u64 > 1)) {
+            let a = given.iter().find(|&&a| a as u64 > 1).unwrap_or(&-1);
+            return Err(PyValueError::new_err(format!(
+                "an action must be 0 (idle) or 1 (flap), not {a}"
+            )));
+        }
         for (slot, &a) in self.actions.iter_mut().zip(given) {
-            *slot = match a {
-                0 => Action::Idle,
-                1 => Action::Flap,
-                _ => {
-                    return Err(PyValueError::new_err(format!(
-                        "an action must be 0 (idle) or 1 (flap), not {a}"
-                    )));
-                }
-            };
+            *slot = if a == 1 { Action::Flap } else { Action::Idle };
         }
         if let Some(i) = self.venv.first_over() {
             return Err(PyRuntimeError::new_err(format!(
