@@ -124,9 +124,20 @@ fn draw_pipe(game: &Game, x: f64, gap: f64, out: &mut [u8]) {
         cap_cols[c] = cell_overlap(cap_a, cap_b, c, CELL_W) * PIPE_LEVEL;
         body_cols[c] = cell_overlap(body_a, body_b, c, CELL_W) * PIPE_LEVEL;
     }
+    // Most rows repeat the one above (the same coverage of body and cap): copy those.
+    let mut last: Option<(f32, f32, usize)> = None;
     for r in 0..FRAME_SIDE {
         let (br, cr) = (body_rows[r], cap_rows[r]);
         if br == 0.0 && cr == 0.0 {
+            continue;
+        }
+        if let Some((b, c, from)) = last
+            && (b, c) == (br, cr)
+        {
+            out.copy_within(
+                from + span.start..from + span.end,
+                r * FRAME_SIDE + span.start,
+            );
             continue;
         }
         let row = &mut out[r * FRAME_SIDE..(r + 1) * FRAME_SIDE];
@@ -134,6 +145,7 @@ fn draw_pipe(game: &Game, x: f64, gap: f64, out: &mut [u8]) {
             // Pipes are 144+ px apart, so no frame pixel holds two of them.
             row[c] = (br * body_cols[c] + cr * cap_cols[c] + 0.5) as u8;
         }
+        last = Some((br, cr, r * FRAME_SIDE));
     }
 }
 
