@@ -182,13 +182,14 @@ fn the_best_model_is_kept_beside_the_latest() {
     config.evaluation.every = 500;
     train_new(&config, &dir, false).unwrap();
     let evals: Vec<flapai::metrics::EvalRow> = read_rows(&dir.join("eval.csv")).unwrap();
+    // Four periodic evaluations (the last episode's included), then the final one.
     assert_eq!(
         evals.iter().map(|e| e.episode).collect::<Vec<_>>(),
-        [500, 1000, 1500, 2000]
+        [500, 1000, 1500, 2000, 2000]
     );
     let best = dir.join("checkpoints/best.ckpt");
     let episode = flapai::run::load_policy(&best, None).unwrap().episode;
-    let best_mean = evals[..3].iter().map(|e| e.mean).fold(f64::MIN, f64::max);
+    let best_mean = evals[..4].iter().map(|e| e.mean).fold(f64::MIN, f64::max);
     let picked = evals.iter().find(|e| e.episode == episode).unwrap();
     assert_eq!(
         picked.mean, best_mean,
@@ -198,8 +199,9 @@ fn the_best_model_is_kept_beside_the_latest() {
     assert_eq!(flapai::run::load_policy(&dir, None).unwrap().episode, 2000);
 }
 
-/// Periodic evaluations play the validation block and choose `best.ckpt` there; the final one
-/// plays the protocol's courses; `eval` of the run takes `best.ckpt` and says so.
+/// Periodic evaluations play the validation block and choose `best.ckpt` there (the last
+/// episode's model is one of them); the final one plays the protocol's courses; `eval` of the run
+/// takes `best.ckpt` and says so.
 #[test]
 fn the_best_model_is_chosen_on_validation_courses_and_reported_on_the_protocols() {
     use flapai::eval::{EVAL_SEED_BASE, VALIDATION_SEED_BASE};
@@ -216,14 +218,13 @@ fn the_best_model_is_chosen_on_validation_courses_and_reported_on_the_protocols(
         [
             (200, Some(VALIDATION_SEED_BASE)),
             (400, Some(VALIDATION_SEED_BASE)),
+            (600, Some(VALIDATION_SEED_BASE)),
             (600, Some(EVAL_SEED_BASE))
         ]
     );
-    let best = if evals[1].mean > evals[0].mean {
-        400
-    } else {
-        200
-    };
+    // The first of the best (a later evaluation replaces it only when strictly better).
+    let top = evals[..3].iter().map(|e| e.mean).fold(f64::MIN, f64::max);
+    let best = evals[..3].iter().find(|e| e.mean == top).unwrap().episode;
     let chosen = flapai::run::load_chosen(&dir, None).unwrap();
     assert_eq!(chosen.episode, best);
     assert_eq!(

@@ -106,7 +106,9 @@ impl EpisodeLog {
     ) -> Result<()> {
         let crossed = |every: u64| to / every > from / every;
         let done = to == config.schedule.episodes;
-        if config.evaluation.every > 0 && crossed(config.evaluation.every) && !done {
+        // The last episode's model is evaluated on the validation courses too (then on the
+        // protocol's by `finish`): it is a candidate for best.ckpt like every other.
+        if config.evaluation.every > 0 && crossed(config.evaluation.every) {
             let report = evaluate();
             self.evals.write(&report.row(to))?;
             self.evals.sync()?;
@@ -148,8 +150,12 @@ impl EpisodeLog {
         } else {
             let report = evaluate();
             let recorded: Vec<EvalRow> = read_rows(&self.eval_path)?;
-            if recorded.last().is_none_or(|r| r.episode != episodes) {
-                self.evals.write(&report.row(episodes))?;
+            let row = report.row(episodes);
+            if recorded
+                .last()
+                .is_none_or(|r| (r.episode, r.first_course) != (row.episode, row.first_course))
+            {
+                self.evals.write(&row)?;
                 self.evals.sync()?;
             }
             Some(report)
