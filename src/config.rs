@@ -283,6 +283,7 @@ impl RunConfig {
                     Input::Frames(k) => format!(" frames={k}"),
                     Input::Features => String::new(),
                     Input::GapFeatures => " feature-scale=gap".into(),
+                    Input::ClippedFeatures => " feature-scale=clipped".into(),
                 };
                 format!(
                     "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={physics}{}",

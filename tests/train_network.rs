@@ -50,6 +50,7 @@ fn every_mode_trains_and_resumes_exactly() {
     for (agent, mode, scale) in [
         (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Screen),
         (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Gap),
+        (AgentKind::Ffnn, LearnMode::Ebu, FeatureScale::Clipped),
         (AgentKind::Ffnn, LearnMode::Dqn, FeatureScale::Screen),
         (AgentKind::Linear, LearnMode::Paper, FeatureScale::Screen),
     ] {

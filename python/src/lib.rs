@@ -607,7 +607,9 @@ impl Policy {
                 let px = frames.as_slice()?;
                 Ok((px.iter().map(|&p| p.to_input()).collect(), n))
             }
-            View::Net(Input::Features | Input::GapFeatures) | View::Cells(_) | View::Features => {
+            View::Net(Input::Features | Input::GapFeatures | Input::ClippedFeatures)
+            | View::Cells(_)
+            | View::Features => {
                 let needs_gaps = matches!(view, View::Cells(c) if c.needs_gaps());
                 let (n, width) = match shape.as_slice() {
                     [n, w] => (*n, *w),

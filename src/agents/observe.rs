@@ -18,6 +18,11 @@ pub const FEATURE_SCALE: [f32; 3] = [1.0 / 288.0, 1.0 / 512.0, 1.0 / 10.0];
 /// 5 times larger in the network's input than with [`FEATURE_SCALE`].
 pub const GAP_FEATURE_SCALE: [f32; 3] = [1.0 / 100.0, 1.0 / 100.0, 1.0 / 10.0];
 
+/// The farthest a pipe ahead is from the bird once the first pipe is near, px: the largest
+/// x_diff after the first pipe is passed is 162.6 (PLE) and 164.6 (classic) over 2 million
+/// steps of a steering policy; an episode starts at 309 (PLE) or 283 (classic).
+pub const X_HORIZON: f32 = 165.0;
+
 fn scale_features(f: Features, scale: [f32; 3]) -> [f32; 3] {
     let a = f.to_array();
     [a[0] * scale[0], a[1] * scale[1], a[2] * scale[2]]
@@ -32,6 +37,9 @@ pub enum FeatureScale {
     Screen,
     /// Over the pipe gap ([`GAP_FEATURE_SCALE`]).
     Gap,
+    /// Over the screen's size, x_diff clipped at [`X_HORIZON`]: an episode's first ~36 frames,
+    /// which no later frame resembles, then read as the moments after any pipe.
+    Clipped,
 }
 
 /// A network's input (stored in network checkpoints: the variants keep their order).
@@ -43,6 +51,8 @@ pub enum Input {
     Frames(usize),
     /// The paper's three features over the pipe gap ([`GAP_FEATURE_SCALE`]).
     GapFeatures,
+    /// The paper's three features over the screen's size, x_diff clipped at [`X_HORIZON`].
+    ClippedFeatures,
 }
 
 impl Input {
@@ -51,6 +61,7 @@ impl Input {
         match scale {
             FeatureScale::Screen => Input::Features,
             FeatureScale::Gap => Input::GapFeatures,
+            FeatureScale::Clipped => Input::ClippedFeatures,
         }
     }
 
@@ -59,6 +70,13 @@ impl Input {
         match self {
             Input::Features => Some(scale_features(f, FEATURE_SCALE)),
             Input::GapFeatures => Some(scale_features(f, GAP_FEATURE_SCALE)),
+            Input::ClippedFeatures => {
+                let clipped = Features {
+                    x_diff: f.x_diff.min(X_HORIZON),
+                    ..f
+                };
+                Some(scale_features(clipped, FEATURE_SCALE))
+            }
             Input::Frames(_) => None,
         }
     }
@@ -66,7 +84,7 @@ impl Input {
     /// Values of one observation.
     pub fn obs_len(self) -> usize {
         match self {
-            Input::Features | Input::GapFeatures => 3,
+            Input::Features | Input::GapFeatures | Input::ClippedFeatures => 3,
             Input::Frames(_) => FRAME_LEN,
         }
     }
@@ -74,7 +92,7 @@ impl Input {
     /// Observations per input.
     pub fn stack(self) -> usize {
         match self {
-            Input::Features | Input::GapFeatures => 1,
+            Input::Features | Input::GapFeatures | Input::ClippedFeatures => 1,
             Input::Frames(k) => k,
         }
     }
@@ -122,7 +140,7 @@ impl View {
     /// The game's current observation, written into `out` (`obs_len` values).
     pub fn observe(self, game: &Game, out: &mut [f32]) {
         match self {
-            View::Net(input @ (Input::Features | Input::GapFeatures)) => {
+            View::Net(input @ (Input::Features | Input::GapFeatures | Input::ClippedFeatures)) => {
                 out.copy_from_slice(&input.scaled_features(game.features()).expect("features"))
             }
             View::Net(Input::Frames(_)) => {
@@ -222,5 +240,42 @@ mod tests {
         assert!(memory.check(Input::GapFeatures).is_ok());
         let err = memory.check(Input::Features).unwrap_err();
         assert!(err.contains("GapFeatures"), "{err}");
+    }
+
+    #[test]
+    fn the_clipped_scale_reads_a_far_pipe_at_the_horizon_and_a_near_one_as_the_screen_scale() {
+        // A new game: the first pipe is 309 px away, past the horizon.
+        let start = Game::new(Physics::Ple, [180, 120, 200]);
+        let mut near = start.clone();
+        near.set_pipes(start.pipes.map(|p| crate::sim::physics::Pipe {
+            x: p.x - 200.0,
+            ..p
+        }));
+        for game in [&start, &near] {
+            let f = game.features().to_array();
+            let (mut screen, mut clipped) = ([0.0; 3], [0.0; 3]);
+            View::Net(Input::Features).observe(game, &mut screen);
+            View::Net(Input::ClippedFeatures).observe(game, &mut clipped);
+            assert_eq!(clipped[0], f[0].min(X_HORIZON) * FEATURE_SCALE[0]);
+            assert_eq!(clipped[1..], screen[1..]);
+        }
+        let mut c = [0.0; 3];
+        View::Net(Input::ClippedFeatures).observe(&start, &mut c);
+        assert!(start.features().x_diff > X_HORIZON);
+        assert_eq!(c[0], X_HORIZON * FEATURE_SCALE[0]);
+        View::Net(Input::ClippedFeatures).observe(&near, &mut c);
+        assert!(near.features().x_diff < X_HORIZON);
+        assert_eq!(c[0], near.features().x_diff * FEATURE_SCALE[0]);
+
+        let mut memory = Replay::new(Input::ClippedFeatures, 10);
+        let id = memory.begin(&start);
+        memory.push(id, &near, (Action::Idle, 0.1), true, true);
+        let mut row = Vec::new();
+        memory.write_input(0, 0, &mut row);
+        View::Net(Input::ClippedFeatures).observe(&start, &mut c);
+        assert_eq!(row, c);
+        assert_eq!(memory.emptied().input(), Input::ClippedFeatures);
+        assert!(memory.check(Input::ClippedFeatures).is_ok());
+        assert!(memory.check(Input::Features).is_err());
     }
 }

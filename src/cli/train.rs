@@ -176,8 +176,9 @@ pub struct TrainArgs {
     /// CNN: frames per input, the k most recent (1 is the paper's input; default 2).
     #[arg(long)]
     frames: Option<usize>,
-    /// Linear and FFNN: the units of the features, over the screen's size (default) or over
-    /// the pipe gap (5 times finer in y).
+    /// Linear and FFNN: the units of the features, over the screen's size (default), over the
+    /// pipe gap (5 times finer in y), or over the screen's size with x_diff clipped at 165 px
+    /// (an episode's start then reads as the moments after any pipe).
     #[arg(long, value_enum)]
     feature_scale: Option<FeatureScale>,
     /// Networks: leave the replay memory out of checkpoints (small files; a resume starts with

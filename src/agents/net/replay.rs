@@ -15,12 +15,14 @@ pub enum Replay {
     Frames(EpisodeReplay<u8>),
     /// Features over the pipe gap (a variant of its own: the memory knows what it stores).
     GapFeatures(EpisodeReplay<f32>),
+    /// Features with x_diff clipped (likewise).
+    ClippedFeatures(EpisodeReplay<f32>),
 }
 
 macro_rules! each {
     ($self:expr, $m:ident => $e:expr) => {
         match $self {
-            Replay::Features($m) | Replay::GapFeatures($m) => $e,
+            Replay::Features($m) | Replay::GapFeatures($m) | Replay::ClippedFeatures($m) => $e,
             Replay::Frames($m) => $e,
         }
     };
@@ -31,6 +33,7 @@ impl Replay {
         match input {
             Input::Features => Replay::Features(EpisodeReplay::new(capacity, 3, 1)),
             Input::GapFeatures => Replay::GapFeatures(EpisodeReplay::new(capacity, 3, 1)),
+            Input::ClippedFeatures => Replay::ClippedFeatures(EpisodeReplay::new(capacity, 3, 1)),
             Input::Frames(k) => Replay::Frames(EpisodeReplay::new(capacity, FRAME_LEN, k)),
         }
     }
@@ -39,7 +42,7 @@ impl Replay {
     /// and rewards; episode bookkeeping aside).
     pub fn bytes_when_full(input: Input, capacity: usize) -> u64 {
         let obs = match input {
-            Input::Features | Input::GapFeatures => 3 * 4,
+            Input::Features | Input::GapFeatures | Input::ClippedFeatures => 3 * 4,
             Input::Frames(_) => FRAME_LEN,
         };
         capacity as u64 * (obs as u64 + 1 + 4)
@@ -55,6 +58,7 @@ impl Replay {
         match self {
             Replay::Features(_) => Input::Features,
             Replay::GapFeatures(_) => Input::GapFeatures,
+            Replay::ClippedFeatures(_) => Input::ClippedFeatures,
             Replay::Frames(m) => Input::Frames(m.stack()),
         }
     }
@@ -77,7 +81,7 @@ impl Replay {
     pub fn begin(&mut self, game: &Game) -> u64 {
         let input = self.input();
         match self {
-            Replay::Features(m) | Replay::GapFeatures(m) => {
+            Replay::Features(m) | Replay::GapFeatures(m) | Replay::ClippedFeatures(m) => {
                 m.begin(&input.scaled_features(game.features()).expect("features"))
             }
             Replay::Frames(m) => {
@@ -93,7 +97,7 @@ impl Replay {
         let (a, reward) = (step.0.index() as u8, step.1);
         let input = self.input();
         match self {
-            Replay::Features(m) | Replay::GapFeatures(m) => {
+            Replay::Features(m) | Replay::GapFeatures(m) | Replay::ClippedFeatures(m) => {
                 let obs = input.scaled_features(game.features()).expect("features");
                 m.push(id, a, reward, &obs, terminal, end)
             }
