@@ -20,6 +20,7 @@ ref=${REF_DIR:-$here/../shared/reference}
 out=${OUT:-$(mktemp -d /tmp/cnn-window.XXXX)}
 mkdir -p "$out"
 [ -x "$bin" ] || { echo "no flapai binary at $bin (cargo build --release, or FLAPAI_BIN=...)" >&2; exit 1; }
+echo "flapai: $bin, built $(date -r "$bin" "+%F %T")" >&2
 [ -x "$py" ] || { echo "no reference python at $py (../shared/reference/setup.sh, or REF_PY=...)" >&2; exit 1; }
 [ -f "$ref/cnn_step.py" ] || { echo "no $ref/cnn_step.py (REF_DIR=...)" >&2; exit 1; }
 # The 2-frame reference: the same script, a 2-channel input.

@@ -20,6 +20,7 @@ ref=${REF_DIR:-$here/../shared/reference}
 out=${OUT:-$(mktemp -d /tmp/env-window.XXXX)}
 mkdir -p "$out"
 [ -x "$bin" ] || { echo "no flapai binary at $bin (cargo build --release, or FLAPAI_BIN=...)" >&2; exit 1; }
+echo "flapai: $bin, built $(date -r "$bin" "+%F %T")" >&2
 [ -x "$py" ] || { echo "no python with flapai at $py (FLAPAI_PY=...)" >&2; exit 1; }
 [ -x "$ref_py" ] || { echo "no reference python at $ref_py (REF_PY=...)" >&2; exit 1; }
 for r in $(seq "$rounds"); do
