@@ -149,7 +149,7 @@ impl VecEnv {
     /// `options` say.
     ///
     /// # Panics
-    /// If `n` is 0.
+    /// If `n` is 0, or `options.simd` names a level this CPU does not have.
     pub fn with_options(config: &EnvConfig, n: usize, seed: u64, options: VecOptions) -> VecEnv {
         assert!(n > 0, "a VecEnv needs at least one env");
         let stack = options.frames;
