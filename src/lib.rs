@@ -9,7 +9,8 @@
 //!    (the paper's features, 80 x 80 frames) and pictures;
 //! 3. [`replay`]: the episode memory and the replay memory of whole episodes;
 //! 4. [`model`]: the Q-networks on Burn (linear, FFNN, CNN), backends, CPU kernels and the
-//!    crate's unsafe code; [`vec_env`]: N games stepped together on a pool of threads;
+//!    crate's unsafe code; [`vec_env`]: N games stepped together in SIMD lanes on a pool of
+//!    threads;
 //! 5. [`agents`]: the roles as types ([`agents::Policy`], [`agents::Agent`]) and their two
 //!    families, tabular and Q-networks;
 //! 6. [`config`]: a run's resolved config in parts;

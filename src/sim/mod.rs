@@ -1,7 +1,8 @@
 //! The game: a headless Flappy Bird faithful to PyGame-Learning-Environment (`ple`, default) or
 //! flappy-bird-gymnasium 0.4 (`classic`).
 //!
-//! - [`physics`]: one frame of the game for each preset, to the pixel of `physics.md`;
+//! - [`physics`]: one frame of the game for each preset, to the pixel of `physics.md`, written
+//!   once over [`lanes`] (one game's `f64`, or several games in a SIMD register);
 //! - [`course`]: where the pipe gaps come from (a seeded generator or an explicit list);
 //! - [`env`]: the Gymnasium-style [`Env`] (`reset(seed)`, `step(action) -> Step`), rewards and
 //!   time limits;
