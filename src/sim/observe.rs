@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::lanes::Lanes;
 use super::physics::{Game, PIPE_GAP, PIPE_WIDTH, Physics};
 
 /// PLE's `getGameState()` dict (physics.md section 5), computed for either preset. Distances are
@@ -37,16 +38,29 @@ impl Features {
     }
 }
 
+/// Distance from the bird to a pipe's right edge (PLE: `x + 26 - 57`; classic: `x + 52 - 57`),
+/// over any [`Lanes`]. A pipe is ahead while this is positive.
+#[inline(always)]
+fn pipe_dist<L: Lanes>(physics: Physics, x: L) -> L {
+    let half_or_whole = match physics {
+        Physics::Ple => PIPE_WIDTH / 2.0,
+        Physics::Classic => PIPE_WIDTH,
+    };
+    x + L::splat(half_or_whole) - L::splat(57.0)
+}
+
+/// The paper's three features (x_diff, y_diff, y_vel) of a bird at `y` with velocity `vel`
+/// before the pipe at `x` with gap top `gap`, over any [`Lanes`]: one game's (`Game::features`)
+/// or a batch's (`vec_env`).
+#[inline(always)]
+pub(crate) fn features_of<L: Lanes>(physics: Physics, x: L, gap: L, y: L, vel: L) -> [L; 3] {
+    [pipe_dist(physics, x), gap + L::splat(PIPE_GAP) - y, vel]
+}
+
 impl Game {
-    /// Distance from the bird to each pipe's right edge (PLE: `x + 26 - 57`; classic:
-    /// `x + 52 - 57`). A pipe is ahead while this is positive.
     #[inline]
     fn pipe_dist(&self, x: f64) -> f64 {
-        let right_edge = match self.physics {
-            Physics::Ple => x + PIPE_WIDTH / 2.0,
-            Physics::Classic => x + PIPE_WIDTH,
-        };
-        right_edge - 57.0
+        pipe_dist(self.physics, x)
     }
 
     /// PLE's `getGameState()`.
@@ -68,10 +82,11 @@ impl Game {
     #[inline]
     pub fn features(&self) -> Features {
         let (p, _) = self.next_pipes();
+        let [x_diff, y_diff, y_vel] = features_of(self.physics, p.x, p.gap, self.y, self.vel);
         Features {
-            x_diff: self.pipe_dist(p.x) as f32,
-            y_diff: (p.gap + PIPE_GAP - self.y) as f32,
-            y_vel: self.vel as f32,
+            x_diff: x_diff as f32,
+            y_diff: y_diff as f32,
+            y_vel: y_vel as f32,
         }
     }
 }

@@ -360,13 +360,8 @@ impl Game {
         [n, AFTER[n], BEFORE[n]].map(|i| self.pipes[i])
     }
 
-    /// The gap tops in [`Flight`]'s order (next, after next, before next).
-    pub(crate) fn flight_gaps(&self) -> [f64; 3] {
-        let n = self.next;
-        [n, AFTER[n], BEFORE[n]].map(|i| self.pipes[i].gap)
-    }
-
-    /// The game of one lane of a batch: `f` and `gaps` in [`Flight`]'s order.
+    /// The game of one lane of a batch: `f` and `gaps` in [`Flight`]'s order (that of
+    /// [`Game::pipes_from_next`]).
     pub(crate) fn from_flight(
         physics: Physics,
         f: Flight<f64>,

@@ -11,9 +11,8 @@
 
 use super::{Autoreset, CUT, DIED, EpisodeEnd, GOES_ON};
 use crate::sim::lanes::Lanes;
-use crate::sim::physics::{
-    Flight, Frame, Game, PIPE_GAP, PIPE_WIDTH, Physics, classic_frame, ple_frame,
-};
+use crate::sim::observe::features_of;
+use crate::sim::physics::{Flight, Frame, Game, Physics, classic_frame, ple_frame};
 use crate::sim::{
     Action, Course, EnvConfig, FRAME_LEN, Features, GameState, Rewards, fill_stack, push_frame,
 };
@@ -142,12 +141,11 @@ impl Block {
 
     /// Writes `game` into `lane`'s arrays.
     fn put(&mut self, lane: usize, game: &Game) {
-        let f = game.flight();
         let flag = |b: bool| if b { 1.0 } else { 0.0 };
-        (self.y[lane], self.vel[lane]) = (f.y, f.vel);
-        (self.flapped[lane], self.thrusting[lane]) = (flag(f.flapped), flag(f.thrusting));
-        for (k, g) in game.flight_gaps().into_iter().enumerate() {
-            (self.x[k][lane], self.gap[k][lane]) = (f.x[k], g);
+        (self.y[lane], self.vel[lane]) = (game.y, game.vel);
+        (self.flapped[lane], self.thrusting[lane]) = (flag(game.flapped), flag(game.thrusting));
+        for (k, p) in game.pipes_from_next().into_iter().enumerate() {
+            (self.x[k][lane], self.gap[k][lane]) = (p.x, p.gap);
         }
         (self.score[lane], self.ticks[lane]) = (f64::from(game.score), f64::from(game.ticks));
     }
@@ -257,10 +255,6 @@ impl Block {
             c(f64::from(r.death)),
         );
         let (max_steps, max_score) = (c(self.max_steps), c(self.max_score));
-        let edge = c(match self.physics {
-            Physics::Ple => PIPE_WIDTH / 2.0,
-            Physics::Classic => PIPE_WIDTH,
-        });
         let (one, zero, half) = (c(1.0), c(0.0), c(0.5));
         let flag = |m: L::Mask| L::pick(m, one, zero);
         let physics = self.physics;
@@ -329,9 +323,8 @@ impl Block {
             step.store(&mut steps[i..]);
             (L::load(&ticks[i..]) + one).store(&mut ticks[i..]);
             (L::load(&ret[i..]) + reward).store(&mut ret[i..]);
-            // The observation (`Game::features`): distance to the next pipe's right edge, to its
-            // gap's bottom, and the velocity; the reward and the score.
-            let obs = [x[0] + edge - c(57.0), gap[0] + c(PIPE_GAP) - f.y, f.vel];
+            // The observation (`Game::features`), the reward and the score.
+            let obs = features_of(physics, x[0], gap[0], f.y, f.vel);
             if live == w {
                 L::store_rows_f32(obs[0], obs[1], obs[2], &mut features[3 * i..]);
                 reward.store_f32(&mut rewards[i..]);
@@ -352,13 +345,11 @@ impl Block {
                 let (recycled, moved_on) = (L::bits(o.recycled), L::bits(m));
                 for j in (0..live).filter(|j| rare >> j & 1 != 0) {
                     let bit = |b: u32| b >> j & 1 != 0;
-                    ends[i + j] = if bit(died) {
-                        DIED
+                    if bit(died) {
+                        ends[i + j] = DIED;
                     } else if bit(cut) {
-                        CUT
-                    } else {
-                        GOES_ON
-                    };
+                        ends[i + j] = CUT;
+                    }
                     events.push(Event {
                         lane: i + j,
                         recycled: bit(recycled),
