@@ -104,13 +104,18 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     let err = String::from_utf8_lossy(&other.stderr);
     assert!(err.contains("it holds another experiment"), "{err}");
     assert_eq!(report(&out), r);
-    // An experiment started when the preset was another recipe is not resumed on today's.
+    // An experiment started when the preset was another recipe: its runs (which train on their
+    // own saved configs) still report, but a run not yet started would train today's recipe,
+    // and is refused.
     let manifest = out.join("experiment.json");
     let mut m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
     assert!(m["preset_config"].is_object(), "{m}");
     m["preset_config"]["seed"] = serde_json::json!(99);
     std::fs::write(&manifest, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    ok(&seeds(&out, &["--episodes", "300"]));
+    assert_eq!(report(&out), r);
+    std::fs::remove_dir_all(out.join("seed-2")).unwrap();
     let changed = seeds(&out, &["--episodes", "300"]);
     assert!(!changed.status.success());
     let err = String::from_utf8_lossy(&changed.stderr);
@@ -118,7 +123,67 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
         err.contains("--preset paper has changed since this experiment started"),
         "{err}"
     );
-    assert_eq!(report(&out), r);
+    assert!(!out.join("seed-2").exists(), "nothing started");
+}
+
+/// The metrics of every run of an experiment, less the wall-clock columns.
+fn training_rows(out: &Path, seeds: u64) -> Vec<Vec<String>> {
+    (0..seeds)
+        .map(|k| {
+            let text =
+                std::fs::read_to_string(out.join(format!("seed-{k}")).join("metrics.csv")).unwrap();
+            let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+            text.lines()
+                .map(|line| {
+                    line.split(',')
+                        .zip(&header)
+                        .filter(|(_, h)| !h.starts_with("time/"))
+                        .map(|(v, _)| v.to_owned())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn extend_continues_every_run_to_the_longer_length_of_a_fresh_experiment() {
+    let tmp = tempfile::tempdir().unwrap();
+    let short = tmp.path().join("short");
+    ok(&seeds(&short, &["--episodes", "200"]));
+    // A longer --episodes alone is another plan; the error says how to extend.
+    let refused = seeds(&short, &["--episodes", "300"]);
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("add --extend"), "{err}");
+    // --extend never shortens.
+    let shorter = seeds(&short, &["--extend", "--episodes", "100"]);
+    assert!(!shorter.status.success());
+    let err = String::from_utf8_lossy(&shorter.stderr);
+    assert!(err.contains("--extend only lengthens"), "{err}");
+    let text = ok(&seeds(&short, &["--extend", "--episodes", "300"]));
+    assert!(text.contains("--episodes 300"), "{text}");
+    // The extended runs are the runs of an experiment asked for 300 episodes from the start.
+    let fresh = tmp.path().join("fresh");
+    ok(&seeds(&fresh, &["--episodes", "300"]));
+    let extended = training_rows(&short, 3);
+    assert_eq!(extended[0].len(), 301, "a header and 300 episodes");
+    assert_eq!(extended, training_rows(&fresh, 3));
+    let (a, b) = (report(&short), report(&fresh));
+    for (x, y) in a["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(b["results"].as_array().unwrap())
+    {
+        assert_eq!(x["episode"], y["episode"]);
+        assert_eq!(x["protocol"], y["protocol"]);
+    }
+    // The manifest records the new length: the same command again has nothing to train.
+    let again = seeds(&short, &["--episodes", "300"]);
+    ok(&again);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("seed 2: finished earlier"));
 }
 
 /// The experiment started in the background, once each of `seeds` has recorded 100 episodes

@@ -60,6 +60,10 @@ struct SeedsArgs {
     /// Training episodes of each run (default: the preset's).
     #[arg(long)]
     episodes: Option<u64>,
+    /// Continue an earlier experiment's runs (finished or not) to a larger --episodes: each run
+    /// resumes from its newest checkpoint, as if it had been asked for the longer run.
+    #[arg(long, requires = "episodes")]
+    extend: bool,
     /// Output folder (default checkpoints/experiment-seeds-PRESET); the same command again
     /// resumes it.
     #[arg(long)]
@@ -100,7 +104,7 @@ fn paper(args: PaperArgs) -> Result<()> {
 }
 
 fn seeds(args: SeedsArgs) -> Result<()> {
-    use flapai::experiment::seeds::{SeedsOutcome, SeedsPlan, run_seeds};
+    use flapai::experiment::seeds::{Rerun, SeedsOutcome, SeedsPlan, run_seeds};
     let name = args.preset.name();
     if args.seeds == 0 || args.jobs == Some(0) || args.episodes == Some(0) {
         bail!("--seeds, --jobs and --episodes must be positive");
@@ -145,7 +149,12 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         out.display()
     );
     let exe = std::env::current_exe()?;
-    match run_seeds(&plan, &out, jobs, &exe)? {
+    let rerun = if args.extend {
+        Rerun::Extend
+    } else {
+        Rerun::Same
+    };
+    match run_seeds(&plan, &out, jobs, rerun, &exe)? {
         SeedsOutcome::Interrupted => println!(
             "stopped; every run's checkpoint is saved: the same command resumes the experiment"
         ),

@@ -148,35 +148,62 @@ fn seed_dir(out: &Path, seed: u64) -> PathBuf {
     out.join(format!("seed-{seed}"))
 }
 
-/// The experiment folder: created, or an earlier one of the same plan.
-fn open(out: &Path, plan: &SeedsPlan) -> Result<()> {
+/// How a rerun may differ from the experiment already in its folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Rerun {
+    /// Only the same plan (it resumes the unfinished runs).
+    Same,
+    /// The same plan but for a larger `episodes`: every run continues to it.
+    Extend,
+}
+
+/// The experiment folder: created, or an earlier one of the same plan (with [`Rerun::Extend`],
+/// one whose runs were shorter: its manifest then records the new length). Returns its manifest.
+fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
     let manifest = out.join("experiment.json");
     if manifest.is_file() {
         let text = fs::read_to_string(&manifest).map_err(|e| Error::io(&manifest, e))?;
-        let found: Manifest = serde_json::from_str(&text)
+        let mut found: Manifest = serde_json::from_str(&text)
             .map_err(|e| Error::invalid(format!("{}: {e}", manifest.display())))?;
-        if found.plan != *plan {
+        if found.plan == *plan {
+            return Ok(found);
+        }
+        let same_but_length = SeedsPlan {
+            episodes: plan.episodes,
+            ..found.plan.clone()
+        } == *plan;
+        if rerun == Rerun::Extend && same_but_length {
+            let before = found
+                .plan
+                .episodes
+                .map_or("the preset's".into(), |e| e.to_string());
+            let after = plan.episodes.expect("--extend requires --episodes");
+            if found.plan.episodes.is_none_or(|e| e < after) {
+                eprintln!(
+                    "{}: extending every run from {before} to {after} episodes",
+                    out.display()
+                );
+                found.plan = plan.clone();
+                let json = serde_json::to_vec_pretty(&found).expect("a plan always serializes");
+                write_atomic(&manifest, &json)?;
+                return Ok(found);
+            }
             return Err(Error::invalid(format!(
-                "{}: it holds another experiment ({:?}); rerun it with the same arguments to \
-                 resume it, or pick another --out",
-                out.display(),
-                found.plan
+                "{}: its runs are {before} episodes long; --extend only lengthens them",
+                out.display()
             )));
         }
-        if found
-            .preset_config
-            .is_some_and(|c| c != plan.preset.config())
-        {
-            return Err(Error::invalid(format!(
-                "{}: --preset {} has changed since this experiment started (with flapai {}): \
-                 the runs not yet started would train another recipe; resume it with that \
-                 flapai, or pick another --out",
-                out.display(),
-                plan.preset.name(),
-                found.flapai
-            )));
-        }
-        return Ok(());
+        let hint = if same_but_length {
+            "; add --extend to continue its runs to the new --episodes"
+        } else {
+            ""
+        };
+        return Err(Error::invalid(format!(
+            "{}: it holds another experiment ({:?}); rerun it with the same arguments to \
+             resume it, or pick another --out{hint}",
+            out.display(),
+            found.plan
+        )));
     }
     if out.exists()
         && fs::read_dir(out)
@@ -197,7 +224,8 @@ fn open(out: &Path, plan: &SeedsPlan) -> Result<()> {
         preset_config: Some(plan.preset.config()),
     };
     let json = serde_json::to_vec_pretty(&m).expect("a plan always serializes");
-    write_atomic(&manifest, &json)
+    write_atomic(&manifest, &json)?;
+    Ok(m)
 }
 
 /// Where seed `seed`'s run stands: done, to resume, or to start.
@@ -207,7 +235,9 @@ enum Stage {
     Start,
 }
 
-fn stage(out: &Path, seed: u64) -> Result<Stage> {
+/// A run is finished at the plan's episodes, or (a plan that names none) at its own config's,
+/// the preset's when it started.
+fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
     let dir = seed_dir(out, seed);
     if !dir.join(crate::run::CONFIG_FILE).is_file() {
         return Ok(Stage::Start);
@@ -215,7 +245,7 @@ fn stage(out: &Path, seed: u64) -> Result<Stage> {
     let (run, config) = RunDir::open(&dir)?;
     let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
     let evals: Vec<crate::metrics::EvalRow> = read_rows(&run.eval_path())?;
-    let episodes = config.schedule.episodes;
+    let episodes = plan.episodes.unwrap_or(config.schedule.episodes);
     let finished = rows.len() as u64 == episodes
         && evals
             .last()
@@ -224,21 +254,43 @@ fn stage(out: &Path, seed: u64) -> Result<Stage> {
 }
 
 /// Trains every seed of `plan` into `out` (`jobs` runs at once, each on cores / jobs threads),
-/// with the `flapai` executable `exe`, then evaluates and reports.
-pub fn run_seeds(plan: &SeedsPlan, out: &Path, jobs: usize, exe: &Path) -> Result<SeedsOutcome> {
+/// with the `flapai` executable `exe`, then evaluates and reports. `rerun` says how the plan
+/// may differ from an experiment already in `out`.
+pub fn run_seeds(
+    plan: &SeedsPlan,
+    out: &Path,
+    jobs: usize,
+    rerun: Rerun,
+    exe: &Path,
+) -> Result<SeedsOutcome> {
     if plan.seeds.is_empty() || jobs == 0 {
         return Err(Error::invalid("--seeds and --jobs must be positive"));
     }
-    open(out, plan)?;
+    let manifest = open(out, plan, rerun)?;
     install_stop_handler();
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let threads = (cores / jobs).max(1);
     let mut queue: Vec<(u64, Stage)> = Vec::new();
     for &seed in &plan.seeds {
-        match stage(out, seed)? {
+        match stage(out, plan, seed)? {
             Stage::Done => eprintln!("seed {seed}: finished earlier"),
             s => queue.push((seed, s)),
         }
+    }
+    // A run that has not started would train today's preset: it must be the experiment's.
+    let recipe_changed = manifest
+        .preset_config
+        .as_ref()
+        .is_some_and(|c| *c != plan.preset.config());
+    if recipe_changed && queue.iter().any(|(_, s)| matches!(s, Stage::Start)) {
+        return Err(Error::invalid(format!(
+            "{}: --preset {} has changed since this experiment started (with flapai {}): \
+             the runs not yet started would train another recipe; resume it with that \
+             flapai, or pick another --out",
+            out.display(),
+            plan.preset.name(),
+            manifest.flapai
+        )));
     }
     queue.reverse();
     let mut running: Vec<(u64, Child, Instant)> = Vec::new();
@@ -280,7 +332,7 @@ pub fn run_seeds(plan: &SeedsPlan, out: &Path, jobs: usize, exe: &Path) -> Resul
             };
             let (seed, _, started) = running.swap_remove(k);
             let minutes = started.elapsed().as_secs_f64() / 60.0;
-            if status.success() && !matches!(stage(out, seed)?, Stage::Done) {
+            if status.success() && !matches!(stage(out, plan, seed)?, Stage::Done) {
                 // Its own process was stopped (a signal to it alone): it checkpointed and left
                 // before its end. The experiment stops as on Ctrl-C, to be resumed; a report
                 // now would count an unfinished run.
@@ -320,6 +372,10 @@ fn spawn(
     match stage {
         Stage::Resume => {
             c.args(["train", "--quiet", "--resume"]).arg(&dir);
+            // The plan's length, which --extend may have made longer than the run's config.
+            if let Some(n) = plan.episodes {
+                c.args(["--episodes", &n.to_string()]);
+            }
         }
         _ => {
             let preset = plan.preset.name();
