@@ -335,7 +335,7 @@ pub enum Preset {
     Solved,
     /// The FFNN's recipe: EBU, rewards scaled to +0.1 / +1 / -1, Adam 2.5e-4, epsilon 1 -> 0.001
     /// over 200,000 steps, hard target copies every 1000 updates, training episodes truncated
-    /// at 30 pipes, an evaluation every 250 episodes, 8000 episodes (4 of 5 seeds past 1000).
+    /// at 30 pipes, an evaluation every 250 episodes, 16,000 episodes (`docs/results.md`).
     Ffnn,
     /// The shipped CNN's recipe (run D): 2 frames, EBU, a 200,000-frame replay, soft target
     /// updates (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a
@@ -380,14 +380,16 @@ impl Preset {
             }
             // Truncating training episodes at 30 pipes keeps episode starts (the first pipe's
             // far x distances, which no later frame shows) in the memory: with long episodes
-            // the network forgets them and collapses (`docs/results.md`, session 9).
+            // the network forgets them and collapses (`docs/results.md`, session 9). 16,000
+            // episodes, not 8000: the runs that had not learned by 8000 were the short ones
+            // (birds that die early play few steps), and the longer runs catch up (session 11).
             Preset::Ffnn => {
                 c = RunConfig::new(AgentKind::Ffnn);
                 c.env = EnvSettings {
                     train_max_score: 30,
                     ..scaled
                 };
-                c.schedule.episodes = 8000;
+                c.schedule.episodes = 16_000;
                 c.evaluation = Evaluation {
                     every: 250,
                     episodes: 20,

@@ -485,7 +485,7 @@ mod tests {
     /// Each network preset is the README's recipe (`docs/results.md`) as flags.
     #[test]
     fn the_network_presets_are_the_documented_recipes() {
-        let ffnn = "--agent ffnn --mode ebu --seed 0 --episodes 8000 --epsilon 0.001 \
+        let ffnn = "--agent ffnn --mode ebu --seed 0 --episodes 16000 --epsilon 0.001 \
             --epsilon-steps 200000 --target-every 1000 --net-lr 2.5e-4 --reward-alive 0.1 \
             --reward-pipe 1 --reward-death -1 --train-max-score 30 --eval-every 250 \
             --eval-episodes 20 --eval-max-score 1000 --checkpoint-every 500";
