@@ -180,6 +180,14 @@ fn extend_continues_every_run_to_the_longer_length_of_a_fresh_experiment() {
         assert_eq!(x["episode"], y["episode"]);
         assert_eq!(x["protocol"], y["protocol"]);
     }
+    // Each run's config (and its exported model's) records the length it was trained to.
+    for dir in ["seed-0", "models/seed-0"] {
+        let config: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(short.join(dir).join("config.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(config["config"]["schedule"]["episodes"], 300, "{dir}");
+    }
     // The manifest records the new length: the same command again has nothing to train.
     let again = seeds(&short, &["--episodes", "300"]);
     ok(&again);

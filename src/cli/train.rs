@@ -20,7 +20,8 @@ pub struct TrainArgs {
     /// Run folder to create (default: checkpoints/<agent>-<unix time>); must not exist.
     #[arg(long)]
     run_dir: Option<PathBuf>,
-    /// Continue the run in this folder; --episodes is then the total to reach.
+    /// Continue the run in this folder; --episodes is then the total to reach (and the run's
+    /// length in its config.json from then on).
     #[arg(long, conflicts_with_all = ["run_dir", "preset"])]
     resume: Option<PathBuf>,
     /// A named recipe: paper (the defaults), solved (tabular), ffnn or cnn (the shipped

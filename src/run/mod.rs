@@ -85,16 +85,21 @@ impl RunDir {
         let run = RunDir {
             path: path.to_owned(),
         };
+        run.save_config(config)?;
+        let dir = path.join(CHECKPOINT_DIR);
+        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        Ok(run)
+    }
+
+    /// Writes the run's config (atomically: the old one stays whole until the new one is).
+    pub fn save_config(&self, config: &RunConfig) -> Result<()> {
         let manifest = Manifest {
             flapai: env!("CARGO_PKG_VERSION"),
             format: RUN_FORMAT,
             config,
         };
         let json = serde_json::to_vec_pretty(&manifest).expect("a config always serializes");
-        write_atomic(&run.config_path(), &json)?;
-        let dir = path.join(CHECKPOINT_DIR);
-        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        Ok(run)
+        write_atomic(&self.config_path(), &json)
     }
 
     /// Opens an existing run and reads its config.

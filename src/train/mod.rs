@@ -40,7 +40,8 @@ pub fn train_resume(
     show_progress: bool,
 ) -> Result<TrainOutcome> {
     let (run, mut config) = RunDir::open(dir)?;
-    if let Some(n) = episodes {
+    let relength = episodes.filter(|&n| n != config.schedule.episodes);
+    if let Some(n) = relength {
         config.schedule.episodes = n;
         config.validate()?;
     }
@@ -68,6 +69,11 @@ pub fn train_resume(
     if evals.iter().any(|r| r.episode > n) {
         let kept: Vec<EvalRow> = evals.into_iter().filter(|r| r.episode <= n).collect();
         rewrite_rows(&run.eval_path(), &kept)?;
+    }
+    // The run's config says how long it is: a later plain --resume, `flapai eval` and the
+    // exported models read the new length.
+    if relength.is_some() {
+        run.save_config(&config)?;
     }
     run_loop(&run, &config, agent, counters, pending, show_progress)
 }
