@@ -319,3 +319,56 @@ fn a_variant_passes_its_flags_to_every_run() {
         assert!(!other.exists(), "nothing made");
     }
 }
+
+/// The paper preset on `seeds` seeds from `first`, for `episodes`, into `out`.
+fn experiment(out: &Path, first: u64, seeds: u64, episodes: u64) {
+    let mut c = flapai();
+    c.args(["experiment", "seeds", "--preset", "paper", "--jobs", "2"])
+        .args(["--first-seed", &first.to_string()])
+        .args(["--seeds", &seeds.to_string()])
+        .args(["--episodes", &episodes.to_string()])
+        .arg("--out")
+        .arg(out);
+    ok(&c.output().unwrap());
+}
+
+fn pool(dirs: &[&Path]) -> Output {
+    let mut c = flapai();
+    c.args(["experiment", "pool", "--json"]).args(dirs);
+    c.output().unwrap()
+}
+
+#[test]
+fn pool_reports_seeds_of_several_experiments_as_one_experiment_would() {
+    let tmp = tempfile::tempdir().unwrap();
+    let [a, b, whole, other] = ["a", "b", "whole", "other"].map(|n| tmp.path().join(n));
+    experiment(&a, 0, 2, 300);
+    experiment(&b, 2, 1, 300);
+    experiment(&whole, 0, 3, 300);
+    // Seeds 0-1 and 2 pooled: the figures of the one experiment of seeds 0-2.
+    let pooled: serde_json::Value = serde_json::from_str(&ok(&pool(&[&b, &a]))).unwrap();
+    let one = report(&whole);
+    assert_eq!(pooled["aggregate"], one["aggregate"]);
+    let seeds = |r: &serde_json::Value| -> Vec<(serde_json::Value, serde_json::Value)> {
+        r["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| (x["seed"].clone(), x["protocol"].clone()))
+            .collect()
+    };
+    assert_eq!(seeds(&pooled), seeds(&one));
+    // A seed in two experiments, or another recipe, is refused.
+    let twice = pool(&[&a, &whole]);
+    assert!(!twice.status.success());
+    let err = String::from_utf8_lossy(&twice.stderr);
+    assert!(
+        err.contains("seed 0 is in an earlier experiment too"),
+        "{err}"
+    );
+    experiment(&other, 3, 1, 200);
+    let mixed = pool(&[&a, &other]);
+    assert!(!mixed.status.success());
+    let err = String::from_utf8_lossy(&mixed.stderr);
+    assert!(err.contains("seed 3's config is another recipe"), "{err}");
+}

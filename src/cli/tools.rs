@@ -22,6 +22,20 @@ enum Experiment {
     /// model evaluated on the protocol, and a report across seeds: mean, median and IQM with
     /// 95% bootstrap intervals.
     Seeds(SeedsArgs),
+    /// One report across several `seeds` experiments of one recipe (e.g. seeds 0-4 and 5-9):
+    /// every seed's result and the mean, median and IQM over all of them, printed (Markdown, or
+    /// JSON with --json); nothing is trained or written.
+    Pool(PoolArgs),
+}
+
+#[derive(Args, Debug)]
+struct PoolArgs {
+    /// The experiments' folders (each with its report.json and models/).
+    #[arg(required = true, num_args = 2..)]
+    dirs: Vec<PathBuf>,
+    /// Print the report as JSON instead.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -78,7 +92,18 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
     match args.which {
         Experiment::Paper(args) => paper(args),
         Experiment::Seeds(args) => seeds(args),
+        Experiment::Pool(args) => pool(args),
     }
+}
+
+fn pool(args: PoolArgs) -> Result<()> {
+    let report = flapai::experiment::seeds::pool(&args.dirs)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("{}", flapai::experiment::seeds::markdown(&report));
+    }
+    Ok(())
 }
 
 fn paper(args: PaperArgs) -> Result<()> {

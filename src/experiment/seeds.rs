@@ -551,6 +551,96 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
     Ok(report)
 }
 
+/// What [`pool`] reads of a `report.json`.
+#[derive(Deserialize)]
+struct StoredReport {
+    preset: Preset,
+    protocol_courses: u32,
+    protocol_cap: u32,
+    results: Vec<SeedResult>,
+}
+
+/// One report across the seeds of several experiments of one recipe (their `report.json`s and
+/// exported models; nothing is trained, evaluated or written): every seed's result, in seed
+/// order, and the aggregate figures over all of them, with the same bootstrap as a single
+/// experiment's report. Refused: experiments of other presets or protocols, runs whose
+/// configs differ in anything but their seeds (their exported models' `config.json`), a seed
+/// in two experiments.
+pub fn pool(dirs: &[PathBuf]) -> Result<SeedsReport> {
+    if dirs.len() < 2 {
+        return Err(Error::invalid("pool needs two experiment folders or more"));
+    }
+    // What every finished run must share, and the folder that set it.
+    type Recipe = (Preset, u32, u32, RunConfig);
+    let mut recipe: Option<(Recipe, &Path)> = None;
+    let mut results: Vec<SeedResult> = Vec::new();
+    for dir in dirs {
+        let path = dir.join("report.json");
+        let text = fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let report: StoredReport = serde_json::from_str(&text)
+            .map_err(|e| Error::invalid(format!("{}: {e}", path.display())))?;
+        for r in &report.results {
+            if results.iter().any(|x| x.seed == r.seed) {
+                return Err(Error::invalid(format!(
+                    "{}: seed {} is in an earlier experiment too",
+                    dir.display(),
+                    r.seed
+                )));
+            }
+            if r.protocol.is_none() {
+                continue;
+            }
+            let (_, mut config) =
+                RunDir::open(&dir.join(MODELS_DIR).join(format!("seed-{}", r.seed)))?;
+            config.seed = 0;
+            let this = (
+                report.preset,
+                report.protocol_courses,
+                report.protocol_cap,
+                config,
+            );
+            match &recipe {
+                None => recipe = Some((this, dir)),
+                Some((want, at)) if *want != this => {
+                    let why = if want.0 != this.0 {
+                        format!("--preset {}, not {}", this.0.name(), want.0.name())
+                    } else if want.3 == this.3 {
+                        "another protocol".to_owned()
+                    } else {
+                        format!("seed {}'s config is another recipe", r.seed)
+                    };
+                    return Err(Error::invalid(format!(
+                        "{}: {why} (against {}): only runs of one recipe pool",
+                        dir.display(),
+                        at.display()
+                    )));
+                }
+                Some(_) => {}
+            }
+        }
+        results.extend(report.results);
+    }
+    let Some(((preset, courses, cap, _), _)) = recipe else {
+        return Err(Error::invalid("no finished run in these experiments"));
+    };
+    results.sort_by_key(|r| r.seed);
+    let scores: Vec<f64> = results
+        .iter()
+        .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
+        .collect();
+    let names: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+    Ok(SeedsReport {
+        command: format!("flapai experiment pool {}", names.join(" ")),
+        preset,
+        flags: Vec::new(),
+        seeds: results.len(),
+        protocol_courses: courses,
+        protocol_cap: cap,
+        results,
+        aggregate: Some(aggregate(&scores, threshold(preset))),
+    })
+}
+
 /// The score a run of the preset should pass (`docs/results.md`: issue "Learning that holds on
 /// every seed").
 pub fn threshold(preset: Preset) -> f64 {
