@@ -522,11 +522,6 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
         let rows: Vec<EpisodeRow> = read_rows(&seed_dir(out, seed).join(crate::run::METRICS_FILE))?;
         curves.push((format!("seed {seed}"), rows));
     }
-    let threshold = threshold(plan.preset);
-    let scores: Vec<f64> = results
-        .iter()
-        .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
-        .collect();
     let report = SeedsReport {
         command: plan.command(),
         preset: plan.preset,
@@ -534,8 +529,8 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
         seeds: plan.seeds.len(),
         protocol_courses: EVAL_EPISODES,
         protocol_cap: EVAL_MAX_SCORE,
+        aggregate: aggregate_of(&results, plan.preset),
         results,
-        aggregate: (!scores.is_empty()).then(|| aggregate(&scores, threshold)),
     };
     let json = serde_json::to_vec_pretty(&report).expect("a report always serializes");
     write_atomic(&out.join("report.json"), &json)?;
@@ -570,15 +565,35 @@ pub fn pool(dirs: &[PathBuf]) -> Result<SeedsReport> {
     if dirs.len() < 2 {
         return Err(Error::invalid("pool needs two experiment folders or more"));
     }
-    // What every finished run must share, and the folder that set it.
-    type Recipe = (Preset, u32, u32, RunConfig);
-    let mut recipe: Option<(Recipe, &Path)> = None;
+    let refuse = |dir: &Path, why: String, at: &Path| {
+        Error::invalid(format!(
+            "{}: {why} (against {}): only runs of one recipe pool",
+            dir.display(),
+            at.display()
+        ))
+    };
+    // The first experiment's preset and protocol, and the first finished run's config (seed
+    // 0), with the folders they came from: what every other must share.
+    let mut protocol: Option<((Preset, u32, u32), &Path)> = None;
+    let mut recipe: Option<(RunConfig, &Path)> = None;
     let mut results: Vec<SeedResult> = Vec::new();
     for dir in dirs {
         let path = dir.join("report.json");
         let text = fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let report: StoredReport = serde_json::from_str(&text)
             .map_err(|e| Error::invalid(format!("{}: {e}", path.display())))?;
+        let this = (report.preset, report.protocol_courses, report.protocol_cap);
+        match protocol {
+            None => protocol = Some((this, dir)),
+            Some((want, at)) if want.0 != this.0 => {
+                let why = format!("--preset {}, not {}", this.0.name(), want.0.name());
+                return Err(refuse(dir, why, at));
+            }
+            Some((want, at)) if want != this => {
+                return Err(refuse(dir, "another protocol".into(), at));
+            }
+            Some(_) => {}
+        }
         for r in &report.results {
             if results.iter().any(|x| x.seed == r.seed) {
                 return Err(Error::invalid(format!(
@@ -590,44 +605,26 @@ pub fn pool(dirs: &[PathBuf]) -> Result<SeedsReport> {
             if r.protocol.is_none() {
                 continue;
             }
-            let (_, mut config) =
-                RunDir::open(&dir.join(MODELS_DIR).join(format!("seed-{}", r.seed)))?;
+            let model = dir.join(MODELS_DIR).join(format!("seed-{}", r.seed));
+            let (_, mut config) = RunDir::open(&model)?;
             config.seed = 0;
-            let this = (
-                report.preset,
-                report.protocol_courses,
-                report.protocol_cap,
-                config,
-            );
             match &recipe {
-                None => recipe = Some((this, dir)),
-                Some((want, at)) if *want != this => {
-                    let why = if want.0 != this.0 {
-                        format!("--preset {}, not {}", this.0.name(), want.0.name())
-                    } else if want.3 == this.3 {
-                        "another protocol".to_owned()
-                    } else {
-                        format!("seed {}'s config is another recipe", r.seed)
-                    };
-                    return Err(Error::invalid(format!(
-                        "{}: {why} (against {}): only runs of one recipe pool",
-                        dir.display(),
-                        at.display()
-                    )));
+                None => recipe = Some((config, dir)),
+                Some((want, at)) if *want != config => {
+                    let why = format!("seed {}'s config is another recipe", r.seed);
+                    return Err(refuse(dir, why, at));
                 }
                 Some(_) => {}
             }
         }
         results.extend(report.results);
     }
-    let Some(((preset, courses, cap, _), _)) = recipe else {
+    let ((preset, courses, cap), _) = protocol.expect("two folders or more were read");
+    // In seed order, as one experiment's report has them (the bootstrap resamples by index).
+    results.sort_by_key(|r| r.seed);
+    let Some(aggregate) = aggregate_of(&results, preset) else {
         return Err(Error::invalid("no finished run in these experiments"));
     };
-    results.sort_by_key(|r| r.seed);
-    let scores: Vec<f64> = results
-        .iter()
-        .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
-        .collect();
     let names: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
     Ok(SeedsReport {
         command: format!("flapai experiment pool {}", names.join(" ")),
@@ -637,8 +634,17 @@ pub fn pool(dirs: &[PathBuf]) -> Result<SeedsReport> {
         protocol_courses: courses,
         protocol_cap: cap,
         results,
-        aggregate: Some(aggregate(&scores, threshold(preset))),
+        aggregate: Some(aggregate),
     })
+}
+
+/// The figures across the finished runs of `results` (none if no run finished).
+fn aggregate_of(results: &[SeedResult], preset: Preset) -> Option<Aggregate> {
+    let scores: Vec<f64> = results
+        .iter()
+        .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
+        .collect();
+    (!scores.is_empty()).then(|| aggregate(&scores, threshold(preset)))
 }
 
 /// The score a run of the preset should pass (`docs/results.md`: issue "Learning that holds on
