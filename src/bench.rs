@@ -47,14 +47,14 @@ fn rate(min: Duration, batch: u64, mut f: impl FnMut()) -> f64 {
 /// Feature steps per second on the calling thread.
 pub fn feature_steps_per_s(config: &EnvConfig, min: Duration) -> f64 {
     let actions = random_actions(1);
+    let actions: &[Action; ACTIONS] = actions.as_slice().try_into().unwrap();
     let mut env = Env::new(config.clone(), 0);
-    let mut k = 0usize;
-    const BATCH: u64 = 1 << 20;
-    rate(min, BATCH, || {
+    // A multiple of the action list's length: each batch replays the whole list.
+    const BATCH: usize = 1 << 20;
+    rate(min, BATCH as u64, || {
         let mut acc = 0.0f32;
-        for _ in 0..BATCH {
-            let s = env.step(actions[k & (ACTIONS - 1)]);
-            k += 1;
+        for k in 0..BATCH {
+            let s = env.step(actions[k % ACTIONS]);
             acc += s.observation.x_diff;
             if s.terminated || s.truncated {
                 env.reset(None);

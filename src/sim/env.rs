@@ -144,16 +144,16 @@ impl Env {
     ///
     /// # Panics
     /// If the episode is over and [`Env::reset`] was not called.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, action: Action) -> Step {
         assert!(
             !self.over,
             "Env::step after the episode ended: call reset first"
         );
         let course = &mut self.course;
-        let out = self
+        let (out, observation) = self
             .game
-            .advance(action == Action::Flap, || course.next_gap());
+            .advance_observed(action == Action::Flap, || course.next_gap());
         self.steps += 1;
         let rewards = &self.config.rewards;
         let reward = if out.died {
@@ -169,7 +169,7 @@ impl Env {
         let truncated = !out.died && limit;
         self.over = out.died || truncated;
         Step {
-            observation: self.game.features(),
+            observation,
             reward,
             terminated: out.died,
             truncated,

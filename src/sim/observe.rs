@@ -81,8 +81,15 @@ impl Game {
     /// The paper's three features.
     #[inline]
     pub fn features(&self) -> Features {
+        self.features_as(self.physics)
+    }
+
+    /// The features of this game, whose physics is `physics` (a constant where the caller has
+    /// dispatched on it already).
+    #[inline(always)]
+    pub(crate) fn features_as(&self, physics: Physics) -> Features {
         let (p, _) = self.next_pipes();
-        let [x_diff, y_diff, y_vel] = features_of(self.physics, p.x, p.gap, self.y, self.vel);
+        let [x_diff, y_diff, y_vel] = features_of(physics, p.x, p.gap, self.y, self.vel);
         Features {
             x_diff: x_diff as f32,
             y_diff: y_diff as f32,

@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::lanes::Lanes;
+use super::observe::Features;
 
 /// Screen width of every variant, px.
 pub const SCREEN_WIDTH: u32 = 288;
@@ -331,12 +332,29 @@ impl Game {
     }
 
     /// Plays one frame. `next_gap` is called once for every pipe that is recycled.
-    #[inline]
+    #[inline(always)]
     pub fn advance(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
+        self.advance_observed(flap, next_gap).0
+    }
+
+    /// [`Game::advance`] and the features it leaves, on one dispatch on the physics (the
+    /// single env's step: the features' offsets are then constants).
+    #[inline(always)]
+    pub(crate) fn advance_observed(
+        &mut self,
+        flap: bool,
+        next_gap: impl FnMut() -> u32,
+    ) -> (FrameOutcome, Features) {
         self.ticks += 1;
         match self.physics {
-            Physics::Ple => self.advance_ple(flap, next_gap),
-            Physics::Classic => self.advance_classic(flap, next_gap),
+            Physics::Ple => {
+                let out = self.advance_ple(flap, next_gap);
+                (out, self.features_as(Physics::Ple))
+            }
+            Physics::Classic => {
+                let out = self.advance_classic(flap, next_gap);
+                (out, self.features_as(Physics::Classic))
+            }
         }
     }
 
@@ -413,14 +431,14 @@ impl Game {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn advance_ple(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
         let mut f = self.flight();
         let out = ple_frame(&mut f, self.pipes[self.next].gap, flap);
         self.land(f, out, next_gap)
     }
 
-    #[inline]
+    #[inline(always)]
     fn advance_classic(&mut self, flap: bool, next_gap: impl FnMut() -> u32) -> FrameOutcome {
         let mut f = self.flight();
         let out = classic_frame(&mut f, self.pipes[self.next].gap, flap);
