@@ -66,6 +66,26 @@ pub fn curves(rows: &[EpisodeRow]) -> (Curve, Curve) {
     (mean, max)
 }
 
+/// At most this many points of a line are drawn: about one per pixel column. plotters draws a
+/// line 2 px wide as a polygon around each segment, and segments much shorter than a pixel
+/// (16,000 episodes over 1,100 px) leave gaps where the line is steep.
+const MAX_LINE_POINTS: usize = 1000;
+
+/// Every `len / max`-th point of `points` (rounded up) and the last one.
+fn thinned(points: Vec<(f64, f64)>, max: usize) -> Vec<(f64, f64)> {
+    let stride = points.len().div_ceil(max).max(1);
+    if stride == 1 {
+        return points;
+    }
+    let last = points.len() - 1;
+    points
+        .into_iter()
+        .enumerate()
+        .filter(|&(i, _)| i % stride == 0 || i == last)
+        .map(|(_, p)| p)
+        .collect()
+}
+
 /// One run's curves: score per episode, its moving mean and running max, and the evaluations.
 pub fn training_plot(
     rows: &[EpisodeRow],
@@ -116,12 +136,18 @@ pub fn training_plot(
         .label("score")
         .legend(|(x, y)| Circle::new((x + 10, y), 3, RGBColor(170, 170, 170).filled()));
     chart
-        .draw_series(LineSeries::new(mean, BLUE.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            thinned(mean, MAX_LINE_POINTS),
+            BLUE.stroke_width(2),
+        ))
         .map_err(|e| err(path, e))?
         .label(format!("mean of the last {WINDOW}"))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
     chart
-        .draw_series(LineSeries::new(max, RED.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            thinned(max, MAX_LINE_POINTS),
+            RED.stroke_width(2),
+        ))
         .map_err(|e| err(path, e))?
         .label("running max")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
@@ -155,7 +181,7 @@ pub fn comparison_plot(
     fonts();
     let all: Vec<(String, Vec<(f64, f64)>)> = series
         .iter()
-        .map(|(name, rows)| (name.clone(), curves(rows).0))
+        .map(|(name, rows)| (name.clone(), thinned(curves(rows).0, MAX_LINE_POINTS)))
         .collect();
     let last = all
         .iter()
@@ -195,4 +221,21 @@ pub fn comparison_plot(
     }
     legend(&mut chart, 14, path)?;
     root.present().map_err(|e| err(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thinned_lines_keep_their_ends_and_at_most_one_point_a_stride() {
+        let points: Vec<(f64, f64)> = (0..16_000).map(|i| (i as f64, (i % 7) as f64)).collect();
+        let thin = thinned(points.clone(), 1000);
+        assert_eq!(thin.len(), 1001);
+        assert_eq!(thin[0], points[0]);
+        assert_eq!(thin[1], points[16]);
+        assert_eq!(*thin.last().unwrap(), points[15_999]);
+        let short = points[..900].to_vec();
+        assert_eq!(thinned(short.clone(), 1000), short);
+    }
 }
