@@ -72,7 +72,12 @@ impl Course {
     pub fn next_gap(&mut self) -> u32 {
         match &mut self.source {
             Source::Random(rng) => {
-                let i = uniform_below(rng, self.physics.gap_choices());
+                // One call per physics: the count, and so the rejection threshold, are then
+                // constants (no division a draw).
+                let i = match self.physics {
+                    Physics::Ple => uniform_below(rng, Physics::Ple.gap_choices()),
+                    Physics::Classic => uniform_below(rng, Physics::Classic.gap_choices()),
+                };
                 self.physics.gap_from_index(i)
             }
             Source::List { gaps, next } => match gaps.get(*next) {
@@ -115,6 +120,7 @@ impl Course {
 /// A draw is rejected with probability below n / 2^32, so a sound generator never needs more than
 /// a few; after 64 rejections the generator is stuck (a damaged checkpoint's all-zero state), and
 /// the last draw is taken as it is rather than looping for ever.
+#[inline(always)]
 fn uniform_below(rng: &mut impl Rng, n: u32) -> u32 {
     debug_assert!(n > 0);
     let threshold = n.wrapping_neg() % n;
@@ -177,6 +183,29 @@ mod tests {
         let mut b = Course::new(Physics::Ple, &CourseSpec::Random, 4);
         let other: Vec<u32> = (0..50).map(|_| b.next_gap()).collect();
         assert_ne!(first, other);
+    }
+
+    /// The streams themselves are pinned: every evaluation course, checkpoint and published
+    /// figure depends on them (the values of the code that produced those figures).
+    #[test]
+    fn a_seed_gives_the_same_gaps_as_it_always_has() {
+        let first = |physics, seed| {
+            let mut c = Course::new(physics, &CourseSpec::Random, seed);
+            (0..12).map(|_| c.next_gap()).collect::<Vec<u32>>()
+        };
+        let got = [
+            first(Physics::Ple, 0),
+            first(Physics::Ple, 2_000_000_000),
+            first(Physics::Classic, 0),
+        ];
+        assert_eq!(
+            got,
+            [
+                [67, 178, 97, 40, 166, 31, 63, 103, 118, 138, 92, 153],
+                [78, 111, 136, 192, 137, 192, 170, 104, 132, 157, 88, 154],
+                [120, 170, 130, 100, 160, 100, 110, 130, 140, 150, 130, 160],
+            ]
+        );
     }
 
     #[test]
