@@ -58,6 +58,16 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
             x["episode"], 300,
             "no periodic evaluation: the newest checkpoint"
         );
+        // Its env steps: those of the run's 300 episodes (the column `train/steps`).
+        let metrics =
+            std::fs::read_to_string(out.join(format!("seed-{k}")).join("metrics.csv")).unwrap();
+        let steps: u64 = metrics
+            .lines()
+            .skip(1)
+            .map(|line| line.split(',').nth(1).unwrap().parse::<u64>().unwrap())
+            .sum();
+        assert!(steps > 300, "{steps}");
+        assert_eq!(x["env_steps_to_chosen"], steps);
         // The protocol evaluation is the same as `flapai eval` of the run.
         let eval = flapai()
             .args(["eval", "--json"])

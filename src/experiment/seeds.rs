@@ -89,9 +89,13 @@ pub struct SeedResult {
     pub choice: Option<String>,
     /// Training episodes of the chosen model.
     pub episode: Option<u64>,
-    /// Training minutes to the chosen model, and of the whole run.
+    /// Training minutes to the chosen model, and of the whole run (`time/wall_s`: inflated
+    /// where the run shared its cores).
     pub minutes_to_chosen: Option<f64>,
     pub minutes_total: Option<f64>,
+    /// Env steps to the chosen model: its training's length on any machine, shared or not.
+    #[serde(default)]
+    pub env_steps_to_chosen: Option<u64>,
     pub protocol: Option<ProtocolScore>,
 }
 
@@ -488,6 +492,14 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
             .find(|r| r.episode == episode)
             .map(|r| r.wall_s / 60.0)
     };
+    let steps_to = |episode: u64| {
+        rows.iter().any(|r| r.episode == episode).then(|| {
+            rows.iter()
+                .filter(|r| r.episode <= episode)
+                .map(|r| r.steps)
+                .sum()
+        })
+    };
     Ok(SeedResult {
         seed,
         status: "finished".into(),
@@ -496,6 +508,7 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         episode: Some(loaded.episode),
         minutes_to_chosen: minutes_at(loaded.episode),
         minutes_total: rows.last().map(|r| r.wall_s / 60.0),
+        env_steps_to_chosen: steps_to(loaded.episode),
         protocol: Some(score),
     })
 }
@@ -514,6 +527,7 @@ fn report(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<Seed
                 episode: None,
                 minutes_to_chosen: None,
                 minutes_total: None,
+                env_steps_to_chosen: None,
                 protocol: None,
             });
             continue;
@@ -680,9 +694,9 @@ pub fn markdown(r: &SeedsReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| seed | status | chosen model | mean | std | median | max | capped | minutes to it | minutes in all |"
+        "| seed | status | chosen model | mean | std | median | max | capped | env steps to it | minutes to it | minutes in all |"
     );
-    let _ = writeln!(s, "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(s, "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
     for x in &r.results {
         let chosen = match (x.episode, &x.choice) {
@@ -692,7 +706,7 @@ pub fn markdown(r: &SeedsReport) -> String {
         let p = x.protocol.as_ref();
         let _ = writeln!(
             s,
-            "| {} | {} | {chosen} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {chosen} | {} | {} | {} | {} | {} | {} | {} | {} |",
             x.seed,
             x.status,
             p.map_or("-".into(), |p| format!("{:.2}", p.mean)),
@@ -700,6 +714,7 @@ pub fn markdown(r: &SeedsReport) -> String {
             p.map_or("-".into(), |p| format!("{}", p.median)),
             p.map_or("-".into(), |p| format!("{}", p.max)),
             p.map_or("-".into(), |p| format!("{:.0}%", p.capped * 100.0)),
+            x.env_steps_to_chosen.map_or("-".into(), |n| n.to_string()),
             opt(x.minutes_to_chosen),
             opt(x.minutes_total),
         );
