@@ -144,9 +144,15 @@ impl CsvLog {
             .map_err(|e| Error::invalid(format!("{}: {e}", self.path.display())))
     }
 
+    /// Pushes buffered rows to the file (to the operating system: readers see them; a crash of
+    /// the machine may still lose them).
+    pub fn flush(&mut self) -> Result<()> {
+        self.writer.flush().map_err(|e| Error::io(&self.path, e))
+    }
+
     /// Pushes buffered rows to the disk (before a checkpoint refers to them).
     pub fn sync(&mut self) -> Result<()> {
-        self.writer.flush().map_err(|e| Error::io(&self.path, e))?;
+        self.flush()?;
         self.writer
             .get_ref()
             .get_ref()
@@ -249,5 +255,37 @@ impl Recent {
 
     pub fn max(&self) -> u32 {
         self.scores.iter().copied().max().unwrap_or(0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, PartialEq, Serialize, serde::Deserialize)]
+    struct Row {
+        episode: u64,
+        score: u32,
+    }
+
+    #[test]
+    fn flushed_rows_are_in_the_file_before_any_sync() {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("m.csv");
+        let mut log = CsvLog::append(&path).unwrap();
+        log.write(&Row {
+            episode: 1,
+            score: 7,
+        })
+        .unwrap();
+        assert!(read_rows::<Row>(&path).unwrap().is_empty(), "buffered");
+        log.flush().unwrap();
+        assert_eq!(
+            read_rows::<Row>(&path).unwrap(),
+            [Row {
+                episode: 1,
+                score: 7
+            }]
+        );
     }
 }

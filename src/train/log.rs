@@ -4,7 +4,7 @@
 use std::io::IsTerminal;
 use std::sync::Once;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -33,6 +33,9 @@ pub fn install_stop_handler() {
     });
 }
 
+/// How often the metrics' rows are pushed to the file between checkpoints.
+const FLUSH_EVERY: Duration = Duration::from_secs(2);
+
 /// How a call to [`super::train_new`] or [`super::train_resume`] ended.
 #[derive(Debug)]
 pub struct TrainOutcome {
@@ -59,6 +62,8 @@ pub(super) struct EpisodeLog {
     best_mean: Option<f64>,
     /// When the last checkpoint of this session was written (for `--checkpoint-minutes`).
     last_save: Instant,
+    /// When the metrics' buffered rows were last pushed to the file.
+    last_flush: Instant,
 }
 
 impl EpisodeLog {
@@ -84,6 +89,7 @@ impl EpisodeLog {
                 .map(|r| r.mean)
                 .reduce(f64::max),
             last_save: Instant::now(),
+            last_flush: Instant::now(),
         })
     }
 
@@ -124,6 +130,14 @@ impl EpisodeLog {
             self.metrics.sync()?;
             save(false)?;
             self.last_save = Instant::now();
+        }
+        // Rows reach the file within seconds for whoever reads it (a CNN's 8 KB of buffered rows
+        // were many minutes of episodes), without a write per episode of a fast tabular run.
+        // Not synced: a crash may cut them, and a resume replays the episodes after its
+        // checkpoint anyway.
+        if self.last_flush.elapsed() >= FLUSH_EVERY {
+            self.metrics.flush()?;
+            self.last_flush = Instant::now();
         }
         Ok(())
     }
