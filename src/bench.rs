@@ -15,12 +15,13 @@ use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, render_frame};
 use crate::vec_env::VecEnv;
 
 /// Length of the pre-generated action list (a power of two).
-const ACTIONS: usize = 1 << 16;
+pub const ACTIONS: usize = 1 << 16;
 
-/// The policy's actions: flap with probability 0.1.
-pub fn random_actions(seed: u64) -> Vec<Action> {
+/// The policy's actions: flap with probability 0.1. A fixed-size list, so that indexing it
+/// with `k % ACTIONS` needs no bounds check in a timed loop.
+pub fn random_actions(seed: u64) -> Box<[Action; ACTIONS]> {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
-    (0..ACTIONS)
+    let actions: Vec<Action> = (0..ACTIONS)
         .map(|_| {
             if rng.next_u32() < u32::MAX / 10 {
                 Action::Flap
@@ -28,7 +29,11 @@ pub fn random_actions(seed: u64) -> Vec<Action> {
                 Action::Idle
             }
         })
-        .collect()
+        .collect();
+    actions
+        .into_boxed_slice()
+        .try_into()
+        .expect("ACTIONS actions")
 }
 
 /// Runs `f(batch)` repeatedly for at least `min` and returns units of work per second, where
@@ -47,7 +52,6 @@ fn rate(min: Duration, batch: u64, mut f: impl FnMut()) -> f64 {
 /// Feature steps per second on the calling thread.
 pub fn feature_steps_per_s(config: &EnvConfig, min: Duration) -> f64 {
     let actions = random_actions(1);
-    let actions: &[Action; ACTIONS] = actions.as_slice().try_into().unwrap();
     let mut env = Env::new(config.clone(), 0);
     // A multiple of the action list's length: each batch replays the whole list.
     const BATCH: usize = 1 << 20;
@@ -73,7 +77,7 @@ pub fn frame_steps_per_s(config: &EnvConfig, min: Duration) -> f64 {
     const BATCH: u64 = 1 << 14;
     rate(min, BATCH, || {
         for _ in 0..BATCH {
-            let s = env.step(actions[k & (ACTIONS - 1)]);
+            let s = env.step(actions[k % ACTIONS]);
             k += 1;
             if s.terminated || s.truncated {
                 env.reset(None);
@@ -99,7 +103,7 @@ pub fn vec_steps_per_s(
     let mut batch = vec![Action::Idle; n];
     rate(min, n as u64, || {
         for a in batch.iter_mut() {
-            *a = actions[k & (ACTIONS - 1)];
+            *a = actions[k % ACTIONS];
             k += 1;
         }
         venv.step(&batch);

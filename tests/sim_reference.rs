@@ -207,7 +207,7 @@ fn ple_matches_the_python_step_bit_for_bit() {
             0,
         );
         for k in 0..20_000 {
-            let flap = policy(env.game(), k, &noise);
+            let flap = policy(env.game(), k, &noise[..]);
             let s = env.step(if flap {
                 flapai::sim::Action::Flap
             } else {
@@ -255,7 +255,7 @@ fn classic_matches_the_python_step_bit_for_bit() {
             0,
         );
         for k in 0..20_000 {
-            let flap = policy(env.game(), k, &noise);
+            let flap = policy(env.game(), k, &noise[..]);
             let s = env.step(if flap {
                 flapai::sim::Action::Flap
             } else {

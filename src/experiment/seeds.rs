@@ -487,28 +487,17 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         crate::run::export(&dir, &model, None)?;
     }
     let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
-    let minutes_at = |episode: u64| {
-        rows.iter()
-            .find(|r| r.episode == episode)
-            .map(|r| r.wall_s / 60.0)
-    };
-    let steps_to = |episode: u64| {
-        rows.iter().any(|r| r.episode == episode).then(|| {
-            rows.iter()
-                .filter(|r| r.episode <= episode)
-                .map(|r| r.steps)
-                .sum()
-        })
-    };
+    // The chosen model's row (rows are in episode order): its time, and the env steps up to it.
+    let chosen = rows.iter().position(|r| r.episode == loaded.episode);
     Ok(SeedResult {
         seed,
         status: "finished".into(),
         checkpoint: Some(checkpoint),
         choice: Some(loaded.choice.describe()),
         episode: Some(loaded.episode),
-        minutes_to_chosen: minutes_at(loaded.episode),
+        minutes_to_chosen: chosen.map(|i| rows[i].wall_s / 60.0),
         minutes_total: rows.last().map(|r| r.wall_s / 60.0),
-        env_steps_to_chosen: steps_to(loaded.episode),
+        env_steps_to_chosen: chosen.map(|i| rows[..=i].iter().map(|r| r.steps).sum()),
         protocol: Some(score),
     })
 }
