@@ -96,12 +96,34 @@ pub enum AgentConfig {
     Network(NetConfig),
 }
 
-/// How long a run trains.
+/// How long a run trains: to `episodes`, or to the first episode end where its finished
+/// episodes have played `total_steps` env steps, whichever comes first.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Schedule {
     /// Training episodes (a resume's `--episodes` raises it).
     pub episodes: u64,
+    /// Env steps of the finished training episodes (a resume's `--total-steps` raises it): a
+    /// length that is the same for a bird that dies early and one that lives long (SB3's
+    /// `total_timesteps`; runs before it: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total_steps: Option<u64>,
+}
+
+impl Schedule {
+    /// Whether a run that has finished `episodes` episodes of `steps` env steps in all is at
+    /// its end.
+    pub fn reached(&self, episodes: u64, steps: u64) -> bool {
+        episodes >= self.episodes || self.total_steps.is_some_and(|n| steps >= n)
+    }
+
+    /// The length in words: "16000 episodes", "2000000 env steps (at most 1000000 episodes)".
+    pub fn describe(&self) -> String {
+        match self.total_steps {
+            Some(n) => format!("{n} env steps (at most {} episodes)", self.episodes),
+            None => format!("{} episodes", self.episodes),
+        }
+    }
 }
 
 /// The evaluations during training: every `every` episodes on the courses from `first_course`
@@ -174,7 +196,10 @@ impl RunConfig {
             } else {
                 AgentConfig::Tabular(TabularConfig::default())
             },
-            schedule: Schedule { episodes: 8000 },
+            schedule: Schedule {
+                episodes: 8000,
+                total_steps: None,
+            },
             evaluation: Evaluation {
                 every: 0,
                 episodes: 100,
@@ -249,6 +274,7 @@ impl RunConfig {
         }
         for (name, v) in [
             ("episodes", self.schedule.episodes),
+            ("total-steps", self.schedule.total_steps.unwrap_or(1)),
             ("checkpoint-every", self.checkpoints.every),
             ("eval-episodes", self.evaluation.episodes.into()),
             ("eval-max-score", self.evaluation.max_score.into()),
@@ -339,7 +365,7 @@ pub enum Preset {
     Ffnn,
     /// The shipped CNN's recipe (run D): 2 frames, EBU, a 200,000-frame replay, soft target
     /// updates (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a
-    /// million steps, training episodes truncated at 1000.
+    /// million steps, training episodes truncated at 1000, 2,000,000 env steps.
     Cnn,
 }
 
@@ -406,7 +432,11 @@ impl Preset {
                     train_max_score: 1000,
                     ..scaled
                 };
-                c.schedule.episodes = 1_000_000;
+                // A length in env steps, not episodes: 1500 episodes were 2.0 M env steps for
+                // seed 0 and 0.5-0.8 M for the seeds that learned slower (their birds die
+                // sooner), which then stopped with a quarter of the experience
+                // (`docs/results.md`, session 13). Seed 0's 1500 episodes end at 2.0 M.
+                (c.schedule.episodes, c.schedule.total_steps) = (1_000_000, Some(2_000_000));
                 c.evaluation = Evaluation {
                     every: 50,
                     episodes: 20,
@@ -552,6 +582,7 @@ impl From<LegacyConfig> for RunConfig {
             family,
             schedule: Schedule {
                 episodes: o.episodes,
+                total_steps: None,
             },
             // Format 1's periodic evaluations played the protocol's courses: a resumed run goes
             // on choosing its best.ckpt as it did.
@@ -599,13 +630,37 @@ mod tests {
         epsilon.tabular_mut().unwrap().epsilon = 1.5;
         let mut episodes = RunConfig::default();
         episodes.schedule.episodes = 0;
-        let msgs: Vec<String> = [lr, epsilon, episodes]
+        let mut steps = RunConfig::default();
+        steps.schedule.total_steps = Some(0);
+        let msgs: Vec<String> = [lr, epsilon, episodes, steps]
             .iter()
             .map(|c| c.validate().unwrap_err().to_string())
             .collect();
         assert!(msgs[0].contains("--lr"));
         assert!(msgs[1].contains("--epsilon"));
         assert!(msgs[2].contains("--episodes"));
+        assert!(msgs[3].contains("--total-steps"), "{}", msgs[3]);
+    }
+
+    #[test]
+    fn a_schedule_ends_at_its_episodes_or_its_steps_whichever_comes_first() {
+        let episodes = Schedule {
+            episodes: 10,
+            total_steps: None,
+        };
+        assert!(!episodes.reached(9, u64::MAX));
+        assert!(episodes.reached(10, 0));
+        let steps = Schedule {
+            total_steps: Some(500),
+            ..episodes
+        };
+        assert!(!steps.reached(9, 499));
+        assert!(steps.reached(9, 500));
+        assert!(steps.reached(10, 0));
+        // Configs before it read as episodes only, and write as they did.
+        let old: Schedule = serde_json::from_str(r#"{"episodes": 10}"#).unwrap();
+        assert_eq!(old, episodes);
+        assert_eq!(serde_json::to_string(&old).unwrap(), r#"{"episodes":10}"#);
     }
 
     #[test]

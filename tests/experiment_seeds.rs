@@ -204,6 +204,39 @@ fn extend_continues_every_run_to_the_longer_length_of_a_fresh_experiment() {
     assert!(String::from_utf8_lossy(&again.stderr).contains("seed 2: finished earlier"));
 }
 
+/// A plan of env steps: each run ends at the first episode end past them, however long its
+/// bird lives; an experiment of episodes extends to one of env steps as if asked for it.
+#[test]
+fn a_plan_of_total_steps_ends_each_run_there_and_extends_like_a_fresh_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (short, fresh) = (tmp.path().join("short"), tmp.path().join("fresh"));
+    let length = ["--episodes", "100000", "--total-steps", "30000"];
+    ok(&seeds(&short, &["--episodes", "200"]));
+    let text = ok(&seeds(&short, &[&["--extend"][..], &length].concat()));
+    assert!(text.contains("--total-steps 30000"), "{text}");
+    ok(&seeds(&fresh, &length));
+    let extended = training_rows(&short, 3);
+    assert_eq!(extended, training_rows(&fresh, 3));
+    for rows in &extended {
+        let steps: Vec<u64> = rows[1..]
+            .iter()
+            .map(|r| r.split(',').nth(1).unwrap().parse().unwrap())
+            .collect();
+        let total: u64 = steps.iter().sum();
+        assert!(
+            total >= 30_000 && total - steps.last().unwrap() < 30_000,
+            "{total}"
+        );
+    }
+    // A run already past a length cannot be extended to it.
+    let past = seeds(&short, &["--extend", "--total-steps", "1000"]);
+    assert!(!past.status.success());
+    let err = String::from_utf8_lossy(&past.stderr);
+    assert!(err.contains("--extend only lengthens"), "{err}");
+    let err = String::from_utf8_lossy(&seeds(&short, &["--extend"]).stderr).into_owned();
+    assert!(err.contains("--extend needs the new length"), "{err}");
+}
+
 /// The experiment started in the background, once each of `seeds` has recorded 100 episodes
 /// (or a minute has passed).
 fn spawn_until_rows(out: &Path, args: &[&str], seeds: &[u64]) -> std::process::Child {

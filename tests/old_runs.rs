@@ -10,7 +10,7 @@ use flapai::agents::net::LearnMode;
 use flapai::config::{AgentConfig, RunConfig};
 use flapai::metrics::deterministic_rows;
 use flapai::model::BackendKind;
-use flapai::train::{train_new, train_resume};
+use flapai::train::{Length, train_new, train_resume};
 use serde_json::json;
 
 /// `config` as flapai's format 1 wrote it (the fields of its `TrainConfig`, in its order).
@@ -106,7 +106,7 @@ fn an_old_run_resumes_exactly(config: RunConfig, stop: u64) {
         "format 1 reads as the config it was written from"
     );
     flapai::run::load_policy(&old, None).unwrap();
-    train_resume(&old, Some(config.schedule.episodes), false).unwrap();
+    train_resume(&old, Length::episodes(config.schedule.episodes), false).unwrap();
     let rows = |d: &Path| deterministic_rows(d).unwrap();
     assert_eq!(rows(&old), rows(&whole));
 }

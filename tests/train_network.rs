@@ -9,7 +9,7 @@ use flapai::agents::{AgentKind, FeatureScale};
 use flapai::config::RunConfig;
 use flapai::metrics::{DeterministicRow, deterministic_rows};
 use flapai::model::BackendKind;
-use flapai::train::{train_new, train_resume};
+use flapai::train::{Length, train_new, train_resume};
 
 fn small(agent: AgentKind, mode: LearnMode, episodes: u64) -> RunConfig {
     let mut c = RunConfig::new(agent);
@@ -80,7 +80,7 @@ fn every_mode_trains_and_resumes_exactly() {
         // Stop after 25 (last checkpoint at 20), drop the checkpoint at 25, resume to 40.
         train_new(&episodes(config.clone(), 25), &split, false).unwrap();
         std::fs::remove_file(split.join("checkpoints/episode-00000025.ckpt")).unwrap();
-        train_resume(&split, Some(40), false).unwrap();
+        train_resume(&split, Length::episodes(40), false).unwrap();
         assert_eq!(r, rows(&split), "{agent:?} {mode:?}");
     }
 }
@@ -169,7 +169,7 @@ fn a_checkpoint_of_another_agent_is_refused() {
     .unwrap();
     let ck = "checkpoints/episode-00000010.ckpt";
     std::fs::copy(linear.join(ck), ffnn.join(ck)).unwrap();
-    let err = train_resume(&ffnn, Some(20), false)
+    let err = train_resume(&ffnn, Length::episodes(20), false)
         .unwrap_err()
         .to_string();
     assert!(
@@ -184,7 +184,7 @@ fn a_checkpoint_of_another_agent_is_refused() {
     tabular.evaluation.episodes = 2;
     train_new(&tabular, &tab, false).unwrap();
     std::fs::copy(tab.join(ck), ffnn.join(ck)).unwrap();
-    let err = train_resume(&ffnn, Some(20), false)
+    let err = train_resume(&ffnn, Length::episodes(20), false)
         .unwrap_err()
         .to_string();
     assert!(
@@ -222,7 +222,7 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
         // Stopped after an odd episode: its final checkpoint goes, the one before it stays.
         let stopped = format!("checkpoints/episode-{:08}.ckpt", n - 1);
         std::fs::remove_file(split.join(stopped)).unwrap();
-        train_resume(&split, Some(n), false).unwrap();
+        train_resume(&split, Length::episodes(n), false).unwrap();
         assert_eq!(r, rows(&split), "{mode:?}");
     }
 }
@@ -256,9 +256,60 @@ fn vectorized_runs_resume_exactly_mid_game() {
                 let (_, last) = run.latest_checkpoint().unwrap().unwrap();
                 std::fs::remove_file(last).unwrap();
             }
-            train_resume(&split, Some(40), false).unwrap();
+            train_resume(&split, Length::episodes(40), false).unwrap();
             assert_eq!(r, rows(&split), "{agent:?} {mode:?} drop_last={drop_last}");
         }
+    }
+}
+
+/// A run of `--total-steps` ends at the first episode end where its finished episodes have
+/// played that many env steps (with several envs too: episodes that ended in the same step wait
+/// in the checkpoint), and one extended to a longer length equals one asked for it at once.
+#[test]
+fn a_run_of_total_steps_ends_there_and_extends_exactly() {
+    for envs in [1, 4] {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut config = net(small(AgentKind::Ffnn, LearnMode::Ebu, 1_000_000), |n| {
+            n.envs = envs
+        });
+        config.schedule.total_steps = Some(3_000);
+        let whole = tmp.path().join("whole");
+        let out = train_new(&config, &whole, false).unwrap();
+        let r = rows(&whole);
+        let played: Vec<u64> = r
+            .iter()
+            .scan(0, |sum, row| {
+                *sum += row.1;
+                Some(*sum)
+            })
+            .collect();
+        let n = r.len();
+        assert!(n > 2, "envs {envs}: {n} episodes");
+        assert!(
+            played[n - 1] >= 3_000 && played[n - 2] < 3_000,
+            "envs {envs}: {played:?}"
+        );
+        assert_eq!(out.episodes, n as u64);
+        let split = tmp.path().join("split");
+        let mut short = config.clone();
+        short.schedule.total_steps = Some(1_200);
+        train_new(&short, &split, false).unwrap();
+        let first = rows(&split).len();
+        assert!(first < n, "envs {envs}: the short run is shorter");
+        let length = Length {
+            total_steps: Some(3_000),
+            ..Length::default()
+        };
+        let resumed = train_resume(&split, length, false).unwrap();
+        assert_eq!(r, rows(&split), "envs {envs}");
+        assert_eq!(resumed.episodes, n as u64);
+        // The run's config now says how long it is: a plain resume plays nothing more.
+        train_resume(&split, Length::default(), false).unwrap();
+        assert_eq!(
+            r,
+            rows(&split),
+            "envs {envs}: a finished run stays finished"
+        );
     }
 }
 

@@ -6,7 +6,7 @@ use std::path::Path;
 use flapai::agents::{AgentKind, AnyPolicy};
 use flapai::config::RunConfig;
 use flapai::metrics::read_rows;
-use flapai::train::{train_new, train_resume};
+use flapai::train::{Length, train_new, train_resume};
 
 fn small(agent: AgentKind, episodes: u64) -> RunConfig {
     let mut c = RunConfig::new(agent);
@@ -52,7 +52,7 @@ fn a_half_written_metrics_line_is_cut_off_on_resume() {
             .unwrap();
         f.write_all(b"151,37,0,1.5").unwrap();
     }
-    train_resume(&split, Some(300), false).unwrap();
+    train_resume(&split, Length::episodes(300), false).unwrap();
     assert_eq!(deterministic(&whole), deterministic(&split));
     // eval.csv: the end-of-run evaluations of both sessions (150 and 300), every line whole.
     let evals = read_rows::<flapai::metrics::EvalRow>(&split.join("eval.csv")).unwrap();
@@ -74,7 +74,7 @@ fn a_stopped_and_resumed_run_equals_one_left_alone() {
         // after it, as a crash would leave them), then resume to 400.
         train_new(&episodes(config.clone(), 170), &split, false).unwrap();
         std::fs::remove_file(split.join("checkpoints/episode-00000170.ckpt")).unwrap();
-        let out = train_resume(&split, Some(400), false).unwrap();
+        let out = train_resume(&split, Length::episodes(400), false).unwrap();
         assert_eq!(out.episodes, 400);
         assert_eq!(deterministic(&whole), deterministic(&split), "{agent:?}");
         assert_eq!(table(&whole), table(&split), "{agent:?}: the same Q-table");
@@ -136,9 +136,9 @@ fn an_existing_run_folder_is_refused_and_left_alone() {
 #[test]
 fn resuming_a_folder_without_a_run_is_a_clear_error() {
     let tmp = tempfile::tempdir().unwrap();
-    let err = train_resume(&tmp.path().join("nothing"), None, false).unwrap_err();
+    let err = train_resume(&tmp.path().join("nothing"), Length::default(), false).unwrap_err();
     assert!(err.to_string().contains("no such run folder"), "{err}");
-    let err = train_resume(tmp.path(), None, false).unwrap_err();
+    let err = train_resume(tmp.path(), Length::default(), false).unwrap_err();
     assert!(err.to_string().contains("not a flapai run folder"), "{err}");
 }
 
@@ -151,7 +151,7 @@ fn a_damaged_or_foreign_checkpoint_is_named_and_kept() {
     let good = std::fs::read(&ckpt).unwrap();
 
     std::fs::write(&ckpt, &good[..good.len() / 2]).unwrap();
-    let err = train_resume(&dir, Some(200), false)
+    let err = train_resume(&dir, Length::episodes(200), false)
         .unwrap_err()
         .to_string();
     assert!(
@@ -168,7 +168,7 @@ fn a_damaged_or_foreign_checkpoint_is_named_and_kept() {
     let other = tmp.path().join("sarsa");
     train_new(&small(AgentKind::Sarsa, 100), &other, false).unwrap();
     std::fs::copy(other.join("checkpoints/episode-00000100.ckpt"), &ckpt).unwrap();
-    let err = train_resume(&dir, Some(200), false)
+    let err = train_resume(&dir, Length::episodes(200), false)
         .unwrap_err()
         .to_string();
     assert!(err.contains("holds a sarsa agent"), "{err}");

@@ -74,9 +74,14 @@ struct SeedsArgs {
     /// Training episodes of each run (default: the preset's).
     #[arg(long)]
     episodes: Option<u64>,
-    /// Continue an earlier experiment's runs (finished or not) to a larger --episodes: each run
-    /// resumes from its newest checkpoint, as if it had been asked for the longer run.
-    #[arg(long, requires = "episodes")]
+    /// Env steps of each run's finished episodes (default: the preset's; see `flapai train
+    /// --total-steps`).
+    #[arg(long)]
+    total_steps: Option<u64>,
+    /// Continue an earlier experiment's runs (finished or not) to a longer --episodes or
+    /// --total-steps: each run resumes from its newest checkpoint, as if it had been asked for
+    /// the longer run.
+    #[arg(long)]
     extend: bool,
     /// Output folder (default checkpoints/experiment-seeds-PRESET); the same command again
     /// resumes it.
@@ -131,8 +136,15 @@ fn paper(args: PaperArgs) -> Result<()> {
 fn seeds(args: SeedsArgs) -> Result<()> {
     use flapai::experiment::seeds::{Rerun, SeedsOutcome, SeedsPlan, run_seeds};
     let name = args.preset.name();
-    if args.seeds == 0 || args.jobs == Some(0) || args.episodes == Some(0) {
-        bail!("--seeds, --jobs and --episodes must be positive");
+    if args.seeds == 0
+        || args.jobs == Some(0)
+        || args.episodes == Some(0)
+        || args.total_steps == Some(0)
+    {
+        bail!("--seeds, --jobs, --episodes and --total-steps must be positive");
+    }
+    if args.extend && args.episodes.is_none() && args.total_steps.is_none() {
+        bail!("--extend needs the new length: --episodes or --total-steps");
     }
     let Some(last) = args.first_seed.checked_add(args.seeds) else {
         bail!(
@@ -145,6 +157,9 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
     if let Some(n) = args.episodes {
         argv.extend(["--episodes".into(), n.to_string()]);
+    }
+    if let Some(n) = args.total_steps {
+        argv.extend(["--total-steps".into(), n.to_string()]);
     }
     argv.extend(args.flags.iter().cloned());
     if let Some(f) = args
@@ -159,6 +174,7 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         preset: args.preset,
         seeds: (args.first_seed..last).collect(),
         episodes: args.episodes,
+        total_steps: args.total_steps,
         flags: args.flags,
     };
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());

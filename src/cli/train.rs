@@ -20,8 +20,8 @@ pub struct TrainArgs {
     /// Run folder to create (default: checkpoints/<agent>-<unix time>); must not exist.
     #[arg(long)]
     run_dir: Option<PathBuf>,
-    /// Continue the run in this folder; --episodes is then the total to reach (and the run's
-    /// length in its config.json from then on).
+    /// Continue the run in this folder; --episodes and --total-steps are then the totals to
+    /// reach (and the run's length in its config.json from then on).
     #[arg(long, conflicts_with_all = ["run_dir", "preset"])]
     resume: Option<PathBuf>,
     /// A named recipe: paper (the defaults), solved (tabular), ffnn or cnn (the shipped
@@ -42,6 +42,10 @@ pub struct TrainArgs {
     /// Training episodes (default 8000; with --resume: the total to reach).
     #[arg(long)]
     episodes: Option<u64>,
+    /// End the run at the first episode end where its finished episodes have played this many
+    /// env steps in all, if that comes before --episodes (with --resume: the total to reach).
+    #[arg(long)]
+    total_steps: Option<u64>,
     /// Seed of the training course, of exploration and of the networks' weights (default 0).
     #[arg(long)]
     seed: Option<u64>,
@@ -208,13 +212,21 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let show = !args.quiet;
     let outcome = if let Some(dir) = &args.resume {
         let given = args.given();
-        if let Some(flag) = given.iter().find(|f| **f != "episodes") {
+        if let Some(flag) = given
+            .iter()
+            .find(|f| !["episodes", "total_steps"].contains(f))
+        {
             bail!(
-                "--resume continues a run with its saved config; only --episodes may be given \
-                 (found --{flag})"
+                "--resume continues a run with its saved config; only --episodes and \
+                 --total-steps may be given (found --{})",
+                flag.replace('_', "-")
             );
         }
-        flapai::train::train_resume(dir, args.episodes, show)?
+        let length = flapai::train::Length {
+            episodes: args.episodes,
+            total_steps: args.total_steps,
+        };
+        flapai::train::train_resume(dir, length, show)?
     } else {
         let config = args.resolve()?;
         let dir = match args.run_dir {
@@ -231,8 +243,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
         );
     } else if let Some(report) = outcome.eval {
         println!(
-            "trained {} episodes in {:.1} s",
-            outcome.episodes, outcome.wall_s
+            "trained {} episodes ({} env steps) in {:.1} s",
+            outcome.episodes, outcome.total_steps, outcome.wall_s
         );
         println!("{}", report.table());
     }
@@ -268,6 +280,7 @@ impl TrainArgs {
             agent,
             physics,
             episodes,
+            total_steps,
             seed,
             flap_prob,
             gamma,
@@ -360,6 +373,9 @@ impl TrainArgs {
             eval_episodes => c.evaluation.episodes,
             eval_max_score => c.evaluation.max_score,
         );
+        if let Some(n) = self.total_steps {
+            c.schedule.total_steps = Some(n);
+        }
         let agent = c.agent;
         let others = |flags: &[&str]| -> Result<()> {
             let given = self.given();
@@ -490,7 +506,8 @@ mod tests {
             --epsilon-steps 200000 --target-every 1000 --net-lr 2.5e-4 --reward-alive 0.1 \
             --reward-pipe 1 --reward-death -1 --train-max-score 30 --eval-every 250 \
             --eval-episodes 20 --eval-max-score 1000 --checkpoint-every 500";
-        let cnn = "--agent cnn --mode ebu --frames 2 --episodes 1000000 --seed 0 --net-lr 2e-4 \
+        let cnn = "--agent cnn --mode ebu --frames 2 --episodes 1000000 --total-steps 2000000 \
+            --seed 0 --net-lr 2e-4 \
             --net-lr-final 2e-5 --net-lr-steps 1000000 --epsilon 0.001 --epsilon-start 1 \
             --epsilon-steps 20000 --reward-alive 0.1 --reward-pipe 1 --reward-death -1 \
             --replay-capacity 200000 --target-tau 0.005 --train-every 4 --learning-starts 1000 \

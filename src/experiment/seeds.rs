@@ -25,13 +25,13 @@ use serde::{Deserialize, Serialize};
 
 use super::stats::{Aggregate, aggregate};
 use crate::checkpoint::write_atomic;
-use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig};
+use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, read_rows};
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
-use crate::train::{STOP, install_stop_handler};
+use crate::train::{Length, STOP, install_stop_handler};
 
 /// What a seeds experiment trains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -40,12 +40,34 @@ pub struct SeedsPlan {
     pub seeds: Vec<u64>,
     /// Training episodes of each run (none: the preset's).
     pub episodes: Option<u64>,
+    /// Env steps of each run (`--total-steps`; none: the preset's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total_steps: Option<u64>,
     /// More `flapai train` flags of every run, over the preset's (a variant, for ablations).
     #[serde(default)]
     pub flags: Vec<String>,
 }
 
 impl SeedsPlan {
+    /// The length of a run of this plan whose config's schedule is `own`.
+    fn schedule(&self, own: &Schedule) -> Schedule {
+        Length {
+            episodes: self.episodes,
+            total_steps: self.total_steps,
+        }
+        .applied_to(own)
+    }
+
+    /// The length in words, for messages: "1500 episodes", "the preset's".
+    fn length(&self) -> String {
+        match (self.episodes, self.total_steps) {
+            (None, None) => "the preset's length".into(),
+            (Some(e), None) => format!("{e} episodes"),
+            (None, Some(n)) => format!("{n} env steps"),
+            (Some(e), Some(n)) => format!("{n} env steps (at most {e} episodes)"),
+        }
+    }
+
     /// The command line of this plan (for the report; the output folder left out).
     pub fn command(&self) -> String {
         let first = self.seeds.first().copied().unwrap_or(0);
@@ -59,6 +81,9 @@ impl SeedsPlan {
         }
         if let Some(e) = self.episodes {
             c += &format!(" --episodes {e}");
+        }
+        if let Some(n) = self.total_steps {
+            c += &format!(" --total-steps {n}");
         }
         if !self.flags.is_empty() {
             c += &format!(" -- {}", self.flags.join(" "));
@@ -157,7 +182,8 @@ fn seed_dir(out: &Path, seed: u64) -> PathBuf {
 pub enum Rerun {
     /// Only the same plan (it resumes the unfinished runs).
     Same,
-    /// The same plan but for a larger `episodes`: every run continues to it.
+    /// The same plan but for a longer length (`episodes`, `total_steps`): every run continues
+    /// to it.
     Extend,
 }
 
@@ -174,31 +200,35 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
         }
         let same_but_length = SeedsPlan {
             episodes: plan.episodes,
+            total_steps: plan.total_steps,
             ..found.plan.clone()
         } == *plan;
         if rerun == Rerun::Extend && same_but_length {
-            let before = found
-                .plan
-                .episodes
-                .map_or("the preset's".into(), |e| e.to_string());
-            let after = plan.episodes.expect("--extend requires --episodes");
-            if found.plan.episodes.is_none_or(|e| e < after) {
-                eprintln!(
-                    "{}: extending every run from {before} to {after} episodes",
-                    out.display()
-                );
-                found.plan = plan.clone();
-                let json = serde_json::to_vec_pretty(&found).expect("a plan always serializes");
-                write_atomic(&manifest, &json)?;
-                return Ok(found);
+            // Lengthens only: a run already past the new length would report a model chosen
+            // after it.
+            for &seed in &plan.seeds {
+                if let Some(past) = past_length(out, plan, seed)? {
+                    return Err(Error::invalid(format!(
+                        "{}: seed {seed}'s run is past {} ({past}); --extend only lengthens \
+                         the runs",
+                        out.display(),
+                        plan.length()
+                    )));
+                }
             }
-            return Err(Error::invalid(format!(
-                "{}: its runs are {before} episodes long; --extend only lengthens them",
-                out.display()
-            )));
+            eprintln!(
+                "{}: extending every run from {} to {}",
+                out.display(),
+                found.plan.length(),
+                plan.length()
+            );
+            found.plan = plan.clone();
+            let json = serde_json::to_vec_pretty(&found).expect("a plan always serializes");
+            write_atomic(&manifest, &json)?;
+            return Ok(found);
         }
         let hint = if same_but_length {
-            "; add --extend to continue its runs to the new --episodes"
+            "; add --extend to continue its runs to the new length"
         } else {
             ""
         };
@@ -239,21 +269,62 @@ enum Stage {
     Start,
 }
 
-/// A run is finished at the plan's episodes, or (a plan that names none) at its own config's,
-/// the preset's when it started.
-fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
+/// A seed's run folder, if it has one: its length under `plan`, its episodes' rows and its
+/// evaluations.
+type RunRows = (Schedule, Vec<EpisodeRow>, Vec<crate::metrics::EvalRow>);
+
+fn run_rows(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Option<RunRows>> {
     let dir = seed_dir(out, seed);
     if !dir.join(crate::run::CONFIG_FILE).is_file() {
-        return Ok(Stage::Start);
+        return Ok(None);
     }
     let (run, config) = RunDir::open(&dir)?;
-    let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
-    let evals: Vec<crate::metrics::EvalRow> = read_rows(&run.eval_path())?;
-    let episodes = plan.episodes.unwrap_or(config.schedule.episodes);
-    let finished = rows.len() as u64 == episodes
+    Ok(Some((
+        plan.schedule(&config.schedule),
+        read_rows(&run.metrics_path())?,
+        read_rows(&run.eval_path())?,
+    )))
+}
+
+/// The episodes at which a run of `schedule` ends, given its rows (none: not yet).
+fn end_of(schedule: &Schedule, rows: &[EpisodeRow]) -> Option<u64> {
+    let mut played = 0;
+    (1..=rows.len() as u64).find(|&k| {
+        played += rows[k as usize - 1].steps;
+        schedule.reached(k, played)
+    })
+}
+
+/// Where seed `seed`'s run went past the plan's length ("episode E of N"), if it did.
+fn past_length(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Option<String>> {
+    let Some((schedule, rows, _)) = run_rows(out, plan, seed)? else {
+        return Ok(None);
+    };
+    Ok(end_of(&schedule, &rows)
+        .filter(|&end| end < rows.len() as u64)
+        .map(|end| format!("it ends at episode {end} and has {}", rows.len())))
+}
+
+/// A run is finished at the plan's length, or (a plan that names none) at its own config's,
+/// the preset's when it started, with the final evaluation recorded.
+fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
+    let Some((schedule, rows, evals)) = run_rows(out, plan, seed)? else {
+        return Ok(Stage::Start);
+    };
+    let n = rows.len() as u64;
+    let end = end_of(&schedule, &rows);
+    if let Some(end) = end.filter(|&e| e < n) {
+        return Err(Error::invalid(format!(
+            "{}: seed {seed}'s run ends at episode {end} under {} but has {n}: it was trained \
+             on past it, and its chosen model may come from after its end; pick another --out",
+            out.display(),
+            plan.length()
+        )));
+    }
+    let finished = end == Some(n)
         && evals
             .last()
-            .is_some_and(|e| e.episode == episodes && e.first_course == Some(EVAL_SEED_BASE));
+            .is_some_and(|e| e.episode == n && e.first_course == Some(EVAL_SEED_BASE));
     Ok(if finished { Stage::Done } else { Stage::Resume })
 }
 
@@ -380,6 +451,9 @@ fn spawn(
             if let Some(n) = plan.episodes {
                 c.args(["--episodes", &n.to_string()]);
             }
+            if let Some(n) = plan.total_steps {
+                c.args(["--total-steps", &n.to_string()]);
+            }
         }
         _ => {
             let preset = plan.preset.name();
@@ -395,6 +469,9 @@ fn spawn(
             .arg(&dir);
             if let Some(n) = plan.episodes {
                 c.args(["--episodes", &n.to_string()]);
+            }
+            if let Some(n) = plan.total_steps {
+                c.args(["--total-steps", &n.to_string()]);
             }
             c.args(&plan.flags);
         }

@@ -58,6 +58,8 @@ pub(super) struct EpisodeLog {
     evals: CsvLog,
     eval_path: std::path::PathBuf,
     pub recent: Recent,
+    /// Env steps of the episodes recorded (what `--total-steps` counts).
+    pub played: u64,
     /// The best periodic evaluation's mean so far (its model is `checkpoints/best.ckpt`).
     best_mean: Option<f64>,
     /// When the last checkpoint of this session was written (for `--checkpoint-minutes`).
@@ -79,6 +81,7 @@ impl EpisodeLog {
             evals: CsvLog::append(&run.eval_path())?,
             eval_path: run.eval_path(),
             recent,
+            played: rows.iter().map(|r| r.steps).sum(),
             // Only the periodic evaluations' courses choose (rows of older versions: the
             // protocol's).
             best_mean: read_rows::<EvalRow>(&run.eval_path())?
@@ -97,6 +100,7 @@ impl EpisodeLog {
     pub fn record(&mut self, row: &EpisodeRow) -> Result<()> {
         self.metrics.write(row)?;
         self.recent.push(row.score);
+        self.played += row.steps;
         Ok(())
     }
 
@@ -111,7 +115,7 @@ impl EpisodeLog {
         save: impl Fn(bool) -> Result<()>,
     ) -> Result<()> {
         let crossed = |every: u64| to / every > from / every;
-        let done = to == config.schedule.episodes;
+        let done = config.schedule.reached(to, self.played);
         // The last episode's model is evaluated on the validation courses too (then on the
         // protocol's by `finish`): it is a candidate for best.ckpt like every other.
         if config.evaluation.every > 0 && crossed(config.evaluation.every) {
@@ -185,15 +189,16 @@ impl EpisodeLog {
 }
 
 /// The progress bar of a training run (hidden when not shown or stderr is not a terminal).
-pub(super) fn progress_bar(target: u64, start: u64, show: bool) -> ProgressBar {
+/// It counts `unit`s ("episodes" or "env steps").
+pub(super) fn progress_bar(target: u64, start: u64, unit: &str, show: bool) -> ProgressBar {
     if !show || !std::io::stderr().is_terminal() {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(target);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} episodes ({per_sec}) {msg}",
-        )
+        ProgressStyle::with_template(&format!(
+            "{{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} {unit} ({{per_sec}}) {{msg}}"
+        ))
         .expect("a valid template")
         .progress_chars("=> "),
     );

@@ -17,7 +17,7 @@ pub use log::{STOP, TrainOutcome, install_stop_handler};
 use crate::agents::net::{NetAgent, Replay};
 use crate::agents::tabular::TabularAgent;
 use crate::agents::{Agent, Counters, Ended};
-use crate::config::{AgentConfig, RunConfig};
+use crate::config::{AgentConfig, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
@@ -33,16 +33,38 @@ pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<
     run_loop(&run, config, agent, counters, pending, show_progress)
 }
 
-/// Continues the run in `dir` up to `episodes` in total (or its config's target).
-pub fn train_resume(
-    dir: &Path,
-    episodes: Option<u64>,
-    show_progress: bool,
-) -> Result<TrainOutcome> {
+/// A resume's new length: the totals to reach (none given: the run's config's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Length {
+    pub episodes: Option<u64>,
+    pub total_steps: Option<u64>,
+}
+
+impl Length {
+    /// `n` episodes in total.
+    pub fn episodes(n: u64) -> Length {
+        Length {
+            episodes: Some(n),
+            total_steps: None,
+        }
+    }
+
+    /// `schedule` with this length's totals over its own.
+    pub fn applied_to(self, schedule: &Schedule) -> Schedule {
+        Schedule {
+            episodes: self.episodes.unwrap_or(schedule.episodes),
+            total_steps: self.total_steps.or(schedule.total_steps),
+        }
+    }
+}
+
+/// Continues the run in `dir` up to `length` in total (or its config's).
+pub fn train_resume(dir: &Path, length: Length, show_progress: bool) -> Result<TrainOutcome> {
     let (run, mut config) = RunDir::open(dir)?;
-    let relength = episodes.filter(|&n| n != config.schedule.episodes);
-    if let Some(n) = relength {
-        config.schedule.episodes = n;
+    let schedule = length.applied_to(&config.schedule);
+    let relength = schedule != config.schedule;
+    if relength {
+        config.schedule = schedule;
         config.validate()?;
     }
     check_memory(&config)?;
@@ -72,7 +94,7 @@ pub fn train_resume(
     }
     // The run's config says how long it is: a later plain --resume, `flapai eval` and the
     // exported models read the new length.
-    if relength.is_some() {
+    if relength {
         run.save_config(&config)?;
     }
     run_loop(&run, &config, agent, counters, pending, show_progress)
@@ -184,13 +206,13 @@ fn run_loop(
     show_progress: bool,
 ) -> Result<TrainOutcome> {
     install_stop_handler();
-    let target = config.schedule.episodes;
+    let schedule = &config.schedule;
     let mut log = EpisodeLog::open(run, config)?;
-    let mut progress = Progress::new(target, &counters, show_progress);
+    let mut progress = Progress::new(schedule, &counters, log.played, show_progress);
     let (session_start, wall_before) = (Instant::now(), counters.wall_s);
     let mut interrupted = false;
 
-    while counters.episode < target {
+    while !schedule.reached(counters.episode, log.played) {
         if STOP.load(Ordering::Relaxed) {
             interrupted = true;
             break;
@@ -207,7 +229,7 @@ fn run_loop(
         // Record the episodes that ended.
         let first = counters.episode;
         for e in ended {
-            if counters.episode == target {
+            if schedule.reached(counters.episode, log.played) {
                 pending.push(e);
                 continue;
             }
@@ -231,7 +253,7 @@ fn run_loop(
                 |best| save(run, agent.as_ref(), &counters, &pending, best),
             )?;
         }
-        progress.show(&counters, &log.recent, || agent.status(&counters));
+        progress.show(&counters, &log, || agent.status(&counters));
     }
 
     progress.bar.finish_and_clear();
@@ -243,10 +265,11 @@ fn run_loop(
     )
 }
 
-/// The progress bar (on a terminal) or a progress line every 10 s (otherwise).
+/// The progress bar (on a terminal) or a progress line every 10 s (otherwise), in episodes or,
+/// for a run of `--total-steps`, in env steps.
 struct Progress {
     bar: ProgressBar,
-    target: u64,
+    schedule: Schedule,
     plain: bool,
     last: Instant,
     last_line: Instant,
@@ -255,10 +278,14 @@ struct Progress {
 }
 
 impl Progress {
-    fn new(target: u64, counters: &Counters, show: bool) -> Progress {
+    fn new(schedule: &Schedule, counters: &Counters, played: u64, show: bool) -> Progress {
+        let (start, len, unit) = match schedule.total_steps {
+            Some(n) => (played, n, "env steps"),
+            None => (counters.episode, schedule.episodes, "episodes"),
+        };
         Progress {
-            bar: progress_bar(target, counters.episode, show),
-            target,
+            bar: progress_bar(len, start, unit, show),
+            schedule: schedule.clone(),
             plain: show && !std::io::stderr().is_terminal(),
             last: Instant::now(),
             last_line: Instant::now(),
@@ -267,9 +294,9 @@ impl Progress {
     }
 
     /// Updates the display, at most 4 times a second (and at the end).
-    fn show(&mut self, c: &Counters, recent: &crate::metrics::Recent, status: impl Fn() -> String) {
+    fn show(&mut self, c: &Counters, log: &EpisodeLog, status: impl Fn() -> String) {
         let secs = self.last.elapsed().as_secs_f64();
-        let done = c.episode == self.target;
+        let done = self.schedule.reached(c.episode, log.played);
         if secs < 0.25 && !done {
             return;
         }
@@ -282,14 +309,24 @@ impl Progress {
         let msg = format!(
             "{:.0} env steps/s{updates} | last-100 mean {:.1} max {} | {}",
             steps as f64 / secs,
-            recent.mean(),
-            recent.max(),
+            log.recent.mean(),
+            log.recent.max(),
             status()
         );
-        self.bar.set_position(c.episode);
+        let (position, of) = match self.schedule.total_steps {
+            Some(n) => (
+                log.played,
+                format!("{}, {}/{n} env steps", c.episode, log.played),
+            ),
+            None => (
+                c.episode,
+                format!("{}/{}", c.episode, self.schedule.episodes),
+            ),
+        };
+        self.bar.set_position(position);
         self.bar.set_message(msg.clone());
         if self.plain && (self.last_line.elapsed() > Duration::from_secs(10) || done) {
-            eprintln!("episode {}/{}: {msg}", c.episode, self.target);
+            eprintln!("episode {of}: {msg}");
             self.last_line = Instant::now();
         }
         (self.last, self.at_last) = (Instant::now(), (c.total_steps, c.updates));
