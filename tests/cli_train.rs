@@ -98,7 +98,7 @@ fn train_then_eval_watch_and_plot() {
     assert_eq!(metrics.lines().count(), 401, "header + 400 rows");
     assert!(
         stderr_of(&["train", "--resume", run_s, "--lr", "0.5"])
-            .contains("only --episodes may be given")
+            .contains("only --episodes and --total-steps may be given")
     );
 
     let gif = tmp.path().join("w.gif");
