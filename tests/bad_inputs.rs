@@ -477,7 +477,10 @@ fn a_new_users_mistakes_get_one_clear_line() {
         &fails(&["train", "--resume", run.to_str().unwrap(), "--seed", "3"]),
         "--seed",
     );
-    assert!(line.contains("only --episodes and --total-steps may be given"), "{line}");
+    assert!(
+        line.contains("only --episodes and --total-steps may be given"),
+        "{line}"
+    );
 }
 
 /// A checkpoint that passes its checksum but holds a course generator stuck at zero (what the

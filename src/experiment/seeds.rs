@@ -391,7 +391,11 @@ pub fn run_seeds(
                 Stage::Resume => "resumed",
                 _ => "started",
             };
-            eprintln!("seed {seed}: {how} ({threads} threads)");
+            let threads = match threads {
+                1 => "1 thread".to_owned(),
+                n => format!("{n} threads"),
+            };
+            eprintln!("seed {seed}: {how} ({threads})");
             running.push((seed, child, Instant::now()));
         }
         if running.is_empty() {
@@ -425,7 +429,14 @@ pub fn run_seeds(
         if last_progress.elapsed() > Duration::from_secs(60) {
             let line: Vec<String> = running
                 .iter()
-                .map(|(seed, _, _)| format!("seed {seed} at episode {}", episodes_done(out, *seed)))
+                .map(|(seed, _, _)| {
+                    let at = format!("seed {seed} at episode {}", episodes_done(out, *seed));
+                    // A plan of env steps: how far along them (the rows are a few MB at most).
+                    match plan.total_steps.map(|n| (steps_done(out, *seed), n)) {
+                        Some((Some(played), n)) => format!("{at} ({played} of {n} env steps)"),
+                        _ => at,
+                    }
+                })
                 .collect();
             eprintln!("{}", line.join(", "));
             last_progress = Instant::now();
@@ -505,6 +516,13 @@ fn last_line(path: &Path) -> String {
                 .map(str::to_owned)
         })
         .unwrap_or_else(|| format!("see {}", path.display()))
+}
+
+/// Env steps of the episodes recorded so far by seed `seed`'s run (none: unreadable yet).
+fn steps_done(out: &Path, seed: u64) -> Option<u64> {
+    let path = seed_dir(out, seed).join(crate::run::METRICS_FILE);
+    let rows: Vec<EpisodeRow> = read_rows(&path).ok()?;
+    Some(rows.iter().map(|r| r.steps).sum())
 }
 
 /// Episodes recorded so far by seed `seed`'s run.
