@@ -178,9 +178,11 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         flags: args.flags,
     };
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    // No more runs at once than seeds: the cores left over go to the runs' threads.
     let jobs = args
         .jobs
-        .unwrap_or(if check.agent.sees_frames() { 1 } else { cores });
+        .unwrap_or(if check.agent.sees_frames() { 1 } else { cores })
+        .min(plan.seeds.len());
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!("checkpoints/experiment-seeds-{name}")));
