@@ -108,6 +108,20 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     ok(&again);
     assert!(String::from_utf8_lossy(&again.stderr).contains("seed 2: finished earlier"));
     assert_eq!(report(&out), r);
+    // Moved elsewhere, it still has nothing to play again: the same figures.
+    let moved = tmp.path().join("moved");
+    std::fs::rename(&out, &moved).unwrap();
+    let there = seeds(&moved, &["--episodes", "300"]);
+    ok(&there);
+    let err = String::from_utf8_lossy(&there.stderr);
+    assert!(!err.contains("evaluating its chosen model"), "{err}");
+    let (a, b) = (&report(&moved)["results"], &r["results"]);
+    for k in 0..3 {
+        assert_eq!(a[k]["protocol"], b[k]["protocol"]);
+    }
+    std::fs::rename(&moved, &out).unwrap();
+    ok(&seeds(&out, &["--episodes", "300"]));
+    assert_eq!(report(&out), r);
     // Another plan in the same folder is refused, and changes nothing.
     let other = seeds(&out, &["--episodes", "400"]);
     assert!(!other.status.success());

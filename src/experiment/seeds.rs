@@ -548,7 +548,11 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
     let cached: Option<Cached> = fs::read_to_string(&cache)
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
-        .filter(|c: &Cached| c.checkpoint == checkpoint && c.episode == loaded.episode);
+        // The same file of this run, wherever the experiment's folder has moved since.
+        .filter(|c: &Cached| {
+            Path::new(&c.checkpoint).file_name() == loaded.checkpoint.file_name()
+                && c.episode == loaded.episode
+        });
     let fresh = cached.is_none();
     let score = match cached {
         Some(c) => c.score,
