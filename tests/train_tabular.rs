@@ -197,6 +197,27 @@ fn the_best_model_is_kept_beside_the_latest() {
     );
     // The newest regular checkpoint is still what eval and resume use.
     assert_eq!(flapai::run::load_policy(&dir, None).unwrap().episode, 2000);
+    // An end that is no multiple of the evaluations' interval (an episode count, or wherever
+    // --total-steps fell) is validated too.
+    for (name, episodes, steps) in [("odd", 1250, None), ("steps", 1_000_000, Some(70_000))] {
+        let mut config = config.clone();
+        (config.schedule.episodes, config.schedule.total_steps) = (episodes, steps);
+        let out = train_new(&config, &tmp.path().join(name), false).unwrap();
+        let evals: Vec<flapai::metrics::EvalRow> =
+            read_rows(&tmp.path().join(name).join("eval.csv")).unwrap();
+        let (n, k) = (out.episodes, evals.len());
+        assert!(n % 500 != 0, "{name}: ends at {n}");
+        assert_eq!(
+            evals[k - 3..].iter().map(|e| e.episode).collect::<Vec<_>>(),
+            [n / 500 * 500, n, n],
+            "{name}"
+        );
+        assert_eq!(
+            evals[k - 2].first_course,
+            Some(flapai::eval::VALIDATION_SEED_BASE),
+            "{name}"
+        );
+    }
 }
 
 /// Periodic evaluations play the validation block and choose `best.ckpt` there (the last

@@ -117,8 +117,10 @@ impl EpisodeLog {
         let crossed = |every: u64| to / every > from / every;
         let done = config.schedule.reached(to, self.played);
         // The last episode's model is evaluated on the validation courses too (then on the
-        // protocol's by `finish`): it is a candidate for best.ckpt like every other.
-        if config.evaluation.every > 0 && crossed(config.evaluation.every) {
+        // protocol's by `finish`): it is a candidate for best.ckpt like every other, whether or
+        // not the run's end (an episode count, or wherever `--total-steps` fell) is a multiple
+        // of `--eval-every`.
+        if config.evaluation.every > 0 && (crossed(config.evaluation.every) || done) {
             let report = evaluate();
             self.evals.write(&report.row(to))?;
             self.evals.sync()?;
