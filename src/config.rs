@@ -274,7 +274,6 @@ impl RunConfig {
         }
         for (name, v) in [
             ("episodes", self.schedule.episodes),
-            ("total-steps", self.schedule.total_steps.unwrap_or(1)),
             ("checkpoint-every", self.checkpoints.every),
             ("eval-episodes", self.evaluation.episodes.into()),
             ("eval-max-score", self.evaluation.max_score.into()),
@@ -283,6 +282,9 @@ impl RunConfig {
             if v == 0 {
                 return bad(format!("--{name} must be positive, not 0"));
             }
+        }
+        if self.schedule.total_steps == Some(0) {
+            return bad("--total-steps must be positive, not 0".into());
         }
         let minutes = self.checkpoints.minutes;
         if !(minutes >= 0.0 && minutes.is_finite()) {
