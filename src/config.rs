@@ -116,14 +116,6 @@ impl Schedule {
     pub fn reached(&self, episodes: u64, steps: u64) -> bool {
         episodes >= self.episodes || self.total_steps.is_some_and(|n| steps >= n)
     }
-
-    /// The length in words: "16000 episodes", "2000000 env steps (at most 1000000 episodes)".
-    pub fn describe(&self) -> String {
-        match self.total_steps {
-            Some(n) => format!("{n} env steps (at most {} episodes)", self.episodes),
-            None => format!("{} episodes", self.episodes),
-        }
-    }
 }
 
 /// The evaluations during training: every `every` episodes on the courses from `first_course`

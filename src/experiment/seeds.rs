@@ -68,6 +68,20 @@ impl SeedsPlan {
         }
     }
 
+    /// The `flapai train` flags of the length this plan names.
+    fn length_flags(&self) -> Vec<String> {
+        let mut flags = Vec::new();
+        for (name, value) in [
+            ("--episodes", self.episodes),
+            ("--total-steps", self.total_steps),
+        ] {
+            if let Some(n) = value {
+                flags.extend([name.to_owned(), n.to_string()]);
+            }
+        }
+        flags
+    }
+
     /// The command line of this plan (for the report; the output folder left out).
     pub fn command(&self) -> String {
         let first = self.seeds.first().copied().unwrap_or(0);
@@ -79,11 +93,8 @@ impl SeedsPlan {
         if first != 0 {
             c += &format!(" --first-seed {first}");
         }
-        if let Some(e) = self.episodes {
-            c += &format!(" --episodes {e}");
-        }
-        if let Some(n) = self.total_steps {
-            c += &format!(" --total-steps {n}");
+        for flag in self.length_flags() {
+            c += &format!(" {flag}");
         }
         if !self.flags.is_empty() {
             c += &format!(" -- {}", self.flags.join(" "));
@@ -269,10 +280,10 @@ enum Stage {
     Start,
 }
 
-/// A seed's run folder, if it has one: its length under `plan`, its episodes' rows and its
-/// evaluations.
+/// A run's length, its episodes' rows and its evaluations.
 type RunRows = (Schedule, Vec<EpisodeRow>, Vec<crate::metrics::EvalRow>);
 
+/// Seed `seed`'s run folder, if it has one: its length under `plan`, its rows, its evaluations.
 fn run_rows(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Option<RunRows>> {
     let dir = seed_dir(out, seed);
     if !dir.join(crate::run::CONFIG_FILE).is_file() {
@@ -459,12 +470,7 @@ fn spawn(
         Stage::Resume => {
             c.args(["train", "--quiet", "--resume"]).arg(&dir);
             // The plan's length, which --extend may have made longer than the run's config.
-            if let Some(n) = plan.episodes {
-                c.args(["--episodes", &n.to_string()]);
-            }
-            if let Some(n) = plan.total_steps {
-                c.args(["--total-steps", &n.to_string()]);
-            }
+            c.args(plan.length_flags());
         }
         _ => {
             let preset = plan.preset.name();
@@ -478,12 +484,7 @@ fn spawn(
             ])
             .arg("--run-dir")
             .arg(&dir);
-            if let Some(n) = plan.episodes {
-                c.args(["--episodes", &n.to_string()]);
-            }
-            if let Some(n) = plan.total_steps {
-                c.args(["--total-steps", &n.to_string()]);
-            }
+            c.args(plan.length_flags());
             c.args(&plan.flags);
         }
     }
