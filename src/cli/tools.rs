@@ -154,22 +154,6 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         );
     };
     // Every run's config is checked before any starts, as `flapai train` will resolve it.
-    let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
-    if let Some(n) = args.episodes {
-        argv.extend(["--episodes".into(), n.to_string()]);
-    }
-    if let Some(n) = args.total_steps {
-        argv.extend(["--total-steps".into(), n.to_string()]);
-    }
-    argv.extend(args.flags.iter().cloned());
-    if let Some(f) = args
-        .flags
-        .iter()
-        .find(|f| ["--seed", "--run-dir", "--resume"].contains(&f.as_str()))
-    {
-        bail!("{f} is the experiment's to set, not a variant's");
-    }
-    let check = super::train::resolve_flags(&argv)?;
     let plan = SeedsPlan {
         preset: args.preset,
         seeds: (args.first_seed..last).collect(),
@@ -177,6 +161,17 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         total_steps: args.total_steps,
         flags: args.flags,
     };
+    let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
+    argv.extend(plan.length_flags());
+    argv.extend(plan.flags.iter().cloned());
+    if let Some(f) = plan
+        .flags
+        .iter()
+        .find(|f| ["--seed", "--run-dir", "--resume"].contains(&f.as_str()))
+    {
+        bail!("{f} is the experiment's to set, not a variant's");
+    }
+    let check = super::train::resolve_flags(&argv)?;
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     // No more runs at once than seeds: the cores left over go to the runs' threads.
     let jobs = args

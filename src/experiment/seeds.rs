@@ -69,7 +69,7 @@ impl SeedsPlan {
     }
 
     /// The `flapai train` flags of the length this plan names.
-    fn length_flags(&self) -> Vec<String> {
+    pub fn length_flags(&self) -> Vec<String> {
         let mut flags = Vec::new();
         for (name, value) in [
             ("--episodes", self.episodes),
@@ -308,12 +308,15 @@ fn end_of(schedule: &Schedule, rows: &[EpisodeRow]) -> Option<u64> {
 
 /// Where seed `seed`'s run went past the plan's length ("episode E of N"), if it did.
 fn past_length(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Option<String>> {
-    let Some((schedule, rows, _)) = run_rows(out, plan, seed)? else {
-        return Ok(None);
-    };
-    Ok(end_of(&schedule, &rows)
+    Ok(run_rows(out, plan, seed)?.and_then(|(schedule, rows, _)| past_end(&schedule, &rows)))
+}
+
+/// How a run's rows went past the end of `schedule` ("it ends at episode E and has N"), if
+/// they did.
+fn past_end(schedule: &Schedule, rows: &[EpisodeRow]) -> Option<String> {
+    end_of(schedule, rows)
         .filter(|&end| end < rows.len() as u64)
-        .map(|end| format!("it ends at episode {end} and has {}", rows.len())))
+        .map(|end| format!("it ends at episode {end} and has {}", rows.len()))
 }
 
 /// A run is finished at the plan's length, or (a plan that names none) at its own config's,
@@ -322,17 +325,16 @@ fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
     let Some((schedule, rows, evals)) = run_rows(out, plan, seed)? else {
         return Ok(Stage::Start);
     };
-    let n = rows.len() as u64;
-    let end = end_of(&schedule, &rows);
-    if let Some(end) = end.filter(|&e| e < n) {
+    if let Some(past) = past_end(&schedule, &rows) {
         return Err(Error::invalid(format!(
-            "{}: seed {seed}'s run ends at episode {end} under {} but has {n}: it was trained \
-             on past it, and its chosen model may come from after its end; pick another --out",
+            "{}: seed {seed}'s run is past {} ({past}): it was trained on past it, and its \
+             chosen model may come from after its end; pick another --out",
             out.display(),
             plan.length()
         )));
     }
-    let finished = end == Some(n)
+    let n = rows.len() as u64;
+    let finished = end_of(&schedule, &rows) == Some(n)
         && evals
             .last()
             .is_some_and(|e| e.episode == n && e.first_course == Some(EVAL_SEED_BASE));
