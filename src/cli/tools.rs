@@ -135,6 +135,7 @@ fn paper(args: PaperArgs) -> Result<()> {
 
 fn seeds(args: SeedsArgs) -> Result<()> {
     use flapai::experiment::seeds::{Rerun, SeedsOutcome, SeedsPlan, run_seeds};
+    use flapai::train::Length;
     let name = args.preset.name();
     if args.seeds == 0
         || args.jobs == Some(0)
@@ -157,12 +158,14 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     let plan = SeedsPlan {
         preset: args.preset,
         seeds: (args.first_seed..last).collect(),
-        episodes: args.episodes,
-        total_steps: args.total_steps,
+        length: Length {
+            episodes: args.episodes,
+            total_steps: args.total_steps,
+        },
         flags: args.flags,
     };
     let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
-    argv.extend(plan.length_flags());
+    argv.extend(plan.length.flags());
     argv.extend(plan.flags.iter().cloned());
     if let Some(f) = plan
         .flags

@@ -38,11 +38,9 @@ use crate::train::{Length, STOP, install_stop_handler};
 pub struct SeedsPlan {
     pub preset: Preset,
     pub seeds: Vec<u64>,
-    /// Training episodes of each run (none: the preset's).
-    pub episodes: Option<u64>,
-    /// Env steps of each run (`--total-steps`; none: the preset's).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub total_steps: Option<u64>,
+    /// Each run's length (none given: the preset's).
+    #[serde(flatten)]
+    pub length: Length,
     /// More `flapai train` flags of every run, over the preset's (a variant, for ablations).
     #[serde(default)]
     pub flags: Vec<String>,
@@ -51,35 +49,7 @@ pub struct SeedsPlan {
 impl SeedsPlan {
     /// The length of a run of this plan whose config's schedule is `own`.
     fn schedule(&self, own: &Schedule) -> Schedule {
-        Length {
-            episodes: self.episodes,
-            total_steps: self.total_steps,
-        }
-        .applied_to(own)
-    }
-
-    /// The length in words, for messages: "1500 episodes", "the preset's".
-    fn length(&self) -> String {
-        match (self.episodes, self.total_steps) {
-            (None, None) => "the preset's length".into(),
-            (Some(e), None) => format!("{e} episodes"),
-            (None, Some(n)) => format!("{n} env steps"),
-            (Some(e), Some(n)) => format!("{n} env steps (at most {e} episodes)"),
-        }
-    }
-
-    /// The `flapai train` flags of the length this plan names.
-    pub fn length_flags(&self) -> Vec<String> {
-        let mut flags = Vec::new();
-        for (name, value) in [
-            ("--episodes", self.episodes),
-            ("--total-steps", self.total_steps),
-        ] {
-            if let Some(n) = value {
-                flags.extend([name.to_owned(), n.to_string()]);
-            }
-        }
-        flags
+        self.length.applied_to(own)
     }
 
     /// The command line of this plan (for the report; the output folder left out).
@@ -93,7 +63,7 @@ impl SeedsPlan {
         if first != 0 {
             c += &format!(" --first-seed {first}");
         }
-        for flag in self.length_flags() {
+        for flag in self.length.flags() {
             c += &format!(" {flag}");
         }
         if !self.flags.is_empty() {
@@ -210,8 +180,7 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
             return Ok(found);
         }
         let same_but_length = SeedsPlan {
-            episodes: plan.episodes,
-            total_steps: plan.total_steps,
+            length: plan.length,
             ..found.plan.clone()
         } == *plan;
         if rerun == Rerun::Extend && same_but_length {
@@ -223,15 +192,15 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
                         "{}: seed {seed}'s run is past {} ({past}); --extend only lengthens \
                          the runs",
                         out.display(),
-                        plan.length()
+                        plan.length
                     )));
                 }
             }
             eprintln!(
                 "{}: extending every run from {} to {}",
                 out.display(),
-                found.plan.length(),
-                plan.length()
+                found.plan.length,
+                plan.length
             );
             found.plan = plan.clone();
             let json = serde_json::to_vec_pretty(&found).expect("a plan always serializes");
@@ -330,7 +299,7 @@ fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
             "{}: seed {seed}'s run is past {} ({past}): it was trained on past it, and its \
              chosen model may come from after its end; pick another --out",
             out.display(),
-            plan.length()
+            plan.length
         )));
     }
     let n = rows.len() as u64;
@@ -445,7 +414,7 @@ pub fn run_seeds(
                 .map(|(seed, _, _)| {
                     let at = format!("seed {seed} at episode {}", episodes_done(out, *seed));
                     // A plan of env steps: how far along them (the rows are a few MB at most).
-                    match plan.total_steps.map(|n| (steps_done(out, *seed), n)) {
+                    match plan.length.total_steps.map(|n| (steps_done(out, *seed), n)) {
                         Some((Some(played), n)) => format!("{at} ({played} of {n} env steps)"),
                         _ => at,
                     }
@@ -472,7 +441,7 @@ fn spawn(
         Stage::Resume => {
             c.args(["train", "--quiet", "--resume"]).arg(&dir);
             // The plan's length, which --extend may have made longer than the run's config.
-            c.args(plan.length_flags());
+            c.args(plan.length.flags());
         }
         _ => {
             let preset = plan.preset.name();
@@ -486,7 +455,7 @@ fn spawn(
             ])
             .arg("--run-dir")
             .arg(&dir);
-            c.args(plan.length_flags());
+            c.args(plan.length.flags());
             c.args(&plan.flags);
         }
     }

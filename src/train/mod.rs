@@ -11,6 +11,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use indicatif::ProgressBar;
+use serde::{Deserialize, Serialize};
 
 pub use log::{STOP, TrainOutcome, install_stop_handler};
 
@@ -33,10 +34,14 @@ pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<
     run_loop(&run, config, agent, counters, pending, show_progress)
 }
 
-/// A resume's new length: the totals to reach (none given: the run's config's).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// A run's length as asked for (`--episodes`, `--total-steps`): the totals to reach, each over
+/// the run's own config's where not given. A resume's new length, and a seeds experiment's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Length {
+    /// Training episodes (none: the config's).
     pub episodes: Option<u64>,
+    /// Env steps of the finished episodes (`--total-steps`; none: the config's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub total_steps: Option<u64>,
 }
 
@@ -54,6 +59,32 @@ impl Length {
         Schedule {
             episodes: self.episodes.unwrap_or(schedule.episodes),
             total_steps: self.total_steps.or(schedule.total_steps),
+        }
+    }
+
+    /// The `flapai train` flags that ask for this length.
+    pub fn flags(self) -> Vec<String> {
+        let mut flags = Vec::new();
+        for (name, value) in [
+            ("--episodes", self.episodes),
+            ("--total-steps", self.total_steps),
+        ] {
+            if let Some(n) = value {
+                flags.extend([name.to_owned(), n.to_string()]);
+            }
+        }
+        flags
+    }
+}
+
+/// In words, for messages: "1500 episodes", "2000000 env steps", "the preset's length".
+impl std::fmt::Display for Length {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (self.episodes, self.total_steps) {
+            (None, None) => write!(f, "the preset's length"),
+            (Some(e), None) => write!(f, "{e} episodes"),
+            (None, Some(n)) => write!(f, "{n} env steps"),
+            (Some(e), Some(n)) => write!(f, "{n} env steps (at most {e} episodes)"),
         }
     }
 }
