@@ -224,7 +224,8 @@ fn extend_continues_every_run_to_the_longer_length_of_a_fresh_experiment() {
 fn a_plan_of_total_steps_ends_each_run_there_and_extends_like_a_fresh_one() {
     let tmp = tempfile::tempdir().unwrap();
     let (short, fresh) = (tmp.path().join("short"), tmp.path().join("fresh"));
-    let length = ["--episodes", "100000", "--total-steps", "30000"];
+    // The new length alone: the old plan's --episodes 200 no longer ends the runs.
+    let length = ["--total-steps", "30000"];
     ok(&seeds(&short, &["--episodes", "200"]));
     let text = ok(&seeds(&short, &[&["--extend"][..], &length].concat()));
     assert!(text.contains("--total-steps 30000"), "{text}");
@@ -249,6 +250,17 @@ fn a_plan_of_total_steps_ends_each_run_there_and_extends_like_a_fresh_one() {
     assert!(err.contains("--extend only lengthens"), "{err}");
     let err = String::from_utf8_lossy(&seeds(&short, &["--extend"]).stderr).into_owned();
     assert!(err.contains("--extend needs the new length"), "{err}");
+    // Nor to a length without env steps: a resumed run would keep its own and end there.
+    let longer = seeds(&short, &["--extend", "--episodes", "8000"]);
+    assert!(!longer.status.success());
+    let err = String::from_utf8_lossy(&longer.stderr);
+    assert!(err.contains("ends at --total-steps 30000"), "{err}");
+    assert!(
+        report(&short)["command"]
+            .as_str()
+            .unwrap()
+            .contains("--total-steps 30000")
+    );
 }
 
 /// The experiment started in the background, once each of `seeds` has recorded 100 episodes
@@ -364,6 +376,10 @@ fn a_variant_passes_its_flags_to_every_run() {
     assert!(md.contains("--preset paper --lr 0.5"), "{md}");
     for (flags, msg) in [
         (["--", "--seed", "3"], "--seed is the experiment's to set"),
+        (
+            ["--", "--total-steps", "50"],
+            "--total-steps is the experiment's to set",
+        ),
         (["--", "--batch-size", "8"], "--batch-size does not apply"),
     ] {
         let other = tmp.path().join("other");

@@ -167,11 +167,17 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
     argv.extend(plan.length.flags());
     argv.extend(plan.flags.iter().cloned());
-    if let Some(f) = plan
-        .flags
-        .iter()
-        .find(|f| ["--seed", "--run-dir", "--resume"].contains(&f.as_str()))
-    {
+    let experiments = [
+        "--seed",
+        "--run-dir",
+        "--resume",
+        "--episodes",
+        "--total-steps",
+    ];
+    if let Some(f) = plan.flags.iter().find(|f| {
+        let name = f.split('=').next().unwrap_or(f);
+        experiments.contains(&name)
+    }) {
         bail!("{f} is the experiment's to set, not a variant's");
     }
     let check = super::train::resolve_flags(&argv)?;

@@ -47,11 +47,6 @@ pub struct SeedsPlan {
 }
 
 impl SeedsPlan {
-    /// The length of a run of this plan whose config's schedule is `own`.
-    fn schedule(&self, own: &Schedule) -> Schedule {
-        self.length.applied_to(own)
-    }
-
     /// The command line of this plan (for the report; the output folder left out).
     pub fn command(&self) -> String {
         let first = self.seeds.first().copied().unwrap_or(0);
@@ -82,6 +77,17 @@ struct Manifest {
     /// recipe (manifests before it: not checked).
     #[serde(default)]
     preset_config: Option<RunConfig>,
+}
+
+impl Manifest {
+    /// The schedule a run of this experiment trains to, whose config's own is `own`: the plan's
+    /// length over the experiment's preset's, as a fresh run of the plan gets it (so that an
+    /// extended plan's runs are those of a fresh experiment), or over the run's own where the
+    /// manifest predates the recorded preset.
+    fn schedule(&self, own: &Schedule) -> Schedule {
+        let base = self.preset_config.as_ref().map_or(own, |c| &c.schedule);
+        self.plan.length.applied_to(base)
+    }
 }
 
 /// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
@@ -174,7 +180,7 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
     let manifest = out.join("experiment.json");
     if manifest.is_file() {
         let text = fs::read_to_string(&manifest).map_err(|e| Error::io(&manifest, e))?;
-        let mut found: Manifest = serde_json::from_str(&text)
+        let found: Manifest = serde_json::from_str(&text)
             .map_err(|e| Error::invalid(format!("{}: {e}", manifest.display())))?;
         if found.plan == *plan {
             return Ok(found);
@@ -184,10 +190,14 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
             ..found.plan.clone()
         } == *plan;
         if rerun == Rerun::Extend && same_but_length {
+            let extended = Manifest {
+                plan: plan.clone(),
+                ..found
+            };
             // Lengthens only: a run already past the new length would report a model chosen
             // after it.
             for &seed in &plan.seeds {
-                if let Some(past) = past_length(out, plan, seed)? {
+                if let Some(past) = past_length(out, &extended, seed)? {
                     return Err(Error::invalid(format!(
                         "{}: seed {seed}'s run is past {} ({past}); --extend only lengthens \
                          the runs",
@@ -202,10 +212,9 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
                 found.plan.length,
                 plan.length
             );
-            found.plan = plan.clone();
-            let json = serde_json::to_vec_pretty(&found).expect("a plan always serializes");
+            let json = serde_json::to_vec_pretty(&extended).expect("a plan always serializes");
             write_atomic(&manifest, &json)?;
-            return Ok(found);
+            return Ok(extended);
         }
         let hint = if same_but_length {
             "; add --extend to continue its runs to the new length"
@@ -242,25 +251,37 @@ fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
     Ok(m)
 }
 
-/// Where seed `seed`'s run stands: done, to resume, or to start.
+/// Where seed `seed`'s run stands: done, to resume (to its schedule under the plan), or to
+/// start.
 enum Stage {
     Done,
-    Resume,
+    Resume(Schedule),
     Start,
 }
 
 /// A run's length, its episodes' rows and its evaluations.
 type RunRows = (Schedule, Vec<EpisodeRow>, Vec<crate::metrics::EvalRow>);
 
-/// Seed `seed`'s run folder, if it has one: its length under `plan`, its rows, its evaluations.
-fn run_rows(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Option<RunRows>> {
+/// Seed `seed`'s run folder, if it has one: its length in the experiment, its rows, its
+/// evaluations. Refused where a resume could not reach that length: a run keeps its own
+/// `--total-steps` where the plan names none.
+fn run_rows(out: &Path, experiment: &Manifest, seed: u64) -> Result<Option<RunRows>> {
     let dir = seed_dir(out, seed);
     if !dir.join(crate::run::CONFIG_FILE).is_file() {
         return Ok(None);
     }
     let (run, config) = RunDir::open(&dir)?;
+    let schedule = experiment.schedule(&config.schedule);
+    if let (None, Some(n)) = (schedule.total_steps, config.schedule.total_steps) {
+        return Err(Error::invalid(format!(
+            "{}: seed {seed}'s run ends at --total-steps {n}, which {} does not name; a run \
+             keeps its --total-steps: name one",
+            out.display(),
+            experiment.plan.length
+        )));
+    }
     Ok(Some((
-        plan.schedule(&config.schedule),
+        schedule,
         read_rows(&run.metrics_path())?,
         read_rows(&run.eval_path())?,
     )))
@@ -276,8 +297,8 @@ fn end_of(schedule: &Schedule, rows: &[EpisodeRow]) -> Option<u64> {
 }
 
 /// Where seed `seed`'s run went past the plan's length ("episode E of N"), if it did.
-fn past_length(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Option<String>> {
-    Ok(run_rows(out, plan, seed)?.and_then(|(schedule, rows, _)| past_end(&schedule, &rows)))
+fn past_length(out: &Path, experiment: &Manifest, seed: u64) -> Result<Option<String>> {
+    Ok(run_rows(out, experiment, seed)?.and_then(|(schedule, rows, _)| past_end(&schedule, &rows)))
 }
 
 /// How a run's rows went past the end of `schedule` ("it ends at episode E and has N"), if
@@ -288,10 +309,10 @@ fn past_end(schedule: &Schedule, rows: &[EpisodeRow]) -> Option<String> {
         .map(|end| format!("it ends at episode {end} and has {}", rows.len()))
 }
 
-/// A run is finished at the plan's length, or (a plan that names none) at its own config's,
-/// the preset's when it started, with the final evaluation recorded.
-fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
-    let Some((schedule, rows, evals)) = run_rows(out, plan, seed)? else {
+/// A run is finished at its length in the experiment ([`Manifest::schedule`]), with the final
+/// evaluation recorded.
+fn stage(out: &Path, experiment: &Manifest, seed: u64) -> Result<Stage> {
+    let Some((schedule, rows, evals)) = run_rows(out, experiment, seed)? else {
         return Ok(Stage::Start);
     };
     if let Some(past) = past_end(&schedule, &rows) {
@@ -299,7 +320,7 @@ fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
             "{}: seed {seed}'s run is past {} ({past}): it was trained on past it, and its \
              chosen model may come from after its end; pick another --out",
             out.display(),
-            plan.length
+            experiment.plan.length
         )));
     }
     let n = rows.len() as u64;
@@ -307,7 +328,11 @@ fn stage(out: &Path, plan: &SeedsPlan, seed: u64) -> Result<Stage> {
         && evals
             .last()
             .is_some_and(|e| e.episode == n && e.first_course == Some(EVAL_SEED_BASE));
-    Ok(if finished { Stage::Done } else { Stage::Resume })
+    Ok(if finished {
+        Stage::Done
+    } else {
+        Stage::Resume(schedule)
+    })
 }
 
 /// Trains every seed of `plan` into `out` (`jobs` runs at once, each on cores / jobs threads),
@@ -329,7 +354,7 @@ pub fn run_seeds(
     let threads = (cores / jobs).max(1);
     let mut queue: Vec<(u64, Stage)> = Vec::new();
     for &seed in &plan.seeds {
-        match stage(out, plan, seed)? {
+        match stage(out, &manifest, seed)? {
             Stage::Done => eprintln!("seed {seed}: finished earlier"),
             s => queue.push((seed, s)),
         }
@@ -370,7 +395,7 @@ pub fn run_seeds(
         {
             let child = spawn(exe, out, plan, seed, &stage, threads)?;
             let how = match stage {
-                Stage::Resume => "resumed",
+                Stage::Resume(_) => "resumed",
                 _ => "started",
             };
             let threads = match threads {
@@ -393,7 +418,7 @@ pub fn run_seeds(
             };
             let (seed, _, started) = running.swap_remove(k);
             let minutes = started.elapsed().as_secs_f64() / 60.0;
-            if status.success() && !matches!(stage(out, plan, seed)?, Stage::Done) {
+            if status.success() && !matches!(stage(out, &manifest, seed)?, Stage::Done) {
                 // Its own process was stopped (a signal to it alone): it checkpointed and left
                 // before its end. The experiment stops as on Ctrl-C, to be resumed; a report
                 // now would count an unfinished run.
@@ -438,10 +463,15 @@ fn spawn(
     let dir = seed_dir(out, seed);
     let mut c = Command::new(exe);
     match stage {
-        Stage::Resume => {
+        Stage::Resume(schedule) => {
             c.args(["train", "--quiet", "--resume"]).arg(&dir);
-            // The plan's length, which --extend may have made longer than the run's config.
-            c.args(plan.length.flags());
+            // The run's length in the experiment, which --extend may have made longer than
+            // its config's.
+            let length = Length {
+                episodes: Some(schedule.episodes),
+                total_steps: schedule.total_steps,
+            };
+            c.args(length.flags());
         }
         _ => {
             let preset = plan.preset.name();
