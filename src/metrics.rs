@@ -68,6 +68,11 @@ pub fn deterministic_rows(run: &Path) -> Result<Vec<DeterministicRow>> {
     Ok(rows.iter().map(EpisodeRow::deterministic).collect())
 }
 
+/// The env steps played by these episodes, in all.
+pub fn env_steps(rows: &[EpisodeRow]) -> u64 {
+    rows.iter().map(|r| r.steps).sum()
+}
+
 impl EpisodeRow {
     /// The columns that a seeded run reproduces exactly (all but the clock).
     pub fn deterministic(&self) -> DeterministicRow {

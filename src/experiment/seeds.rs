@@ -28,7 +28,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
-use crate::metrics::{EpisodeRow, read_rows};
+use crate::metrics::{EpisodeRow, env_steps, read_rows};
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
 use crate::train::{Length, STOP, install_stop_handler};
@@ -524,7 +524,7 @@ fn last_line(path: &Path) -> String {
 fn steps_done(out: &Path, seed: u64) -> Option<u64> {
     let path = seed_dir(out, seed).join(crate::run::METRICS_FILE);
     let rows: Vec<EpisodeRow> = read_rows(&path).ok()?;
-    Some(rows.iter().map(|r| r.steps).sum())
+    Some(env_steps(&rows))
 }
 
 /// Episodes recorded so far by seed `seed`'s run.
@@ -598,7 +598,7 @@ fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         episode: Some(loaded.episode),
         minutes_to_chosen: chosen.map(|i| rows[i].wall_s / 60.0),
         minutes_total: rows.last().map(|r| r.wall_s / 60.0),
-        env_steps_to_chosen: chosen.map(|i| rows[..=i].iter().map(|r| r.steps).sum()),
+        env_steps_to_chosen: chosen.map(|i| env_steps(&rows[..=i])),
         protocol: Some(score),
     })
 }

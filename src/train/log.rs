@@ -12,7 +12,7 @@ use crate::agents::Counters;
 use crate::config::{EVAL_SEED_BASE, RunConfig};
 use crate::error::Result;
 use crate::eval::EvalReport;
-use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, read_rows};
+use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, env_steps, read_rows};
 use crate::run::RunDir;
 
 /// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
@@ -81,7 +81,7 @@ impl EpisodeLog {
             evals: CsvLog::append(&run.eval_path())?,
             eval_path: run.eval_path(),
             recent,
-            played: rows.iter().map(|r| r.steps).sum(),
+            played: env_steps(&rows),
             // Only the periodic evaluations' courses choose (rows of older versions: the
             // protocol's).
             best_mean: read_rows::<EvalRow>(&run.eval_path())?
