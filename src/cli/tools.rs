@@ -167,15 +167,14 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
     argv.extend(plan.length.flags());
     argv.extend(plan.flags.iter().cloned());
+    // The experiment sets each run's seed, folder and length.
     let experiments = [
-        "--seed",
-        "--run-dir",
-        "--resume",
-        "--episodes",
-        "--total-steps",
-    ];
+        ["--seed", "--run-dir", "--resume"].as_slice(),
+        &Length::FLAGS,
+    ]
+    .concat();
     if let Some(f) = plan.flags.iter().find(|f| {
-        let name = f.split('=').next().unwrap_or(f);
+        let name = f.split_once('=').map_or(f.as_str(), |(name, _)| name);
         experiments.contains(&name)
     }) {
         bail!("{f} is the experiment's to set, not a variant's");

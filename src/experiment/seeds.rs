@@ -467,11 +467,7 @@ fn spawn(
             c.args(["train", "--quiet", "--resume"]).arg(&dir);
             // The run's length in the experiment, which --extend may have made longer than
             // its config's.
-            let length = Length {
-                episodes: Some(schedule.episodes),
-                total_steps: schedule.total_steps,
-            };
-            c.args(length.flags());
+            c.args(Length::of(schedule).flags());
         }
         _ => {
             let preset = plan.preset.name();

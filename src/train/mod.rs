@@ -46,6 +46,17 @@ pub struct Length {
 }
 
 impl Length {
+    /// The `flapai train` flags of a length, in the order [`Length::flags`] writes them.
+    pub const FLAGS: [&str; 2] = ["--episodes", "--total-steps"];
+
+    /// The length that asks for exactly `schedule`.
+    pub fn of(schedule: &Schedule) -> Length {
+        Length {
+            episodes: Some(schedule.episodes),
+            total_steps: schedule.total_steps,
+        }
+    }
+
     /// `n` episodes in total.
     pub fn episodes(n: u64) -> Length {
         Length {
@@ -65,10 +76,10 @@ impl Length {
     /// The `flapai train` flags that ask for this length.
     pub fn flags(self) -> Vec<String> {
         let mut flags = Vec::new();
-        for (name, value) in [
-            ("--episodes", self.episodes),
-            ("--total-steps", self.total_steps),
-        ] {
+        for (name, value) in Self::FLAGS
+            .into_iter()
+            .zip([self.episodes, self.total_steps])
+        {
             if let Some(n) = value {
                 flags.extend([name.to_owned(), n.to_string()]);
             }
