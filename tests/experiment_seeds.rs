@@ -418,6 +418,26 @@ fn pool_reports_seeds_of_several_experiments_as_one_experiment_would() {
     experiment(&a, 0, 2, 300);
     experiment(&b, 2, 1, 300);
     experiment(&whole, 0, 3, 300);
+    // One run's report gives its figures alone (no interval of one point), two runs' intervals.
+    for (dir, title, across, interval) in [
+        (
+            &b,
+            "over 1 seed\n",
+            "Across the one finished run (no interval",
+            false,
+        ),
+        (
+            &a,
+            "over 2 seeds\n",
+            "Across the 2 finished runs (95% bootstrap",
+            true,
+        ),
+    ] {
+        let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+        assert!(md.contains(title) && md.contains(across), "{md}");
+        let iqm = md.lines().find(|l| l.starts_with("- IQM ")).unwrap();
+        assert_eq!(iqm.contains('['), interval, "{md}");
+    }
     // Seeds 0-1 and 2 pooled: the figures of the one experiment of seeds 0-2.
     let pooled: serde_json::Value = serde_json::from_str(&ok(&pool(&[&b, &a]))).unwrap();
     let one = report(&whole);

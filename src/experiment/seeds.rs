@@ -758,17 +758,25 @@ pub fn threshold(preset: Preset) -> f64 {
     }
 }
 
+/// `n` things, in the singular for one.
+fn count(n: usize, thing: &str) -> String {
+    match n {
+        1 => format!("1 {thing}"),
+        n => format!("{n} {thing}s"),
+    }
+}
+
 /// The report for people.
 pub fn markdown(r: &SeedsReport) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# `--preset {}{}` over {} seeds\n\nEach seed's chosen model (its best periodic \
+        "# `--preset {}{}` over {}\n\nEach seed's chosen model (its best periodic \
          evaluation on the validation courses, else its newest checkpoint), evaluated on the \
          protocol's {} courses capped at {}.\n",
         r.preset.name(),
         r.flags.iter().map(|f| format!(" {f}")).collect::<String>(),
-        r.seeds,
+        count(r.seeds, "seed"),
         r.protocol_courses,
         r.protocol_cap
     );
@@ -806,12 +814,19 @@ pub fn markdown(r: &SeedsReport) -> String {
         );
     }
     if let Some(a) = &r.aggregate {
-        let e = |e: super::stats::Estimate| format!("{:.2} [{:.2}, {:.2}]", e.value, e.low, e.high);
+        // One run has no spread to resample: its figure alone, not an interval of one point.
+        let e = |e: super::stats::Estimate| match a.runs {
+            1 => format!("{:.2}", e.value),
+            _ => format!("{:.2} [{:.2}, {:.2}]", e.value, e.low, e.high),
+        };
+        let across = match a.runs {
+            1 => "the one finished run (no interval: that takes two runs or more)".to_string(),
+            n => format!("the {n} finished runs (95% bootstrap confidence intervals over runs)"),
+        };
         let _ = writeln!(
             s,
-            "\nAcross the {} finished runs (95% bootstrap confidence intervals over runs):\n\n\
+            "\nAcross {across}:\n\n\
              - mean {}\n- median {}\n- IQM {}\n- runs with a mean of {} or more: {:.0}%",
-            a.runs,
             e(a.mean),
             e(a.median),
             e(a.iqm),
