@@ -202,7 +202,7 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     };
     match run_seeds(&plan, &out, jobs, rerun, &exe)? {
         SeedsOutcome::Interrupted => println!(
-            "stopped; every run's checkpoint is saved: the same command resumes the experiment"
+            "stopped: the same command resumes the experiment, each run from its newest checkpoint"
         ),
         SeedsOutcome::Done(report) => {
             println!("{}", flapai::experiment::seeds::markdown(&report));

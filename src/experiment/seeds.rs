@@ -385,8 +385,17 @@ pub fn run_seeds(
                 crate::model::signal::terminate(child.id());
             }
             for (seed, mut child, _) in running {
-                let _ = child.wait();
-                eprintln!("seed {seed}: stopped, its checkpoint saved");
+                match child.wait() {
+                    Ok(status) if status.success() => {
+                        eprintln!("seed {seed}: stopped, its checkpoint saved")
+                    }
+                    // A second signal (to the run's own process too, say) exits at once: its
+                    // newest checkpoint on disk is the one it resumes from.
+                    _ => eprintln!(
+                        "seed {seed}: stopped without a checkpoint of where it was (it had \
+                         another signal); it resumes from its newest checkpoint"
+                    ),
+                }
             }
             return Ok(SeedsOutcome::Interrupted);
         }
