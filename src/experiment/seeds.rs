@@ -407,11 +407,7 @@ pub fn run_seeds(
                 Stage::Resume(_) => "resumed",
                 _ => "started",
             };
-            let threads = match threads {
-                1 => "1 thread".to_owned(),
-                n => format!("{n} threads"),
-            };
-            eprintln!("seed {seed}: {how} ({threads})");
+            eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
             running.push((seed, child, Instant::now()));
         }
         if running.is_empty() {
