@@ -189,9 +189,13 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!("checkpoints/experiment-seeds-{name}")));
+    // Seeds as the README names them: "seed 2", "seeds 0-4".
+    let seeds = match args.seeds {
+        1 => format!("seed {}", args.first_seed),
+        _ => format!("seeds {}-{}", args.first_seed, last - 1),
+    };
     eprintln!(
-        "--preset {name} on seeds {}..{last}, {jobs} at a time, into {}",
-        args.first_seed,
+        "--preset {name} on {seeds}, {jobs} at a time, into {}",
         out.display()
     );
     let exe = std::env::current_exe()?;
