@@ -150,6 +150,30 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     assert!(!out.join("seed-2").exists(), "nothing started");
 }
 
+/// Every run of an experiment trains with the binary that started it, though a rebuild replaces
+/// its file meanwhile: here the file is gone before the first run starts.
+#[cfg(target_os = "linux")]
+#[test]
+fn every_run_trains_with_the_binary_that_started_the_experiment() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exe = tmp.path().join("flapai");
+    std::fs::copy(assert_cmd::cargo::cargo_bin("flapai"), &exe).unwrap();
+    let out = tmp.path().join("exp");
+    let child = Command::new(&exe)
+        .args(["experiment", "seeds", "--preset", "paper", "--seeds", "2"])
+        .args(["--jobs", "1", "--episodes", "50"])
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::fs::remove_file(&exe).unwrap();
+    let text = ok(&child.wait_with_output().unwrap());
+    assert!(text.contains("over 2 seeds"), "{text}");
+    assert_eq!(report(&out)["results"][1]["status"], "finished");
+}
+
 /// The metrics of every run of an experiment, less the wall-clock columns.
 fn training_rows(out: &Path, seeds: u64) -> Vec<Vec<String>> {
     (0..seeds)

@@ -1,6 +1,6 @@
 //! The subcommands for reproducing and measuring: `experiment` (paper, seeds), `trace`, `bench`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
@@ -198,7 +198,14 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         "--preset {name} on {seeds}, {jobs} at a time, into {}",
         out.display()
     );
-    let exe = std::env::current_exe()?;
+    // Every run of the experiment trains with this binary, even if a rebuild replaces its file
+    // while the experiment runs (Linux's /proc/self/exe is the running binary, not a path).
+    let running = Path::new("/proc/self/exe");
+    let exe = if cfg!(target_os = "linux") && running.exists() {
+        running.to_path_buf()
+    } else {
+        std::env::current_exe()?
+    };
     let rerun = if args.extend {
         Rerun::Extend
     } else {

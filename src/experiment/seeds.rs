@@ -504,7 +504,11 @@ fn spawn(
     // A process group of its own: a terminal's Ctrl-C reaches the experiment only, which then
     // stops each run once (a run that gets two signals exits at once, without its checkpoint).
     #[cfg(unix)]
-    std::os::unix::process::CommandExt::process_group(&mut c, 0);
+    {
+        use std::os::unix::process::CommandExt;
+        // Its name in its usage and errors, whatever path `exe` is.
+        c.process_group(0).arg0("flapai");
+    }
     c.spawn().map_err(|e| Error::io(exe, e))
 }
 
