@@ -352,6 +352,12 @@ pub fn run_seeds(
     install_stop_handler();
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let threads = (cores / jobs).max(1);
+    // Each run's length, for the progress lines: the preset's under the plan's (an experiment
+    // from before the preset was recorded: the plan's alone).
+    let length = match &manifest.preset_config {
+        Some(c) => Length::of(&manifest.schedule(&c.schedule)),
+        None => plan.length,
+    };
     let mut queue: Vec<(u64, Stage)> = Vec::new();
     for &seed in &plan.seeds {
         match stage(out, &manifest, seed)? {
@@ -442,11 +448,19 @@ pub fn run_seeds(
             let line: Vec<String> = running
                 .iter()
                 .map(|(seed, _, _)| {
-                    let at = format!("seed {seed} at episode {}", episodes_done(out, *seed));
-                    // A plan of env steps: how far along them (the rows are a few MB at most).
-                    match plan.length.total_steps.map(|n| (steps_done(out, *seed), n)) {
-                        Some((Some(played), n)) => format!("{at} ({played} of {n} env steps)"),
-                        _ => at,
+                    let done = episodes_done(out, *seed);
+                    // How far along its length: env steps where it has them (the rows are a
+                    // few MB at most), else episodes.
+                    match (length.total_steps, length.episodes) {
+                        (Some(n), _) => match steps_done(out, *seed) {
+                            Some(played) => format!(
+                                "seed {seed} at episode {done} ({played} of {n} env steps, {:.0}%)",
+                                100.0 * played as f64 / n as f64
+                            ),
+                            None => format!("seed {seed} at episode {done}"),
+                        },
+                        (None, Some(e)) => format!("seed {seed} at episode {done} of {e}"),
+                        (None, None) => format!("seed {seed} at episode {done}"),
                     }
                 })
                 .collect();
