@@ -339,3 +339,86 @@ fn plays_right_after_cloning(name: &str, episodes: u32, cap: u32, min_mean: f64)
         .success();
     run
 }
+
+/// A run's rows less the wall clock, and its evaluation rows, trained with `args`.
+fn trained_rows(run: &std::path::Path, args: &[&str]) -> (Vec<String>, String) {
+    flapai()
+        .args(["train", "--quiet", "--seed", "5"])
+        .args(args)
+        .arg("--run-dir")
+        .arg(run)
+        .assert()
+        .success();
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
+    let rows = metrics
+        .lines()
+        .map(|line| {
+            line.split(',')
+                .zip(&header)
+                .filter(|(_, h)| !h.starts_with("time/"))
+                .map(|(v, _)| v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect();
+    (rows, std::fs::read_to_string(run.join("eval.csv")).unwrap())
+}
+
+/// Periodic evaluations never change training: runs of one seed that evaluate at other
+/// episodes, on more courses and to another cap train the same episodes, update for update
+/// (losses included). So a variant of the evaluation alone (`--eval-max-score 1000`, say) is a
+/// paired ablation of the choice of model, on the same training.
+#[test]
+fn periodic_evaluations_never_change_training() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (agent, episodes, evals) in [
+        (
+            ["--agent", "ffnn", "--learning-starts", "100"].as_slice(),
+            "120",
+            [["20", "3", "5"], ["30", "7", "50"]],
+        ),
+        (
+            &[
+                "--agent",
+                "cnn",
+                "--envs",
+                "2",
+                "--learning-starts",
+                "60",
+                "--train-every",
+                "16",
+                "--batch-size",
+                "4",
+            ],
+            "4",
+            [["2", "2", "2"], ["3", "3", "3"]],
+        ),
+    ] {
+        let runs: Vec<(Vec<String>, String)> = evals
+            .iter()
+            .enumerate()
+            .map(|(k, [every, courses, cap])| {
+                let run = tmp.path().join(format!("{}-{k}", agent[1]));
+                let mut args = agent.to_vec();
+                args.extend(["--episodes", episodes, "--eval-every", every]);
+                args.extend(["--eval-episodes", courses, "--eval-max-score", cap]);
+                trained_rows(&run, &args)
+            })
+            .collect();
+        assert_ne!(runs[0].1, runs[1].1, "{}: the evaluations differ", agent[1]);
+        // A header and a row an episode, some with a loss (updates).
+        let rows = &runs[0].0;
+        assert_eq!(
+            rows.len(),
+            episodes.parse::<usize>().unwrap() + 1,
+            "{}",
+            agent[1]
+        );
+        assert!(
+            rows.iter().skip(1).any(|r| r.split(',').nth(8) != Some("")),
+            "{rows:?}"
+        );
+        assert_eq!(runs[0].0, runs[1].0, "{}", agent[1]);
+    }
+}
