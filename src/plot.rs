@@ -14,6 +14,13 @@ pub const WINDOW: usize = 100;
 /// At most this many raw score points are drawn (evenly subsampled).
 const MAX_POINTS: usize = 4000;
 
+/// The caption's font size: 22 px, smaller for a title too long to fit the 1200 px of a
+/// figure at it (a run's title is its config, 200 characters with every flag; a sans-serif
+/// character is about half its size wide).
+fn caption_size(title: &str) -> f64 {
+    (2.0 * 1150.0 / title.chars().count().max(1) as f64).clamp(10.0, 22.0)
+}
+
 fn fonts() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
@@ -110,7 +117,7 @@ pub fn training_plot(
     let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+        .caption(title, ("sans-serif", caption_size(title)))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -119,6 +126,7 @@ pub fn training_plot(
     chart
         .configure_mesh()
         .x_desc("training episode")
+        .x_label_formatter(&|x| format!("{x:.0}"))
         .y_desc("score (pipes passed)")
         .label_style(("sans-serif", 15))
         .draw()
@@ -196,7 +204,7 @@ pub fn comparison_plot(
     let root = BitMapBackend::new(path, (1200, 750)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+        .caption(title, ("sans-serif", caption_size(title)))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -205,6 +213,7 @@ pub fn comparison_plot(
     chart
         .configure_mesh()
         .x_desc("training episode")
+        .x_label_formatter(&|x| format!("{x:.0}"))
         .y_desc(format!("score, mean of the last {WINDOW}"))
         .label_style(("sans-serif", 15))
         .draw()
