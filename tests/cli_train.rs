@@ -1,5 +1,7 @@
 //! The training commands run as a user runs them: train, eval --json, watch, plot, experiment.
 
+mod common;
+
 use assert_cmd::Command;
 
 fn flapai() -> Command {
@@ -350,18 +352,7 @@ fn trained_rows(run: &std::path::Path, args: &[&str]) -> (Vec<String>, String) {
         .assert()
         .success();
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
-    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
-    let rows = metrics
-        .lines()
-        .map(|line| {
-            line.split(',')
-                .zip(&header)
-                .filter(|(_, h)| !h.starts_with("time/"))
-                .map(|(v, _)| v)
-                .collect::<Vec<_>>()
-                .join(",")
-        })
-        .collect();
+    let rows = common::rows_less_wall_clock(&metrics);
     (rows, std::fs::read_to_string(run.join("eval.csv")).unwrap())
 }
 

@@ -2,6 +2,8 @@
 //! the report (per seed and across seeds); an interrupted experiment resumes with the same
 //! command; another plan in the same folder is refused.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
@@ -178,19 +180,8 @@ fn every_run_trains_with_the_binary_that_started_the_experiment() {
 fn training_rows(out: &Path, seeds: u64) -> Vec<Vec<String>> {
     (0..seeds)
         .map(|k| {
-            let text =
-                std::fs::read_to_string(out.join(format!("seed-{k}")).join("metrics.csv")).unwrap();
-            let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-            text.lines()
-                .map(|line| {
-                    line.split(',')
-                        .zip(&header)
-                        .filter(|(_, h)| !h.starts_with("time/"))
-                        .map(|(v, _)| v.to_owned())
-                        .collect::<Vec<_>>()
-                        .join(",")
-                })
-                .collect()
+            let path = out.join(format!("seed-{k}")).join("metrics.csv");
+            common::rows_less_wall_clock(&std::fs::read_to_string(path).unwrap())
         })
         .collect()
 }

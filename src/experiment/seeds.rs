@@ -448,19 +448,19 @@ pub fn run_seeds(
             let line: Vec<String> = running
                 .iter()
                 .map(|(seed, _, _)| {
-                    let done = episodes_done(out, *seed);
+                    let at = format!("seed {seed} at episode {}", episodes_done(out, *seed));
                     // How far along its length: env steps where it has them (the rows are a
                     // few MB at most), else episodes.
                     match (length.total_steps, length.episodes) {
                         (Some(n), _) => match steps_done(out, *seed) {
                             Some(played) => format!(
-                                "seed {seed} at episode {done} ({played} of {n} env steps, {:.0}%)",
+                                "{at} ({played} of {n} env steps, {:.0}%)",
                                 100.0 * played as f64 / n as f64
                             ),
-                            None => format!("seed {seed} at episode {done}"),
+                            None => at,
                         },
-                        (None, Some(e)) => format!("seed {seed} at episode {done} of {e}"),
-                        (None, None) => format!("seed {seed} at episode {done}"),
+                        (None, Some(e)) => format!("{at} of {e}"),
+                        (None, None) => at,
                     }
                 })
                 .collect();

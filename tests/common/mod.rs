@@ -1,0 +1,18 @@
+//! Helpers shared by the integration tests.
+
+/// A run's `metrics.csv` text as rows (its header first), less the wall-clock (`time/`)
+/// columns: what two runs of the same training must agree on.
+pub fn rows_less_wall_clock(metrics: &str) -> Vec<String> {
+    let header: Vec<&str> = metrics.lines().next().unwrap_or("").split(',').collect();
+    metrics
+        .lines()
+        .map(|line| {
+            line.split(',')
+                .zip(&header)
+                .filter(|(_, h)| !h.starts_with("time/"))
+                .map(|(v, _)| v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
