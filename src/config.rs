@@ -134,10 +134,28 @@ pub struct Evaluation {
     /// format 1 chose on the protocol's, [`EVAL_SEED_BASE`]).
     #[serde(default = "validation_block")]
     pub first_course: u64,
+    /// The policies of the best few periodic evaluations, validated again at the run's end to
+    /// choose its model (none: `best.ckpt` is the chosen model; runs before it: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finalists: Option<Finalists>,
 }
 
 fn validation_block() -> u64 {
     VALIDATION_SEED_BASE
+}
+
+/// A run's finalists: the policies of its `count` best periodic evaluations so far, kept in
+/// `checkpoints/finalists/`. At the run's end each plays the same validation courses again,
+/// capped at `max_score` rather than the periodic evaluations' cap, and the best of them is
+/// the run's chosen model: a low cap that most courses reach ranks a good network's
+/// checkpoints by chance (`docs/results.md`, "The validation cap compresses the choice").
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Finalists {
+    /// Finalists kept.
+    pub count: u32,
+    /// Score cap of their second validation.
+    pub max_score: u32,
 }
 
 /// When checkpoints are written.
@@ -197,6 +215,7 @@ impl RunConfig {
                 episodes: 100,
                 max_score: 10_000,
                 first_course: VALIDATION_SEED_BASE,
+                finalists: None,
             },
             checkpoints: Checkpoints {
                 every: 500,
@@ -273,6 +292,20 @@ impl RunConfig {
         ] {
             if v == 0 {
                 return bad(format!("--{name} must be positive, not 0"));
+            }
+        }
+        if let Some(f) = self.evaluation.finalists {
+            if f.count == 0 {
+                return bad("--finalists must be positive, not 0".into());
+            }
+            if f.max_score == 0 {
+                return bad("--finalist-max-score must be positive, not 0".into());
+            }
+            if self.evaluation.every == 0 {
+                return bad(format!(
+                    "--finalists {} needs periodic evaluations to choose among: give --eval-every N",
+                    f.count
+                ));
             }
         }
         if self.schedule.total_steps == Some(0) {
@@ -585,6 +618,7 @@ impl From<LegacyConfig> for RunConfig {
                 episodes: o.eval_episodes,
                 max_score: o.eval_max_score,
                 first_course: EVAL_SEED_BASE,
+                finalists: None,
             },
             checkpoints: Checkpoints {
                 every: o.checkpoint_every,

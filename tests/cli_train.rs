@@ -129,8 +129,28 @@ fn bad_arguments_fail_before_any_work() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("r");
     let run_s = run.to_str().unwrap();
-    let cases: [(&[&str], &str); 7] = [
+    let cases: [(&[&str], &str); 10] = [
         (&["train", "--agent", "dqn"], "invalid value 'dqn'"),
+        (
+            &["train", "--finalists", "3"],
+            "--finalists 3 needs periodic evaluations to choose among: give --eval-every N",
+        ),
+        (
+            &["train", "--finalist-max-score", "500"],
+            "--finalist-max-score 500 needs --finalists K",
+        ),
+        (
+            &[
+                "train",
+                "--eval-every",
+                "5",
+                "--finalists",
+                "2",
+                "--finalist-max-score",
+                "0",
+            ],
+            "--finalist-max-score must be positive, not 0",
+        ),
         (&["train", "--lr", "0"], "--lr must be in (0, 1]"),
         (
             &["train", "--epsilon", "1.5"],
@@ -412,4 +432,148 @@ fn periodic_evaluations_never_change_training() {
         );
         assert_eq!(runs[0].0, runs[1].0, "{}", agent[1]);
     }
+}
+
+/// The output of a command that must succeed.
+fn succeeds(cmd: &mut Command) -> std::process::Output {
+    cmd.assert().success().get_output().clone()
+}
+
+/// The episodes and means of a run's periodic validations (rows of `eval.csv` on the validation
+/// block), in order.
+fn validations(run: &std::path::Path) -> Vec<(u64, f64)> {
+    let rows: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&run.join("eval.csv")).unwrap();
+    rows.iter()
+        .filter(|r| r.first_course == Some(2_000_000_000))
+        .map(|r| (r.episode, r.mean))
+        .collect()
+}
+
+/// `--finalists K`: the run keeps the policies of its K best validations (of equal means the
+/// earlier), validates them again at the end at --finalist-max-score on the same courses (what
+/// `flapai eval` of each plays there), and its chosen model is the best of those.
+#[test]
+fn finalists_are_the_best_validations_and_the_best_second_validation_is_chosen() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let args = "--episodes 1500 --eval-every 100 --eval-episodes 4 --eval-max-score 5 \
+                --finalists 3 --finalist-max-score 300";
+    let out = succeeds(
+        flapai()
+            .args(["train", "--quiet", "--run-dir", run_s, "--seed", "3"])
+            .args(args.split_whitespace()),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("finalist ").count(), 3, "{stderr}");
+
+    // The three best validations, ranked as best.ckpt ranks them.
+    let mut ranked = validations(&run);
+    assert_eq!(ranked.len(), 15, "{ranked:?}");
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut want: Vec<u64> = ranked[..3].iter().map(|v| v.0).collect();
+    want.sort();
+    let (dir, _) = flapai::run::RunDir::open(&run).unwrap();
+    let kept: Vec<u64> = dir.finalists().unwrap().iter().map(|f| f.0).collect();
+    assert_eq!(kept, want, "validations {ranked:?}");
+
+    // Their second validation: the courses of the first, at the finalists' cap.
+    let second: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
+    assert_eq!(
+        second.iter().map(|r| r.episode).collect::<Vec<_>>(),
+        want,
+        "{second:?}"
+    );
+    for r in &second {
+        assert_eq!(
+            (r.first_course, r.episodes, r.cap),
+            (Some(2_000_000_000), 4, 300)
+        );
+        let file = dir.finalist_path(r.episode);
+        let out = succeeds(
+            flapai()
+                .args(["eval", file.to_str().unwrap(), "--json", "--episodes", "4"])
+                .args(["--first-course", "2000000000", "--max-score", "300"]),
+        )
+        .stdout;
+        let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(v["mean"].as_f64(), Some(r.mean), "episode {}", r.episode);
+    }
+    // The cap of 5 ties the first validations; the second tells them apart.
+    assert!(
+        second.iter().any(|r| r.mean > 5.0),
+        "a finalist passes the periodic cap: {second:?}"
+    );
+
+    // The chosen model: the best second validation, of equal means the earlier.
+    let best = second
+        .iter()
+        .reduce(|a, b| if b.mean > a.mean { b } else { a })
+        .unwrap();
+    let chosen = flapai::run::load_chosen(&run, None).unwrap();
+    assert_eq!(chosen.episode, best.episode);
+    assert_eq!(chosen.checkpoint, dir.finalist_path(best.episode));
+    let out = succeeds(flapai().args(["eval", run_s, "--episodes", "3"])).stdout;
+    let text = String::from_utf8_lossy(&out);
+    assert!(
+        text.contains(&format!("after {} training episodes", best.episode))
+            && text.contains("the best of its 3 finalists"),
+        "{text}"
+    );
+
+    // A resume of the finished run plays no finalist again.
+    let out = succeeds(flapai().args(["train", "--quiet", "--resume", run_s]));
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("finalist "));
+    let again: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
+    assert_eq!(again, second);
+}
+
+/// A run lengthened after its end (`--resume --episodes N`) has the finalists, their second
+/// validations and the chosen model of a run trained to N at once: the rows of finalists that
+/// stayed are kept, only the new ones play.
+#[test]
+fn a_lengthened_run_chooses_as_a_run_of_its_new_length() {
+    let tmp = tempfile::tempdir().unwrap();
+    let args = "--seed 5 --eval-every 100 --eval-episodes 4 --eval-max-score 5 --finalists 2 \
+                --finalist-max-score 300";
+    let (whole, part) = (tmp.path().join("whole"), tmp.path().join("part"));
+    for (run, episodes) in [(&whole, "1200"), (&part, "600")] {
+        flapai()
+            .args(["train", "--quiet", "--episodes", episodes, "--run-dir"])
+            .arg(run)
+            .args(args.split_whitespace())
+            .assert()
+            .success();
+    }
+    let out = succeeds(
+        flapai()
+            .args(["train", "--quiet", "--episodes", "1200", "--resume"])
+            .arg(&part),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let finals = |run: &std::path::Path| {
+        let (dir, _) = flapai::run::RunDir::open(run).unwrap();
+        let kept: Vec<u64> = dir.finalists().unwrap().iter().map(|f| f.0).collect();
+        let rows: Vec<flapai::metrics::EvalRow> =
+            flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
+        let rows: Vec<_> = rows
+            .into_iter()
+            .filter(|r| kept.contains(&r.episode))
+            .collect();
+        let chosen = flapai::run::load_chosen(run, None).unwrap();
+        (kept, rows, chosen.episode, chosen.choice)
+    };
+    let (want, got) = (finals(&whole), finals(&part));
+    assert_eq!(got, want);
+    assert_eq!(validations(&part), validations(&whole));
+    // Played again: only the finalists that the first 600 episodes did not have.
+    let new = want.0.iter().filter(|&&n| n > 600).count();
+    assert!(new > 0, "a finalist from after episode 600: {want:?}");
+    assert_eq!(stderr.matches("finalist ").count(), new, "{stderr}");
+    let rows: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&part.join("finalists.csv")).unwrap();
+    assert_eq!(rows.len(), 2 + new, "{rows:?}");
 }

@@ -2,7 +2,8 @@
 //! ndarray) are killed with SIGKILL at random moments, many of them while a checkpoint is being
 //! written, and resumed each time. After every kill the newest checkpoint must load, the metrics
 //! may run ahead of it by at most one checkpoint interval, and when the run finally ends its
-//! metrics must equal, row for row, those of a run never interrupted.
+//! metrics must equal, row for row, those of a run never interrupted, and (tabular, FFNN) its
+//! finalists and chosen model too.
 //!
 //! `FLAPAI_KILLS=N` sets the kills per agent (default 150 tabular, 60 FFNN, 25 CNN); the counts are
 //! printed (`cargo test --release --test kill -- --nocapture`).
@@ -11,7 +12,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use flapai::metrics::{DeterministicRow, deterministic_rows};
+use flapai::metrics::{DeterministicRow, EvalRow, deterministic_rows, read_rows};
 use flapai::run::RunDir;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -169,6 +170,11 @@ fn survive_one(
         want,
         "the killed run's metrics equal the uninterrupted run's"
     );
+    assert_eq!(
+        choice(&dir),
+        choice(&reference),
+        "the killed run's finalists and chosen model are the uninterrupted run's"
+    );
     assert!(
         !has_tmp(&dir),
         "the interrupted checkpoint writes were cleaned up"
@@ -177,9 +183,34 @@ fn survive_one(
 
 /// A checkpoint's temporary file exists: one is being written (or a kill interrupted it).
 fn has_tmp(dir: &Path) -> bool {
-    std::fs::read_dir(dir.join("checkpoints")).is_ok_and(|mut d| {
-        d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "tmp")))
+    ["checkpoints", "checkpoints/finalists"].iter().any(|d| {
+        std::fs::read_dir(dir.join(d)).is_ok_and(|mut d| {
+            d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "tmp")))
+        })
     })
+}
+
+/// How a finished run chose its model: its finalists (episode, second validation's mean) and
+/// the chosen model's episode.
+fn choice(dir: &Path) -> (Vec<(u64, f64)>, u64) {
+    let (run, _) = RunDir::open(dir).unwrap();
+    let rows: Vec<EvalRow> = read_rows(&run.finalists_path()).unwrap();
+    let finalists = run
+        .finalists()
+        .unwrap()
+        .iter()
+        .map(|&(n, _)| {
+            let row = rows.iter().find(|r| r.episode == n);
+            (
+                n,
+                row.unwrap_or_else(|| panic!("episode {n}: {rows:?}")).mean,
+            )
+        })
+        .collect();
+    (
+        finalists,
+        flapai::run::load_chosen(dir, None).unwrap().episode,
+    )
 }
 
 fn kills(default: usize) -> usize {
@@ -192,7 +223,17 @@ fn kills(default: usize) -> usize {
 #[test]
 fn a_tabular_run_survives_sigkill_at_any_instant() {
     let n = kills(150);
-    let t = survive(&["--agent", "qlearning"], 20_000, 1_000, n, 120);
+    let args = [
+        "--agent",
+        "qlearning",
+        "--eval-every",
+        "500",
+        "--finalists",
+        "3",
+        "--finalist-max-score",
+        "100",
+    ];
+    let t = survive(&args, 20_000, 1_000, n, 120);
     println!("tabular: {t:?}");
     assert_eq!(t.kills, n);
 }
@@ -209,6 +250,12 @@ fn a_network_run_survives_sigkill_at_any_instant() {
         "100",
         "--checkpoint-minutes",
         "0",
+        "--eval-every",
+        "25",
+        "--finalists",
+        "3",
+        "--finalist-max-score",
+        "100",
     ];
     let t = survive(&args, 600, 10, n, 250);
     println!("ffnn: {t:?}");

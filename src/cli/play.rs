@@ -12,8 +12,8 @@ use flapai::sim::{EnvConfig, Physics};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// The run folder (its best.ckpt if it has one, else its newest checkpoint) or one
-    /// checkpoint file in it.
+    /// The run folder (its chosen model: its best finalist if it has them, else its best.ckpt
+    /// if it has one, else its newest checkpoint) or one checkpoint file in it.
     run: PathBuf,
     /// Evaluation courses (the protocol's N; the run's own periodic evaluations use its
     /// --eval-episodes).

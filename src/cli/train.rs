@@ -10,7 +10,7 @@ use clap::Args;
 use flapai::agents::net::{LearnMode, NetConfig, PolicyNet};
 use flapai::agents::tabular::{Discretization, TabularConfig, TabularFeatures};
 use flapai::agents::{AgentKind, FeatureScale};
-use flapai::config::{AgentConfig, Preset, RunConfig};
+use flapai::config::{AgentConfig, EVAL_MAX_SCORE, Finalists, Preset, RunConfig};
 use flapai::model::BackendKind;
 use flapai::replay::Order;
 use flapai::sim::Physics;
@@ -93,6 +93,14 @@ pub struct TrainArgs {
     /// Evaluation score cap: an episode that reaches it counts as capped (default 10000).
     #[arg(long)]
     eval_max_score: Option<u32>,
+    /// Keep the policies of the best K periodic evaluations, and when the run ends validate
+    /// them again on the same courses capped at --finalist-max-score: the best is the run's
+    /// chosen model (default 0: none; `best.ckpt` is).
+    #[arg(long, value_name = "K")]
+    finalists: Option<u32>,
+    /// Score cap of the finalists' second validation (default 10000, the protocol's).
+    #[arg(long)]
+    finalist_max_score: Option<u32>,
 
     /// Tabular: grid size r of d(n, r) = r * floor(n / r) for x_diff and y_diff, or `none`
     /// (default 10).
@@ -295,6 +303,8 @@ impl TrainArgs {
             eval_every,
             eval_episodes,
             eval_max_score,
+            finalists,
+            finalist_max_score,
             discretization,
             features,
             lr,
@@ -375,6 +385,19 @@ impl TrainArgs {
         );
         if let Some(n) = self.total_steps {
             c.schedule.total_steps = Some(n);
+        }
+        if let Some(count) = self.finalists {
+            let max_score = c
+                .evaluation
+                .finalists
+                .map_or(EVAL_MAX_SCORE, |f| f.max_score);
+            c.evaluation.finalists = (count > 0).then_some(Finalists { count, max_score });
+        }
+        if let Some(max_score) = self.finalist_max_score {
+            match &mut c.evaluation.finalists {
+                Some(f) => f.max_score = max_score,
+                None => bail!("--finalist-max-score {max_score} needs --finalists K"),
+            }
         }
         let agent = c.agent;
         let others = |flags: &[&str]| -> Result<()> {

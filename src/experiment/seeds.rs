@@ -795,8 +795,9 @@ pub fn markdown(r: &SeedsReport) -> String {
     let _ = writeln!(
         s,
         "# `--preset {}{}` over {}\n\nEach seed's chosen model (its best periodic \
-         evaluation on the validation courses, else its newest checkpoint), evaluated on the \
-         protocol's {} courses capped at {}.\n",
+         evaluation on the validation courses, or with `--finalists` the best of its finalists \
+         validated again there; else its newest checkpoint), evaluated on the protocol's {} \
+         courses capped at {}.\n",
         r.preset.name(),
         r.flags.iter().map(|f| format!(" {f}")).collect::<String>(),
         count(r.seeds, "seed"),

@@ -3,7 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{CHECKPOINT_DIR, RunDir};
+use super::finalists::chosen_finalist;
+use super::{CHECKPOINT_DIR, FINALIST_DIR, RunDir};
 use crate::agents::net::{self, NetAgent, PolicyNet};
 use crate::agents::{Agent, AnyPolicy, tabular};
 use crate::checkpoint;
@@ -32,6 +33,13 @@ pub enum Choice {
     /// `best.ckpt`, the best periodic evaluation's policy, chosen on the courses from
     /// `first_course`.
     Best { first_course: u64 },
+    /// The finalist with the best second validation, on the courses from `first_course` at
+    /// cap `max_score`, among `of` finalists.
+    Finalist {
+        first_course: u64,
+        max_score: u32,
+        of: usize,
+    },
     /// The newest checkpoint (the run has no `best.ckpt`).
     Newest,
 }
@@ -50,21 +58,35 @@ impl Choice {
                 "best.ckpt, the best periodic evaluation on the validation courses from \
                  {first_course}"
             ),
+            Choice::Finalist {
+                first_course,
+                max_score,
+                of,
+            } => format!(
+                "the best of its {of} finalists: its best periodic evaluations, validated again \
+                 on the validation courses from {first_course} at cap {max_score}"
+            ),
             Choice::Newest => "the newest checkpoint".into(),
         }
     }
 }
 
 /// The run folder, its config and the checkpoint that `run_or_checkpoint` names: a run folder
-/// (its newest checkpoint) or one checkpoint file in one (`RUN/checkpoints/NAME.ckpt`).
+/// (its newest checkpoint) or one checkpoint file in one (`RUN/checkpoints/NAME.ckpt`, or a
+/// finalist's, `RUN/checkpoints/finalists/NAME.ckpt`).
 pub fn checkpoint_in(run_or_checkpoint: &Path) -> Result<(RunDir, RunConfig, PathBuf)> {
     let path = run_or_checkpoint;
     if path.is_file() {
-        let in_run = path.extension().is_some_and(|x| x == "ckpt")
-            && path
-                .parent()
-                .is_some_and(|d| d.file_name().is_some_and(|n| n == CHECKPOINT_DIR));
-        let dir = path.parent().and_then(Path::parent).filter(|_| in_run);
+        let named = |d: &Path, name: &str| d.file_name().is_some_and(|n| n == name);
+        let mut dir = path
+            .parent()
+            .filter(|_| path.extension().is_some_and(|x| x == "ckpt"));
+        if dir.is_some_and(|d| named(d, FINALIST_DIR)) {
+            dir = dir.and_then(Path::parent);
+        }
+        let dir = dir
+            .filter(|d| named(d, CHECKPOINT_DIR))
+            .and_then(Path::parent);
         let Some(dir) = dir else {
             return Err(Error::invalid(format!(
                 "{}: not a run folder, nor a checkpoint file in one (RUN/{CHECKPOINT_DIR}/*.ckpt)",
@@ -96,11 +118,20 @@ pub fn load_policy(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<L
     load_from(config, path, choice, net)
 }
 
-/// The run's chosen policy: of a run folder, its `best.ckpt` where it has one (the best
+/// The run's chosen policy: of a run folder, its best finalist where it has validated them
+/// again (`--finalists`, at the run's end), else its `best.ckpt` where it has one (the best
 /// periodic evaluation), else its newest checkpoint; or the checkpoint file given.
 pub fn load_chosen(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<Loaded> {
     if run_or_checkpoint.is_dir() {
         let (run, config) = RunDir::open(run_or_checkpoint)?;
+        if let Some((path, row, of)) = chosen_finalist(&run, &config)? {
+            let choice = Choice::Finalist {
+                first_course: config.evaluation.first_course,
+                max_score: row.cap,
+                of,
+            };
+            return load_from(config, path, choice, net);
+        }
         let best = run.best_checkpoint_path();
         if best.is_file() {
             let choice = Choice::Best {
@@ -112,7 +143,7 @@ pub fn load_chosen(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<L
     load_policy(run_or_checkpoint, net)
 }
 
-fn load_from(
+pub(super) fn load_from(
     mut config: RunConfig,
     path: PathBuf,
     choice: Choice,

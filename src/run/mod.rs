@@ -6,6 +6,8 @@
 //! DIR/eval.csv               one row per evaluation
 //! DIR/checkpoints/episode-00008000.ckpt   the last few checkpoints, named by episode
 //! DIR/checkpoints/best.ckpt               the best periodic evaluation's model (--eval-every)
+//! DIR/checkpoints/finalists/episode-00006250.ckpt   the best few evaluations' (--finalists)
+//! DIR/finalists.csv          their second validation, at the run's end
 //! ```
 
 use std::fs;
@@ -18,11 +20,16 @@ use crate::config::{LegacyConfig, RunConfig};
 use crate::error::{Error, Result};
 pub use crate::metrics::{EVAL_FILE, METRICS_FILE};
 
+mod finalists;
 mod load;
+pub use finalists::{chosen_finalist, validate_finalists};
 pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
 
 pub const CONFIG_FILE: &str = "config.json";
 pub const CHECKPOINT_DIR: &str = "checkpoints";
+/// The finalists' policies, in the checkpoint folder.
+const FINALIST_DIR: &str = "finalists";
+pub const FINALISTS_FILE: &str = "finalists.csv";
 /// Checkpoints kept besides the newest.
 const KEEP_OLD_CHECKPOINTS: usize = 2;
 /// The run-folder format this build writes: 2 has the config in parts; 1 (read) a flat one.
@@ -181,28 +188,45 @@ impl RunDir {
         self.path.join(CHECKPOINT_DIR).join("best.ckpt")
     }
 
-    /// Checkpoints in the folder, oldest first, with their episode numbers.
-    pub fn checkpoints(&self) -> Result<Vec<(u64, PathBuf)>> {
-        let dir = self.path.join(CHECKPOINT_DIR);
-        let entries = match fs::read_dir(&dir) {
-            Ok(e) => e,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-            Err(e) => return Err(Error::io(&dir, e)),
-        };
-        let mut found = Vec::new();
-        for entry in entries {
-            let p = entry.map_err(|e| Error::io(&dir, e))?.path();
-            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            if let Some(n) = name
-                .strip_prefix("episode-")
-                .and_then(|n| n.strip_suffix(".ckpt"))
-                .and_then(|n| n.parse::<u64>().ok())
-            {
-                found.push((n, p));
+    fn finalist_dir(&self) -> PathBuf {
+        self.path.join(CHECKPOINT_DIR).join(FINALIST_DIR)
+    }
+
+    /// The policy of a finalist, the model of the periodic evaluation after `episode`.
+    pub fn finalist_path(&self, episode: u64) -> PathBuf {
+        self.finalist_dir()
+            .join(format!("episode-{episode:08}.ckpt"))
+    }
+
+    /// The finalists' second validation (rows of [`crate::metrics::EvalRow`]).
+    pub fn finalists_path(&self) -> PathBuf {
+        self.path.join(FINALISTS_FILE)
+    }
+
+    /// The finalists kept, oldest first, with their episode numbers.
+    pub fn finalists(&self) -> Result<Vec<(u64, PathBuf)>> {
+        episode_files(&self.finalist_dir())
+    }
+
+    /// Makes sure the finalists' folder exists.
+    pub fn ensure_finalist_dir(&self) -> Result<()> {
+        let dir = self.finalist_dir();
+        fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))
+    }
+
+    /// Deletes the finalists of episodes not in `keep`.
+    pub fn prune_finalists(&self, keep: &[u64]) -> Result<()> {
+        for (n, p) in self.finalists()? {
+            if !keep.contains(&n) {
+                fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
             }
         }
-        found.sort();
-        Ok(found)
+        Ok(())
+    }
+
+    /// Checkpoints in the folder, oldest first, with their episode numbers.
+    pub fn checkpoints(&self) -> Result<Vec<(u64, PathBuf)>> {
+        episode_files(&self.path.join(CHECKPOINT_DIR))
     }
 
     /// The newest checkpoint, if any.
@@ -213,16 +237,17 @@ impl RunDir {
     /// Deletes the temporary files of checkpoints whose writing was interrupted (a crash or a
     /// kill while saving); the finished checkpoints are untouched.
     pub fn remove_interrupted_writes(&self) -> Result<usize> {
-        let dir = self.path.join(CHECKPOINT_DIR);
-        let Ok(entries) = fs::read_dir(&dir) else {
-            return Ok(0);
-        };
         let mut removed = 0;
-        for entry in entries {
-            let p = entry.map_err(|e| Error::io(&dir, e))?.path();
-            if p.extension().is_some_and(|x| x == "tmp") {
-                fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
-                removed += 1;
+        for dir in [self.path.join(CHECKPOINT_DIR), self.finalist_dir()] {
+            let Ok(entries) = fs::read_dir(&dir) else {
+                continue;
+            };
+            for entry in entries {
+                let p = entry.map_err(|e| Error::io(&dir, e))?.path();
+                if p.extension().is_some_and(|x| x == "tmp") {
+                    fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
+                    removed += 1;
+                }
             }
         }
         Ok(removed)
@@ -237,4 +262,27 @@ impl RunDir {
         }
         Ok(())
     }
+}
+
+/// The files `episode-N.ckpt` of a folder (none if it does not exist), oldest first.
+fn episode_files(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(Error::io(dir, e)),
+    };
+    let mut found = Vec::new();
+    for entry in entries {
+        let p = entry.map_err(|e| Error::io(dir, e))?.path();
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if let Some(n) = name
+            .strip_prefix("episode-")
+            .and_then(|n| n.strip_suffix(".ckpt"))
+            .and_then(|n| n.parse::<u64>().ok())
+        {
+            found.push((n, p));
+        }
+    }
+    found.sort();
+    Ok(found)
 }

@@ -33,6 +33,25 @@ pub fn install_stop_handler() {
     });
 }
 
+/// Which checkpoint the training loop's `save` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Saved {
+    /// The agent's whole state, named by its episode (older ones pruned).
+    Latest,
+    /// The policy alone, as `best.ckpt`.
+    Best,
+    /// The policy alone, as a finalist (`checkpoints/finalists/`).
+    Finalist,
+}
+
+/// The episodes of the `count` best validations: the higher mean first, and of equal means
+/// the earlier (as `best.ckpt` keeps the first of equal bests).
+pub(crate) fn top(validations: &[(u64, f64)], count: u32) -> Vec<u64> {
+    let mut ranked = validations.to_vec();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    ranked.iter().take(count as usize).map(|v| v.0).collect()
+}
+
 /// How often the metrics' rows are pushed to the file between checkpoints.
 const FLUSH_EVERY: Duration = Duration::from_secs(2);
 
@@ -60,8 +79,10 @@ pub(super) struct EpisodeLog {
     pub recent: Recent,
     /// Env steps of the episodes recorded (what `--total-steps` counts).
     pub played: u64,
-    /// The best periodic evaluation's mean so far (its model is `checkpoints/best.ckpt`).
-    best_mean: Option<f64>,
+    /// The periodic evaluations so far, (episode, mean): the best one's model is
+    /// `checkpoints/best.ckpt`, the best few's the finalists.
+    validations: Vec<(u64, f64)>,
+    run: RunDir,
     /// When the last checkpoint of this session was written (for `--checkpoint-minutes`).
     last_save: Instant,
     /// When the metrics' buffered rows were last pushed to the file.
@@ -70,6 +91,18 @@ pub(super) struct EpisodeLog {
 
 impl EpisodeLog {
     pub fn open(run: &RunDir, config: &RunConfig) -> Result<EpisodeLog> {
+        // Only the periodic evaluations' courses choose (rows of older versions: the
+        // protocol's).
+        let validations: Vec<(u64, f64)> = read_rows::<EvalRow>(&run.eval_path())?
+            .iter()
+            .filter(|r| r.first_course.unwrap_or(EVAL_SEED_BASE) == config.evaluation.first_course)
+            .map(|r| (r.episode, r.mean))
+            .collect();
+        // A resumed run's finalists are those of the evaluations it kept (the later ones'
+        // models are trained again).
+        if let Some(f) = config.evaluation.finalists {
+            run.prune_finalists(&top(&validations, f.count))?;
+        }
         // A resumed run's recent figures go on from the episodes already recorded.
         let mut recent = Recent::new(100);
         let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
@@ -82,15 +115,8 @@ impl EpisodeLog {
             eval_path: run.eval_path(),
             recent,
             played: env_steps(&rows),
-            // Only the periodic evaluations' courses choose (rows of older versions: the
-            // protocol's).
-            best_mean: read_rows::<EvalRow>(&run.eval_path())?
-                .iter()
-                .filter(|r| {
-                    r.first_course.unwrap_or(EVAL_SEED_BASE) == config.evaluation.first_course
-                })
-                .map(|r| r.mean)
-                .reduce(f64::max),
+            validations,
+            run: run.clone(),
             last_save: Instant::now(),
             last_flush: Instant::now(),
         })
@@ -112,7 +138,7 @@ impl EpisodeLog {
         to: u64,
         config: &RunConfig,
         evaluate: impl FnOnce() -> EvalReport,
-        save: impl Fn(bool) -> Result<()>,
+        save: impl Fn(Saved) -> Result<()>,
     ) -> Result<()> {
         let crossed = |every: u64| to / every > from / every;
         let done = config.schedule.reached(to, self.played);
@@ -124,17 +150,28 @@ impl EpisodeLog {
             let report = evaluate();
             self.evals.write(&report.row(to))?;
             self.evals.sync()?;
-            if self.best_mean.is_none_or(|b| report.mean > b) {
-                self.best_mean = Some(report.mean);
+            let best = self.validations.iter().all(|&(_, m)| report.mean > m);
+            self.validations.push((to, report.mean));
+            if best {
                 self.metrics.sync()?;
-                save(true)?;
+                save(Saved::Best)?;
+            }
+            if let Some(f) = config.evaluation.finalists {
+                // Saved before the others are pruned, and before the checkpoint of this
+                // episode: a resume from it finds every finalist of the rows it keeps.
+                let kept = top(&self.validations, f.count);
+                if kept.contains(&to) {
+                    self.metrics.sync()?;
+                    save(Saved::Finalist)?;
+                }
+                self.run.prune_finalists(&kept)?;
             }
         }
         let minutes = config.checkpoints.minutes;
         let timed = minutes > 0.0 && self.last_save.elapsed().as_secs_f64() >= 60.0 * minutes;
         if crossed(config.checkpoints.every) || done || timed {
             self.metrics.sync()?;
-            save(false)?;
+            save(Saved::Latest)?;
             self.last_save = Instant::now();
         }
         // Rows reach the file within seconds for whoever reads it (a CNN's 8 KB of buffered rows

@@ -22,8 +22,8 @@ use crate::config::{AgentConfig, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
-use crate::run::RunDir;
-use log::{EpisodeLog, progress_bar};
+use crate::run::{RunDir, validate_finalists};
+use log::{EpisodeLog, Saved, progress_bar};
 
 /// Starts a new run in `dir` (refused if it exists and is not empty).
 pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
@@ -129,10 +129,12 @@ pub fn train_resume(dir: &Path, length: Length, show_progress: bool) -> Result<T
         let kept: Vec<EpisodeRow> = rows.into_iter().filter(|r| r.episode <= n).collect();
         rewrite_rows(&run.metrics_path(), &kept)?;
     }
-    let evals: Vec<EvalRow> = read_rows(&run.eval_path())?;
-    if evals.iter().any(|r| r.episode > n) {
-        let kept: Vec<EvalRow> = evals.into_iter().filter(|r| r.episode <= n).collect();
-        rewrite_rows(&run.eval_path(), &kept)?;
+    for path in [run.eval_path(), run.finalists_path()] {
+        let evals: Vec<EvalRow> = read_rows(&path)?;
+        if evals.iter().any(|r| r.episode > n) {
+            let kept: Vec<EvalRow> = evals.into_iter().filter(|r| r.episode <= n).collect();
+            rewrite_rows(&path, &kept)?;
+        }
     }
     // The run's config says how long it is: a later plain --resume, `flapai eval` and the
     // exported models read the new length.
@@ -216,18 +218,24 @@ fn evaluate_now(agent: &dyn Agent, config: &RunConfig, first_course: u64) -> Eva
     evaluate(&agent.policy(), &env, first_course, e.episodes, e.max_score)
 }
 
-/// Writes the agent's checkpoint of this moment (and prunes old ones), or with `best` the run's
-/// best model so far (`checkpoints/best.ckpt`, kept beside the latest).
+/// Writes the agent's checkpoint of this moment (and prunes old ones), or the policy of the
+/// run's best model so far (`checkpoints/best.ckpt`, kept beside the latest) or of a finalist.
 fn save(
     run: &RunDir,
     agent: &dyn Agent,
     counters: &Counters,
     pending: &[Ended],
-    best: bool,
+    saved: Saved,
 ) -> Result<()> {
     run.ensure_checkpoint_dir()?;
-    if best {
-        return agent.save(&run.best_checkpoint_path(), counters, pending, true);
+    match saved {
+        Saved::Best => return agent.save(&run.best_checkpoint_path(), counters, pending, true),
+        Saved::Finalist => {
+            run.ensure_finalist_dir()?;
+            let path = run.finalist_path(counters.episode);
+            return agent.save(&path, counters, pending, true);
+        }
+        Saved::Latest => {}
     }
     agent.save(
         &run.checkpoint_path(counters.episode),
@@ -292,19 +300,25 @@ fn run_loop(
                 counters.episode,
                 config,
                 || evaluate_now(agent.as_ref(), config, config.evaluation.first_course),
-                |best| save(run, agent.as_ref(), &counters, &pending, best),
+                |saved| save(run, agent.as_ref(), &counters, &pending, saved),
             )?;
         }
         progress.show(&counters, &log, || agent.status(&counters));
     }
 
     progress.bar.finish_and_clear();
-    log.finish(
+    let mut outcome = log.finish(
         &counters,
         interrupted,
         || evaluate_now(agent.as_ref(), config, EVAL_SEED_BASE),
-        || save(run, agent.as_ref(), &counters, &pending, false),
-    )
+        || save(run, agent.as_ref(), &counters, &pending, Saved::Latest),
+    )?;
+    // The run has ended: its finalists play again, and the best of them is its chosen model
+    // (stopped before the last, `--resume` plays the rest).
+    if !outcome.interrupted && !validate_finalists(run, config, || STOP.load(Ordering::Relaxed))? {
+        outcome.interrupted = true;
+    }
+    Ok(outcome)
 }
 
 /// The progress bar (on a terminal) or a progress line every 10 s (otherwise), in episodes or,
