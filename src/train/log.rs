@@ -46,7 +46,7 @@ pub(super) enum Saved {
 
 /// The episodes of the `count` best validations: the higher mean first, and of equal means
 /// the earlier (as `best.ckpt` keeps the first of equal bests).
-pub(crate) fn top(validations: &[(u64, f64)], count: u32) -> Vec<u64> {
+fn top(validations: &[(u64, f64)], count: u32) -> Vec<u64> {
     let mut ranked = validations.to_vec();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     ranked.iter().take(count as usize).map(|v| v.0).collect()
