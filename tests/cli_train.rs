@@ -529,6 +529,24 @@ fn finalists_are_the_best_validations_and_the_best_second_validation_is_chosen()
     let again: Vec<flapai::metrics::EvalRow> =
         flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
     assert_eq!(again, second);
+
+    // A second validation that was stopped before its last finalist: until it ends, the
+    // chosen model is best.ckpt; the resume plays that finalist alone and chooses as before.
+    flapai::metrics::rewrite_rows(&run.join("finalists.csv"), &second[..2]).unwrap();
+    let fallback = flapai::run::load_chosen(&run, None).unwrap();
+    assert_eq!(fallback.checkpoint, dir.best_checkpoint_path());
+    let out = succeeds(flapai().args(["train", "--quiet", "--resume", run_s]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("finalist ").count(), 1, "{stderr}");
+    let last = format!("finalist 1 of 1 (episode {})", second[2].episode);
+    assert!(stderr.contains(&last), "{stderr}");
+    let again: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
+    assert_eq!(again, second);
+    assert_eq!(
+        flapai::run::load_chosen(&run, None).unwrap().episode,
+        best.episode
+    );
 }
 
 /// A run lengthened after its end (`--resume --episodes N`) has the finalists, their second
