@@ -303,7 +303,8 @@ impl RunConfig {
             }
             if self.evaluation.every == 0 {
                 return bad(format!(
-                    "--finalists {} needs periodic evaluations to choose among: give --eval-every N",
+                    "--finalists {} needs periodic evaluations to choose among: give --eval-every N \
+                     (or --finalists 0)",
                     f.count
                 ));
             }
@@ -443,10 +444,17 @@ impl Preset {
                     ..scaled
                 };
                 c.schedule.episodes = 16_000;
+                // Most good checkpoints cap the validations at 1000: their 5 best play the same
+                // courses again at 10,000 when the run ends, which tells them apart
+                // (`docs/results.md`, "Choosing among finalists").
                 c.evaluation = Evaluation {
                     every: 250,
                     episodes: 20,
                     max_score: 1000,
+                    finalists: Some(Finalists {
+                        count: 5,
+                        max_score: EVAL_MAX_SCORE,
+                    }),
                     ..c.evaluation
                 };
                 let n = c.net_mut().expect("a network");

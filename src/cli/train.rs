@@ -95,7 +95,7 @@ pub struct TrainArgs {
     eval_max_score: Option<u32>,
     /// Keep the policies of the best K periodic evaluations, and when the run ends validate
     /// them again on the same courses capped at --finalist-max-score: the best is the run's
-    /// chosen model (default 0: none; `best.ckpt` is).
+    /// chosen model (0: none, `best.ckpt` is; default 0, `--preset ffnn` 5).
     #[arg(long, value_name = "K")]
     finalists: Option<u32>,
     /// Score cap of the finalists' second validation (default 10000, the protocol's).
@@ -528,7 +528,8 @@ mod tests {
         let ffnn = "--agent ffnn --mode ebu --seed 0 --episodes 16000 --epsilon 0.001 \
             --epsilon-steps 200000 --target-every 1000 --net-lr 2.5e-4 --reward-alive 0.1 \
             --reward-pipe 1 --reward-death -1 --train-max-score 30 --eval-every 250 \
-            --eval-episodes 20 --eval-max-score 1000 --checkpoint-every 500";
+            --eval-episodes 20 --eval-max-score 1000 --finalists 5 --finalist-max-score 10000 \
+            --checkpoint-every 500";
         let cnn = "--agent cnn --mode ebu --frames 2 --episodes 1000000 --total-steps 2000000 \
             --seed 0 --net-lr 2e-4 \
             --net-lr-final 2e-5 --net-lr-steps 1000000 --epsilon 0.001 --epsilon-start 1 \
@@ -544,6 +545,9 @@ mod tests {
             let c = resolve(&["--preset", preset, "--seed", "3", "--net-lr", "1e-3"]).unwrap();
             assert_eq!((c.seed, c.net().unwrap().lr), (3, 1e-3));
         }
+        // `--finalists 0`: the preset's runs choose best.ckpt, as before session 17.
+        let c = resolve(&["--preset", "ffnn", "--finalists", "0"]).unwrap();
+        assert_eq!(c.evaluation.finalists, None);
         let e = resolve(&["--preset", "cnn", "--agent", "qlearning"]).unwrap_err();
         assert!(
             e.to_string()
