@@ -46,12 +46,12 @@ pub fn validate_finalists(
         .collect();
     let e = &config.evaluation;
     let mut log = CsvLog::append(&run.finalists_path())?;
+    let env = config.train_env();
     for (i, (episode, path)) in todo.iter().enumerate() {
         if stop() {
             return Ok(false);
         }
         let loaded = load_from(config.clone(), path.clone(), Choice::Given, None)?;
-        let env = config.train_env();
         let report = evaluate(
             &loaded.policy,
             &env,

@@ -75,7 +75,6 @@ pub struct TrainOutcome {
 pub(super) struct EpisodeLog {
     metrics: CsvLog,
     evals: CsvLog,
-    eval_path: std::path::PathBuf,
     pub recent: Recent,
     /// Env steps of the episodes recorded (what `--total-steps` counts).
     pub played: u64,
@@ -112,7 +111,6 @@ impl EpisodeLog {
         Ok(EpisodeLog {
             metrics: CsvLog::append(&run.metrics_path())?,
             evals: CsvLog::append(&run.eval_path())?,
-            eval_path: run.eval_path(),
             recent,
             played: env_steps(&rows),
             validations,
@@ -206,7 +204,7 @@ impl EpisodeLog {
             None
         } else {
             let report = evaluate();
-            let recorded: Vec<EvalRow> = read_rows(&self.eval_path)?;
+            let recorded: Vec<EvalRow> = read_rows(&self.run.eval_path())?;
             let row = report.row(episodes);
             if recorded
                 .last()
