@@ -381,17 +381,18 @@ pub fn run_seeds(
         )));
     }
     queue.reverse();
-    let mut running: Vec<(u64, Child, Instant)> = Vec::new();
+    let mut running: Vec<InFlight> = Vec::new();
     let mut failed: Vec<(u64, String)> = Vec::new();
     let mut last_progress = Instant::now();
     loop {
         if STOP.load(Ordering::Relaxed) {
             // Each run checkpoints and exits, as on Ctrl-C (which a terminal sends them too).
-            for (_, child, _) in &running {
-                crate::model::signal::terminate(child.id());
+            for run in &running {
+                crate::model::signal::terminate(run.child.id());
             }
-            for (seed, mut child, _) in running {
-                match child.wait() {
+            for mut run in running {
+                let seed = run.seed;
+                match run.child.wait() {
                     Ok(status) if status.success() => {
                         eprintln!("seed {seed}: stopped, its checkpoint saved")
                     }
@@ -414,7 +415,12 @@ pub fn run_seeds(
                 _ => "started",
             };
             eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
-            running.push((seed, child, Instant::now()));
+            running.push(InFlight {
+                seed,
+                child,
+                started: Instant::now(),
+                steps_then: steps_done(out, seed).unwrap_or(0),
+            });
         }
         if running.is_empty() {
             break;
@@ -422,12 +428,12 @@ pub fn run_seeds(
         std::thread::sleep(Duration::from_millis(200));
         let mut k = 0;
         while k < running.len() {
-            let status = running[k].1.try_wait().map_err(|e| Error::io(exe, e))?;
+            let status = running[k].child.try_wait().map_err(|e| Error::io(exe, e))?;
             let Some(status) = status else {
                 k += 1;
                 continue;
             };
-            let (seed, _, started) = running.swap_remove(k);
+            let InFlight { seed, started, .. } = running.swap_remove(k);
             let minutes = started.elapsed().as_secs_f64() / 60.0;
             if status.success() && !matches!(stage(out, &manifest, seed)?, Stage::Done) {
                 // Its own process was stopped (a signal to it alone): it checkpointed and left
@@ -447,15 +453,18 @@ pub fn run_seeds(
         if last_progress.elapsed() > Duration::from_secs(60) {
             let line: Vec<String> = running
                 .iter()
-                .map(|(seed, _, _)| {
-                    let at = format!("seed {seed} at episode {}", episodes_done(out, *seed));
+                .map(|run| {
+                    let seed = run.seed;
+                    let at = format!("seed {seed} at episode {}", episodes_done(out, seed));
                     // How far along its length: env steps where it has them (the rows are a
                     // few MB at most), else episodes.
                     match (length.total_steps, length.episodes) {
-                        (Some(n), _) => match steps_done(out, *seed) {
+                        (Some(n), _) => match steps_done(out, seed) {
                             Some(played) => format!(
-                                "{at} ({played} of {n} env steps, {:.0}%)",
-                                100.0 * played as f64 / n as f64
+                                "{at} ({played} of {n} env steps, {:.0}%{})",
+                                100.0 * played as f64 / n as f64,
+                                run.time_left(played, n)
+                                    .map_or(String::new(), |t| format!(", {t} left at this rate"))
                             ),
                             None => at,
                         },
@@ -469,6 +478,38 @@ pub fn run_seeds(
         }
     }
     Ok(SeedsOutcome::Done(report(plan, out, &failed)?))
+}
+
+/// A run of the experiment in flight: its process, when this experiment started it, and the
+/// env steps its run had played then (a resumed run's earlier steps do not count in its rate).
+struct InFlight {
+    seed: u64,
+    child: Child,
+    started: Instant,
+    steps_then: u64,
+}
+
+impl InFlight {
+    /// The time until `played` reaches `total` env steps at the run's rate since it started
+    /// here; none before it has played a step here.
+    fn time_left(&self, played: u64, total: u64) -> Option<String> {
+        let here = played.checked_sub(self.steps_then)?;
+        time_left(here, total.saturating_sub(played), self.started.elapsed())
+    }
+}
+
+/// `left` steps at the rate of `done` in `elapsed`, as "1 h 05 min" or "12 min" (rounded up);
+/// none without a rate.
+fn time_left(done: u64, left: u64, elapsed: Duration) -> Option<String> {
+    if done == 0 || elapsed.is_zero() {
+        return None;
+    }
+    let seconds = left as f64 * elapsed.as_secs_f64() / done as f64;
+    let minutes = (seconds / 60.0).ceil() as u64;
+    Some(match minutes {
+        0..60 => format!("{minutes} min"),
+        _ => format!("{} h {:02} min", minutes / 60, minutes % 60),
+    })
 }
 
 fn spawn(
@@ -861,4 +902,21 @@ pub fn markdown(r: &SeedsReport) -> String {
         let _ = writeln!(s, "\nNo run finished.");
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_time_left_is_the_rest_at_the_rate_so_far() {
+        let minute = Duration::from_secs(60);
+        // 100 steps a minute: 1000 steps left are 10 minutes, 6050 are 1 h 01 min (rounded up).
+        assert_eq!(time_left(100, 1000, minute).as_deref(), Some("10 min"));
+        assert_eq!(time_left(100, 6050, minute).as_deref(), Some("1 h 01 min"));
+        assert_eq!(time_left(100, 0, minute).as_deref(), Some("0 min"));
+        // No step played here yet, or no time: no rate.
+        assert_eq!(time_left(0, 1000, minute), None);
+        assert_eq!(time_left(100, 1000, Duration::ZERO), None);
+    }
 }
