@@ -317,15 +317,23 @@ fn an_interrupted_experiment_resumes_with_the_same_command() {
     assert!(text.contains("stopped"), "{text}");
     assert!(!out.join("report.json").exists());
     // Each run saved its checkpoint on the way out; none finished.
+    let mut saved = Vec::new();
     for k in 0..2 {
         let dir = out.join(format!("seed-{k}"));
         let run = flapai::run::RunDir::open(&dir).unwrap().0;
         let (episode, _) = run.latest_checkpoint().unwrap().expect("a checkpoint");
         assert!(episode < 20_000, "seed {k} stopped early: {episode}");
+        saved.push(episode);
     }
-    // The same command finishes the experiment.
+    // The same command finishes the experiment, and says where each run resumed.
     let done = seeds(&out, &args);
     ok(&done);
+    let said = String::from_utf8_lossy(&done.stderr);
+    for (k, episode) in saved.iter().enumerate() {
+        let line = format!("seed {k}: resumed from its checkpoint of episode {episode}");
+        assert!(said.contains(&line), "{said}");
+    }
+    assert!(said.contains("seed 2: started"), "{said}");
     let r = report(&out);
     let results = r["results"].as_array().unwrap();
     assert_eq!(results.len(), 3);

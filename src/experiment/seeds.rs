@@ -411,8 +411,15 @@ pub fn run_seeds(
         {
             let child = spawn(exe, out, plan, seed, &stage, threads)?;
             let how = match stage {
-                Stage::Resume(_) => "resumed",
-                _ => "started",
+                Stage::Resume(_) => {
+                    match RunDir::open(&seed_dir(out, seed))?.0.latest_checkpoint()? {
+                        Some((episode, _)) => {
+                            format!("resumed from its checkpoint of episode {episode}")
+                        }
+                        None => "started again (it had no checkpoint yet)".to_string(),
+                    }
+                }
+                _ => "started".to_string(),
             };
             eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
             running.push(InFlight {
