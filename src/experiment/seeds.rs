@@ -409,24 +409,24 @@ pub fn run_seeds(
         while running.len() < jobs
             && let Some((seed, stage)) = queue.pop()
         {
-            let child = spawn(exe, out, plan, seed, &stage, threads)?;
-            let how = match stage {
-                Stage::Resume(_) => {
-                    match RunDir::open(&seed_dir(out, seed))?.0.latest_checkpoint()? {
-                        Some((episode, _)) => {
-                            format!("resumed from its checkpoint of episode {episode}")
-                        }
-                        None => "started again (it had no checkpoint yet)".to_string(),
-                    }
-                }
-                _ => "started".to_string(),
+            // Read before the run starts: a resumed run drops its rows past its checkpoint.
+            let (how, steps_then) = match stage {
+                Stage::Resume(_) => match resume_point(out, seed)? {
+                    (Some(episode), steps) => (
+                        format!("resumed from its checkpoint of episode {episode}"),
+                        steps,
+                    ),
+                    (None, _) => ("started again (it had no checkpoint yet)".to_string(), 0),
+                },
+                _ => ("started".to_string(), 0),
             };
+            let child = spawn(exe, out, plan, seed, &stage, threads)?;
             eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
             running.push(InFlight {
                 seed,
                 child,
                 started: Instant::now(),
-                steps_then: steps_done(out, seed).unwrap_or(0),
+                steps_then,
             });
         }
         if running.is_empty() {
@@ -592,6 +592,16 @@ fn steps_done(out: &Path, seed: u64) -> Option<u64> {
     let path = seed_dir(out, seed).join(crate::run::METRICS_FILE);
     let rows: Vec<EpisodeRow> = read_rows(&path).ok()?;
     Some(env_steps(&rows))
+}
+
+/// Where seed `seed`'s run resumes: its newest checkpoint's episode (none: it has none, and
+/// starts again) and the env steps played by then.
+fn resume_point(out: &Path, seed: u64) -> Result<(Option<u64>, u64)> {
+    let dir = seed_dir(out, seed);
+    let episode = RunDir::open(&dir)?.0.latest_checkpoint()?.map(|(e, _)| e);
+    let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
+    let by_then = rows.partition_point(|r| Some(r.episode) <= episode);
+    Ok((episode, env_steps(&rows[..by_then])))
 }
 
 /// Episodes recorded so far by seed `seed`'s run.
@@ -925,5 +935,37 @@ mod tests {
         // No step played here yet, or no time: no rate.
         assert_eq!(time_left(0, 1000, minute), None);
         assert_eq!(time_left(100, 1000, Duration::ZERO), None);
+    }
+
+    #[test]
+    fn a_run_resumes_at_its_checkpoint_with_the_steps_played_by_then() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path();
+        let dir = seed_dir(out, 3);
+        let run = RunDir::create(&dir, &crate::config::Preset::Paper.config()).unwrap();
+        let row = |episode, steps| EpisodeRow {
+            episode,
+            steps,
+            score: 0,
+            ret: 0.0,
+            epsilon: 0.0,
+            lr: 0.0,
+            table_states: 0,
+            truncated: false,
+            loss: None,
+            updates: 0,
+            wall_s: 0.0,
+            sps: 0.0,
+        };
+        let rows = [row(1, 10), row(2, 20), row(3, 40)];
+        crate::metrics::rewrite_rows(&run.metrics_path(), &rows).unwrap();
+        // No checkpoint yet: the run starts again, from no steps.
+        assert_eq!(resume_point(out, 3).unwrap(), (None, 0));
+        // Episode 3 was played past the checkpoint of episode 2: it is played again.
+        let checkpoint = dir
+            .join(crate::run::CHECKPOINT_DIR)
+            .join("episode-00000002.ckpt");
+        fs::write(checkpoint, b"").unwrap();
+        assert_eq!(resume_point(out, 3).unwrap(), (Some(2), 30));
     }
 }
