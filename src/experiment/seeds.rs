@@ -597,9 +597,9 @@ fn steps_done(out: &Path, seed: u64) -> Option<u64> {
 /// Where seed `seed`'s run resumes: its newest checkpoint's episode (none: it has none, and
 /// starts again) and the env steps played by then.
 fn resume_point(out: &Path, seed: u64) -> Result<(Option<u64>, u64)> {
-    let dir = seed_dir(out, seed);
-    let episode = RunDir::open(&dir)?.0.latest_checkpoint()?.map(|(e, _)| e);
-    let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
+    let run = RunDir::open(&seed_dir(out, seed))?.0;
+    let episode = run.latest_checkpoint()?.map(|(e, _)| e);
+    let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
     let by_then = rows.partition_point(|r| Some(r.episode) <= episode);
     Ok((episode, env_steps(&rows[..by_then])))
 }
