@@ -1,0 +1,348 @@
+//! `flapai experiment seeds`: one preset trained on N seeds, each an independent `flapai train`
+//! process in its own run folder, as many at once as `jobs`; then every run's chosen model (its
+//! best on the validation courses, else its newest) evaluated on the protocol's courses, and a
+//! report across seeds (Markdown, JSON, a PNG of every seed's curve).
+//!
+//! ```text
+//! OUT/experiment.json   what was asked (preset, seeds, episodes): a rerun must ask the same
+//! OUT/seed-K/           seed K's run folder (and protocol.json, its chosen model's evaluation)
+//! OUT/logs/seed-K.log   its output
+//! OUT/models/seed-K/    its chosen model, exported (the policy only: small enough to commit)
+//! OUT/report.md, report.json, curves.png
+//! ```
+//!
+//! Nothing is lost on a crash or Ctrl-C: the runs checkpoint, and the same command again resumes
+//! the unfinished ones and skips the finished ones.
+
+mod folder;
+mod report;
+
+use std::fs;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Preset;
+use crate::error::{Error, Result};
+use crate::train::{Length, STOP, install_stop_handler};
+use folder::{Stage, episodes_done, last_line, open, resume_point, seed_dir, stage, steps_done};
+pub use report::{ProtocolScore, SeedResult, SeedsReport, markdown, pool, threshold};
+
+/// What a seeds experiment trains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SeedsPlan {
+    pub preset: Preset,
+    pub seeds: Vec<u64>,
+    /// Each run's length (none given: the preset's).
+    #[serde(flatten)]
+    pub length: Length,
+    /// More `flapai train` flags of every run, over the preset's (a variant, for ablations).
+    #[serde(default)]
+    pub flags: Vec<String>,
+}
+
+impl SeedsPlan {
+    /// The command line of this plan (for the report; the output folder left out).
+    pub fn command(&self) -> String {
+        let first = self.seeds.first().copied().unwrap_or(0);
+        let mut c = format!(
+            "flapai experiment seeds --preset {} --seeds {}",
+            self.preset.name(),
+            self.seeds.len()
+        );
+        if first != 0 {
+            c += &format!(" --first-seed {first}");
+        }
+        for flag in self.length.flags() {
+            c += &format!(" {flag}");
+        }
+        if !self.flags.is_empty() {
+            c += &format!(" -- {}", self.flags.join(" "));
+        }
+        c
+    }
+}
+
+/// How a call to [`run_seeds`] ended.
+pub enum SeedsOutcome {
+    Done(SeedsReport),
+    /// Stopped (Ctrl-C or SIGTERM): the runs checkpointed; the same command resumes them.
+    Interrupted,
+}
+
+/// How a rerun may differ from the experiment already in its folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Rerun {
+    /// Only the same plan (it resumes the unfinished runs).
+    Same,
+    /// The same plan but for a longer length (`episodes`, `total_steps`): every run continues
+    /// to it.
+    Extend,
+}
+
+/// Trains every seed of `plan` into `out` (`jobs` runs at once, each on cores / jobs threads),
+/// with the `flapai` executable `exe`, then evaluates and reports. `rerun` says how the plan
+/// may differ from an experiment already in `out`.
+pub fn run_seeds(
+    plan: &SeedsPlan,
+    out: &Path,
+    jobs: usize,
+    rerun: Rerun,
+    exe: &Path,
+) -> Result<SeedsOutcome> {
+    if plan.seeds.is_empty() || jobs == 0 {
+        return Err(Error::invalid("--seeds and --jobs must be positive"));
+    }
+    let manifest = open(out, plan, rerun)?;
+    install_stop_handler();
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let threads = (cores / jobs).max(1);
+    // Each run's length, for the progress lines: the preset's under the plan's (an experiment
+    // from before the preset was recorded: the plan's alone).
+    let length = match &manifest.preset_config {
+        Some(c) => Length::of(&manifest.schedule(&c.schedule)),
+        None => plan.length,
+    };
+    let mut queue: Vec<(u64, Stage)> = Vec::new();
+    for &seed in &plan.seeds {
+        match stage(out, &manifest, seed)? {
+            Stage::Done => eprintln!("seed {seed}: finished earlier"),
+            s => queue.push((seed, s)),
+        }
+    }
+    // A run that has not started would train today's preset: it must be the experiment's.
+    let recipe_changed = manifest
+        .preset_config
+        .as_ref()
+        .is_some_and(|c| *c != plan.preset.config());
+    if recipe_changed && queue.iter().any(|(_, s)| matches!(s, Stage::Start)) {
+        return Err(Error::invalid(format!(
+            "{}: --preset {} has changed since this experiment started (with flapai {}): \
+             the runs not yet started would train another recipe; resume it with that \
+             flapai, or pick another --out",
+            out.display(),
+            plan.preset.name(),
+            manifest.flapai
+        )));
+    }
+    queue.reverse();
+    let mut running: Vec<InFlight> = Vec::new();
+    let mut failed: Vec<(u64, String)> = Vec::new();
+    let mut last_progress = Instant::now();
+    loop {
+        if STOP.load(Ordering::Relaxed) {
+            // Each run checkpoints and exits, as on Ctrl-C (which a terminal sends them too).
+            for run in &running {
+                crate::model::signal::terminate(run.child.id());
+            }
+            for mut run in running {
+                let seed = run.seed;
+                match run.child.wait() {
+                    Ok(status) if status.success() => {
+                        eprintln!("seed {seed}: stopped, its checkpoint saved")
+                    }
+                    // A second signal (to the run's own process too, say) exits at once: its
+                    // newest checkpoint on disk is the one it resumes from.
+                    _ => eprintln!(
+                        "seed {seed}: stopped without a checkpoint of where it was (it had \
+                         another signal); it resumes from its newest checkpoint"
+                    ),
+                }
+            }
+            return Ok(SeedsOutcome::Interrupted);
+        }
+        while running.len() < jobs
+            && let Some((seed, stage)) = queue.pop()
+        {
+            // Read before the run starts: a resumed run drops its rows past its checkpoint.
+            let (how, steps_then) = match stage {
+                Stage::Resume(_) => match resume_point(out, seed)? {
+                    (Some(episode), steps) => (
+                        format!("resumed from its checkpoint of episode {episode}"),
+                        steps,
+                    ),
+                    (None, _) => ("started again (it had no checkpoint yet)".to_string(), 0),
+                },
+                _ => ("started".to_string(), 0),
+            };
+            let child = spawn(exe, out, plan, seed, &stage, threads)?;
+            eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
+            running.push(InFlight {
+                seed,
+                child,
+                started: Instant::now(),
+                steps_then,
+            });
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        let mut k = 0;
+        while k < running.len() {
+            let status = running[k].child.try_wait().map_err(|e| Error::io(exe, e))?;
+            let Some(status) = status else {
+                k += 1;
+                continue;
+            };
+            let InFlight { seed, started, .. } = running.swap_remove(k);
+            let minutes = started.elapsed().as_secs_f64() / 60.0;
+            if status.success() && !matches!(stage(out, &manifest, seed)?, Stage::Done) {
+                // Its own process was stopped (a signal to it alone): it checkpointed and left
+                // before its end. The experiment stops as on Ctrl-C, to be resumed; a report
+                // now would count an unfinished run.
+                let done = episodes_done(out, seed);
+                eprintln!("seed {seed}: stopped at episode {done}, its checkpoint saved");
+                STOP.store(true, Ordering::Relaxed);
+            } else if status.success() {
+                eprintln!("seed {seed}: finished ({minutes:.1} min in this session)");
+            } else {
+                let why = last_line(&out.join("logs").join(format!("seed-{seed}.log")));
+                eprintln!("seed {seed}: FAILED ({status}): {why}");
+                failed.push((seed, why));
+            }
+        }
+        if last_progress.elapsed() > Duration::from_secs(60) {
+            let line: Vec<String> = running
+                .iter()
+                .map(|run| {
+                    let seed = run.seed;
+                    let at = format!("seed {seed} at episode {}", episodes_done(out, seed));
+                    // How far along its length: env steps where it has them (the rows are a
+                    // few MB at most), else episodes.
+                    match (length.total_steps, length.episodes) {
+                        (Some(n), _) => match steps_done(out, seed) {
+                            Some(played) => format!(
+                                "{at} ({played} of {n} env steps, {:.0}%{})",
+                                100.0 * played as f64 / n as f64,
+                                run.time_left(played, n)
+                                    .map_or(String::new(), |t| format!(", {t} left at this rate"))
+                            ),
+                            None => at,
+                        },
+                        (None, Some(e)) => format!("{at} of {e}"),
+                        (None, None) => at,
+                    }
+                })
+                .collect();
+            eprintln!("{}", line.join(", "));
+            last_progress = Instant::now();
+        }
+    }
+    Ok(SeedsOutcome::Done(report::write(plan, out, &failed)?))
+}
+
+/// A run of the experiment in flight: its process, when this experiment started it, and the
+/// env steps its run had played then (a resumed run's earlier steps do not count in its rate).
+struct InFlight {
+    seed: u64,
+    child: Child,
+    started: Instant,
+    steps_then: u64,
+}
+
+impl InFlight {
+    /// The time until `played` reaches `total` env steps at the run's rate since it started
+    /// here; none before it has played a step here.
+    fn time_left(&self, played: u64, total: u64) -> Option<String> {
+        let here = played.checked_sub(self.steps_then)?;
+        time_left(here, total.saturating_sub(played), self.started.elapsed())
+    }
+}
+
+/// `left` steps at the rate of `done` in `elapsed`, as "1 h 05 min" or "12 min" (rounded up);
+/// none without a rate.
+fn time_left(done: u64, left: u64, elapsed: Duration) -> Option<String> {
+    if done == 0 || elapsed.is_zero() {
+        return None;
+    }
+    let seconds = left as f64 * elapsed.as_secs_f64() / done as f64;
+    let minutes = (seconds / 60.0).ceil() as u64;
+    Some(match minutes {
+        0..60 => format!("{minutes} min"),
+        _ => format!("{} h {:02} min", minutes / 60, minutes % 60),
+    })
+}
+
+fn spawn(
+    exe: &Path,
+    out: &Path,
+    plan: &SeedsPlan,
+    seed: u64,
+    stage: &Stage,
+    threads: usize,
+) -> Result<Child> {
+    let dir = seed_dir(out, seed);
+    let mut c = Command::new(exe);
+    match stage {
+        Stage::Resume(schedule) => {
+            c.args(["train", "--quiet", "--resume"]).arg(&dir);
+            // The run's length in the experiment, which --extend may have made longer than
+            // its config's.
+            c.args(Length::of(schedule).flags());
+        }
+        _ => {
+            let preset = plan.preset.name();
+            c.args([
+                "train",
+                "--quiet",
+                "--preset",
+                preset,
+                "--seed",
+                &seed.to_string(),
+            ])
+            .arg("--run-dir")
+            .arg(&dir);
+            c.args(plan.length.flags());
+            c.args(&plan.flags);
+        }
+    }
+    let log_path = out.join("logs").join(format!("seed-{seed}.log"));
+    let log = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| Error::io(&log_path, e))?;
+    let err = log.try_clone().map_err(|e| Error::io(&log_path, e))?;
+    c.env("RAYON_NUM_THREADS", threads.to_string())
+        .stdin(Stdio::null())
+        .stdout(log)
+        .stderr(err);
+    // A process group of its own: a terminal's Ctrl-C reaches the experiment only, which then
+    // stops each run once (a run that gets two signals exits at once, without its checkpoint).
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::CommandExt;
+        // Its name in its usage and errors, whatever path `exe` is.
+        c.process_group(0).arg0("flapai");
+    }
+    c.spawn().map_err(|e| Error::io(exe, e))
+}
+
+/// `n` things, in the singular for one.
+fn count(n: usize, thing: &str) -> String {
+    match n {
+        1 => format!("1 {thing}"),
+        n => format!("{n} {thing}s"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_time_left_is_the_rest_at_the_rate_so_far() {
+        let minute = Duration::from_secs(60);
+        // 100 steps a minute: 1000 steps left are 10 minutes, 6050 are 1 h 01 min (rounded up).
+        assert_eq!(time_left(100, 1000, minute).as_deref(), Some("10 min"));
+        assert_eq!(time_left(100, 6050, minute).as_deref(), Some("1 h 01 min"));
+        assert_eq!(time_left(100, 0, minute).as_deref(), Some("0 min"));
+        // No step played here yet, or no time: no rate.
+        assert_eq!(time_left(0, 1000, minute), None);
+        assert_eq!(time_left(100, 1000, Duration::ZERO), None);
+    }
+}

@@ -1,0 +1,382 @@
+//! A seeds experiment's results: each finished run's chosen model evaluated on the protocol's
+//! courses (once: the figures are kept beside the run) and exported, the figures across seeds,
+//! the report files (Markdown, JSON, every seed's curve), and the pool of several experiments.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::SeedsPlan;
+use super::count;
+use super::folder::{MODELS_DIR, seed_dir};
+use crate::checkpoint::write_atomic;
+use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig};
+use crate::error::{Error, Result};
+use crate::eval::{EvalReport, evaluate};
+use crate::experiment::stats::{Aggregate, Estimate, aggregate};
+use crate::metrics::{EpisodeRow, env_steps, read_rows};
+use crate::plot::comparison_plot;
+use crate::run::{RunDir, load_chosen};
+
+/// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SeedResult {
+    pub seed: u64,
+    /// "finished", or why not.
+    pub status: String,
+    /// The chosen checkpoint and why it was chosen.
+    pub checkpoint: Option<String>,
+    pub choice: Option<String>,
+    /// Training episodes of the chosen model.
+    pub episode: Option<u64>,
+    /// Training minutes to the chosen model, and of the whole run (`time/wall_s`: inflated
+    /// where the run shared its cores).
+    pub minutes_to_chosen: Option<f64>,
+    pub minutes_total: Option<f64>,
+    /// Env steps to the chosen model: its training's length on any machine, shared or not.
+    #[serde(default)]
+    pub env_steps_to_chosen: Option<u64>,
+    pub protocol: Option<ProtocolScore>,
+}
+
+/// The protocol's figures of one model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProtocolScore {
+    pub mean: f64,
+    pub std: f64,
+    pub median: f64,
+    pub max: u32,
+    pub capped: f64,
+}
+
+impl From<&EvalReport> for ProtocolScore {
+    fn from(r: &EvalReport) -> Self {
+        ProtocolScore {
+            mean: r.mean,
+            std: r.std,
+            median: r.median,
+            max: r.max,
+            capped: r.capped,
+        }
+    }
+}
+
+/// What `report.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedsReport {
+    /// The command that runs (or resumes) the experiment.
+    pub command: String,
+    pub preset: Preset,
+    /// The flags beside the preset (a variant).
+    pub flags: Vec<String>,
+    pub seeds: usize,
+    pub protocol_courses: u32,
+    pub protocol_cap: u32,
+    pub results: Vec<SeedResult>,
+    /// Across the finished runs (none if no run finished).
+    pub aggregate: Option<Aggregate>,
+}
+/// A chosen model's protocol evaluation, kept beside its run (`protocol.json`) so that a second
+/// report does not play it again.
+#[derive(Serialize, Deserialize)]
+struct Cached {
+    checkpoint: String,
+    episode: u64,
+    score: ProtocolScore,
+}
+
+fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
+    let dir = seed_dir(out, seed);
+    let loaded = load_chosen(&dir, None)?;
+    let checkpoint = loaded.checkpoint.display().to_string();
+    let cache = dir.join("protocol.json");
+    let cached: Option<Cached> = fs::read_to_string(&cache)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        // The same file of this run, wherever the experiment's folder has moved since.
+        .filter(|c: &Cached| {
+            Path::new(&c.checkpoint).file_name() == loaded.checkpoint.file_name()
+                && c.episode == loaded.episode
+        });
+    let fresh = cached.is_none();
+    let score = match cached {
+        Some(c) => c.score,
+        None => {
+            eprintln!("seed {seed}: evaluating its chosen model on the protocol's courses");
+            let env = loaded.config.train_env();
+            let report = evaluate(
+                &loaded.policy,
+                &env,
+                EVAL_SEED_BASE,
+                EVAL_EPISODES,
+                EVAL_MAX_SCORE,
+            );
+            let c = Cached {
+                checkpoint: checkpoint.clone(),
+                episode: loaded.episode,
+                score: ProtocolScore::from(&report),
+            };
+            let json = serde_json::to_vec_pretty(&c).expect("a score always serializes");
+            write_atomic(&cache, &json)?;
+            c.score
+        }
+    };
+    // The chosen model alone (the policy, no replay memory): small enough to commit.
+    // Exported again whenever the chosen model changed (a resumed run chose another).
+    let model = out.join(MODELS_DIR).join(format!("seed-{seed}"));
+    if fresh && model.exists() {
+        fs::remove_dir_all(&model).map_err(|e| Error::io(&model, e))?;
+    }
+    if !model.exists() {
+        crate::run::export(&dir, &model, None)?;
+    }
+    let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
+    // The chosen model's row (rows are in episode order): its time, and the env steps up to it.
+    let chosen = rows.iter().position(|r| r.episode == loaded.episode);
+    Ok(SeedResult {
+        seed,
+        status: "finished".into(),
+        checkpoint: Some(checkpoint),
+        choice: Some(loaded.choice.describe()),
+        episode: Some(loaded.episode),
+        minutes_to_chosen: chosen.map(|i| rows[i].wall_s / 60.0),
+        minutes_total: rows.last().map(|r| r.wall_s / 60.0),
+        env_steps_to_chosen: chosen.map(|i| env_steps(&rows[..=i])),
+        protocol: Some(score),
+    })
+}
+
+/// Evaluates every finished run and writes `report.md`, `report.json` and `curves.png`.
+pub(super) fn write(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<SeedsReport> {
+    let mut results = Vec::new();
+    let mut curves = Vec::new();
+    for &seed in &plan.seeds {
+        if let Some((_, why)) = failed.iter().find(|f| f.0 == seed) {
+            results.push(SeedResult {
+                seed,
+                status: format!("failed: {why}"),
+                checkpoint: None,
+                choice: None,
+                episode: None,
+                minutes_to_chosen: None,
+                minutes_total: None,
+                env_steps_to_chosen: None,
+                protocol: None,
+            });
+            continue;
+        }
+        results.push(result_of(out, seed)?);
+        let rows: Vec<EpisodeRow> = read_rows(&seed_dir(out, seed).join(crate::run::METRICS_FILE))?;
+        curves.push((format!("seed {seed}"), rows));
+    }
+    let report = SeedsReport {
+        command: plan.command(),
+        preset: plan.preset,
+        flags: plan.flags.clone(),
+        seeds: plan.seeds.len(),
+        protocol_courses: EVAL_EPISODES,
+        protocol_cap: EVAL_MAX_SCORE,
+        aggregate: aggregate_of(&results, plan.preset),
+        results,
+    };
+    let json = serde_json::to_vec_pretty(&report).expect("a report always serializes");
+    write_atomic(&out.join("report.json"), &json)?;
+    write_atomic(&out.join("report.md"), markdown(&report).as_bytes())?;
+    if !curves.is_empty() {
+        let variant: String = plan.flags.iter().map(|f| format!(" {f}")).collect();
+        let title = format!(
+            "--preset {}{variant}: every seed's training curve",
+            plan.preset.name()
+        );
+        comparison_plot(&curves, &title, &out.join("curves.png"))?;
+    }
+    Ok(report)
+}
+
+/// What [`pool`] reads of a `report.json`.
+#[derive(Deserialize)]
+struct StoredReport {
+    preset: Preset,
+    protocol_courses: u32,
+    protocol_cap: u32,
+    results: Vec<SeedResult>,
+}
+
+/// One report across the seeds of several experiments of one recipe (their `report.json`s and
+/// exported models; nothing is trained, evaluated or written): every seed's result, in seed
+/// order, and the aggregate figures over all of them, with the same bootstrap as a single
+/// experiment's report. Refused: experiments of other presets or protocols, runs whose
+/// configs differ in anything but their seeds (their exported models' `config.json`), a seed
+/// in two experiments.
+pub fn pool(dirs: &[PathBuf]) -> Result<SeedsReport> {
+    if dirs.len() < 2 {
+        return Err(Error::invalid("pool needs two experiment folders or more"));
+    }
+    let refuse = |dir: &Path, why: String, at: &Path| {
+        Error::invalid(format!(
+            "{}: {why} (against {}): only runs of one recipe pool",
+            dir.display(),
+            at.display()
+        ))
+    };
+    // The first experiment's preset and protocol, and the first finished run's config (seed
+    // 0), with the folders they came from: what every other must share.
+    let mut protocol: Option<((Preset, u32, u32), &Path)> = None;
+    let mut recipe: Option<(RunConfig, &Path)> = None;
+    let mut results: Vec<SeedResult> = Vec::new();
+    for dir in dirs {
+        let path = dir.join("report.json");
+        let text = fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let report: StoredReport = serde_json::from_str(&text)
+            .map_err(|e| Error::invalid(format!("{}: {e}", path.display())))?;
+        let this = (report.preset, report.protocol_courses, report.protocol_cap);
+        match protocol {
+            None => protocol = Some((this, dir)),
+            Some((want, at)) if want.0 != this.0 => {
+                let why = format!("--preset {}, not {}", this.0.name(), want.0.name());
+                return Err(refuse(dir, why, at));
+            }
+            Some((want, at)) if want != this => {
+                return Err(refuse(dir, "another protocol".into(), at));
+            }
+            Some(_) => {}
+        }
+        for r in &report.results {
+            if results.iter().any(|x| x.seed == r.seed) {
+                return Err(Error::invalid(format!(
+                    "{}: seed {} is in an earlier experiment too",
+                    dir.display(),
+                    r.seed
+                )));
+            }
+            if r.protocol.is_none() {
+                continue;
+            }
+            let model = dir.join(MODELS_DIR).join(format!("seed-{}", r.seed));
+            let (_, mut config) = RunDir::open(&model)?;
+            config.seed = 0;
+            match &recipe {
+                None => recipe = Some((config, dir)),
+                Some((want, at)) if *want != config => {
+                    let why = format!("seed {}'s config is another recipe", r.seed);
+                    return Err(refuse(dir, why, at));
+                }
+                Some(_) => {}
+            }
+        }
+        results.extend(report.results);
+    }
+    let ((preset, courses, cap), _) = protocol.expect("two folders or more were read");
+    // In seed order, as one experiment's report has them (the bootstrap resamples by index).
+    results.sort_by_key(|r| r.seed);
+    let Some(aggregate) = aggregate_of(&results, preset) else {
+        return Err(Error::invalid("no finished run in these experiments"));
+    };
+    let names: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+    Ok(SeedsReport {
+        command: format!("flapai experiment pool {}", names.join(" ")),
+        preset,
+        flags: Vec::new(),
+        seeds: results.len(),
+        protocol_courses: courses,
+        protocol_cap: cap,
+        results,
+        aggregate: Some(aggregate),
+    })
+}
+
+/// The figures across the finished runs of `results` (none if no run finished).
+fn aggregate_of(results: &[SeedResult], preset: Preset) -> Option<Aggregate> {
+    let scores: Vec<f64> = results
+        .iter()
+        .filter_map(|r| r.protocol.as_ref().map(|p| p.mean))
+        .collect();
+    (!scores.is_empty()).then(|| aggregate(&scores, threshold(preset)))
+}
+
+/// The score a run of the preset should pass (`docs/results.md`: issue "Learning that holds on
+/// every seed").
+pub fn threshold(preset: Preset) -> f64 {
+    match preset {
+        Preset::Paper => 200.0,
+        Preset::Solved => 10_000.0,
+        Preset::Ffnn => 1000.0,
+        Preset::Cnn => 200.0,
+    }
+}
+
+/// The report for people.
+pub fn markdown(r: &SeedsReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# `--preset {}{}` over {}\n\nEach seed's chosen model (its best periodic \
+         evaluation on the validation courses, or with `--finalists` the best of its finalists \
+         validated again there; else its newest checkpoint), evaluated on the protocol's {} \
+         courses capped at {}.\n",
+        r.preset.name(),
+        r.flags.iter().map(|f| format!(" {f}")).collect::<String>(),
+        count(r.seeds, "seed"),
+        r.protocol_courses,
+        r.protocol_cap
+    );
+    let _ = writeln!(
+        s,
+        "```\n{}\n```\n\nEach seed's chosen model, exported: `models/seed-N` (`flapai eval \
+         models/seed-N` evaluates it again).\n",
+        r.command
+    );
+    let _ = writeln!(
+        s,
+        "| seed | status | chosen model | mean | std | median | max | capped | env steps to it | minutes to it | minutes in all |"
+    );
+    let _ = writeln!(s, "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
+    for x in &r.results {
+        let chosen = match (x.episode, &x.choice) {
+            (Some(e), Some(c)) => format!("episode {e}: {c}"),
+            _ => "-".into(),
+        };
+        let p = x.protocol.as_ref();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {chosen} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            x.seed,
+            x.status,
+            p.map_or("-".into(), |p| format!("{:.2}", p.mean)),
+            p.map_or("-".into(), |p| format!("{:.2}", p.std)),
+            p.map_or("-".into(), |p| format!("{}", p.median)),
+            p.map_or("-".into(), |p| format!("{}", p.max)),
+            p.map_or("-".into(), |p| format!("{:.0}%", p.capped * 100.0)),
+            x.env_steps_to_chosen.map_or("-".into(), |n| n.to_string()),
+            opt(x.minutes_to_chosen),
+            opt(x.minutes_total),
+        );
+    }
+    if let Some(a) = &r.aggregate {
+        // One run has no spread to resample: its figure alone, not an interval of one point.
+        let e = |e: Estimate| match a.runs {
+            1 => format!("{:.2}", e.value),
+            _ => format!("{:.2} [{:.2}, {:.2}]", e.value, e.low, e.high),
+        };
+        let across = match a.runs {
+            1 => "the one finished run (no interval: that takes two runs or more)".to_string(),
+            n => format!("the {n} finished runs (95% bootstrap confidence intervals over runs)"),
+        };
+        let _ = writeln!(
+            s,
+            "\nAcross {across}:\n\n\
+             - mean {}\n- median {}\n- IQM {}\n- runs with a mean of {} or more: {:.0}%",
+            e(a.mean),
+            e(a.median),
+            e(a.iqm),
+            a.threshold,
+            a.share_past * 100.0
+        );
+    } else {
+        let _ = writeln!(s, "\nNo run finished.");
+    }
+    s
+}
