@@ -208,25 +208,7 @@ pub fn run_seeds(
         if last_progress.elapsed() > Duration::from_secs(60) {
             let line: Vec<String> = running
                 .iter()
-                .map(|run| {
-                    let seed = run.seed;
-                    let at = format!("seed {seed} at episode {}", episodes_done(out, seed));
-                    // How far along its length: env steps where it has them (the rows are a
-                    // few MB at most), else episodes.
-                    match (length.total_steps, length.episodes) {
-                        (Some(n), _) => match steps_done(out, seed) {
-                            Some(played) => format!(
-                                "{at} ({played} of {n} env steps, {:.0}%{})",
-                                100.0 * played as f64 / n as f64,
-                                run.time_left(played, n)
-                                    .map_or(String::new(), |t| format!(", {t} left at this rate"))
-                            ),
-                            None => at,
-                        },
-                        (None, Some(e)) => format!("{at} of {e}"),
-                        (None, None) => at,
-                    }
-                })
+                .map(|run| run.progress(out, &length))
                 .collect();
             eprintln!("{}", line.join(", "));
             last_progress = Instant::now();
@@ -245,6 +227,27 @@ struct InFlight {
 }
 
 impl InFlight {
+    /// How far along its length the run is: "seed 3 at episode 812 (166387 of 2000000 env
+    /// steps, 8%, 2 h 13 min left at this rate)", from env steps where the length has them (the
+    /// rows are a few MB at most), else episodes.
+    fn progress(&self, out: &Path, length: &Length) -> String {
+        let seed = self.seed;
+        let at = format!("seed {seed} at episode {}", episodes_done(out, seed));
+        match (length.total_steps, length.episodes) {
+            (Some(n), _) => match steps_done(out, seed) {
+                Some(played) => format!(
+                    "{at} ({played} of {n} env steps, {:.0}%{})",
+                    100.0 * played as f64 / n as f64,
+                    self.time_left(played, n)
+                        .map_or(String::new(), |t| format!(", {t} left at this rate"))
+                ),
+                None => at,
+            },
+            (None, Some(e)) => format!("{at} of {e}"),
+            (None, None) => at,
+        }
+    }
+
     /// The time until `played` reaches `total` env steps at the run's rate since it started
     /// here; none before it has played a step here.
     fn time_left(&self, played: u64, total: u64) -> Option<String> {
