@@ -156,6 +156,19 @@ pub struct Finalists {
     pub count: u32,
     /// Score cap of their second validation.
     pub max_score: u32,
+    /// Courses of their second validation, the first of the periodic evaluations' block (none:
+    /// as many as the periodic evaluations play). More courses rank close finalists better: 20
+    /// courses of a CNN whose scores spread as widely as their mean are one standard error of
+    /// a fifth of it apart (`docs/results.md`, "Its pair").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episodes: Option<u32>,
+}
+
+impl Finalists {
+    /// The courses of the second validation, for periodic evaluations of `periodic` courses.
+    pub fn courses(self, periodic: u32) -> u32 {
+        self.episodes.unwrap_or(periodic)
+    }
 }
 
 /// When checkpoints are written.
@@ -300,6 +313,9 @@ impl RunConfig {
             }
             if f.max_score == 0 {
                 return bad("--finalist-max-score must be positive, not 0".into());
+            }
+            if f.episodes == Some(0) {
+                return bad("--finalist-episodes must be positive, not 0".into());
             }
             if self.evaluation.every == 0 {
                 return bad(format!(
@@ -454,6 +470,7 @@ impl Preset {
                     finalists: Some(Finalists {
                         count: 5,
                         max_score: EVAL_MAX_SCORE,
+                        episodes: None,
                     }),
                     ..c.evaluation
                 };

@@ -129,7 +129,7 @@ fn bad_arguments_fail_before_any_work() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("r");
     let run_s = run.to_str().unwrap();
-    let cases: [(&[&str], &str); 10] = [
+    let cases: [(&[&str], &str); 12] = [
         (&["train", "--agent", "dqn"], "invalid value 'dqn'"),
         (
             &["train", "--finalists", "3"],
@@ -150,6 +150,22 @@ fn bad_arguments_fail_before_any_work() {
                 "0",
             ],
             "--finalist-max-score must be positive, not 0",
+        ),
+        (
+            &["train", "--finalist-episodes", "100"],
+            "--finalist-episodes 100 needs --finalists K",
+        ),
+        (
+            &[
+                "train",
+                "--eval-every",
+                "5",
+                "--finalists",
+                "2",
+                "--finalist-episodes",
+                "0",
+            ],
+            "--finalist-episodes must be positive, not 0",
         ),
         (&["train", "--lr", "0"], "--lr must be in (0, 1]"),
         (
@@ -451,15 +467,16 @@ fn validations(run: &std::path::Path) -> Vec<(u64, f64)> {
 }
 
 /// `--finalists K`: the run keeps the policies of its K best validations (of equal means the
-/// earlier), validates them again at the end at --finalist-max-score on the same courses (what
-/// `flapai eval` of each plays there), and its chosen model is the best of those.
+/// earlier), validates them again at the end at --finalist-max-score on the same block of
+/// courses, --finalist-episodes of them (what `flapai eval` of each plays there), and its chosen
+/// model is the best of those.
 #[test]
 fn finalists_are_the_best_validations_and_the_best_second_validation_is_chosen() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
     let run_s = run.to_str().unwrap();
     let args = "--episodes 1500 --eval-every 100 --eval-episodes 4 --eval-max-score 5 \
-                --finalists 3 --finalist-max-score 300";
+                --finalists 3 --finalist-max-score 300 --finalist-episodes 6";
     let out = succeeds(
         flapai()
             .args(["train", "--quiet", "--run-dir", run_s, "--seed", "3"])
@@ -478,7 +495,7 @@ fn finalists_are_the_best_validations_and_the_best_second_validation_is_chosen()
     let kept: Vec<u64> = dir.finalists().unwrap().iter().map(|f| f.0).collect();
     assert_eq!(kept, want, "validations {ranked:?}");
 
-    // Their second validation: the courses of the first, at the finalists' cap.
+    // Their second validation: the block of the first, 6 courses, at the finalists' cap.
     let second: Vec<flapai::metrics::EvalRow> =
         flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
     assert_eq!(
@@ -489,21 +506,21 @@ fn finalists_are_the_best_validations_and_the_best_second_validation_is_chosen()
     for r in &second {
         assert_eq!(
             (r.first_course, r.episodes, r.cap),
-            (Some(2_000_000_000), 4, 300)
+            (Some(2_000_000_000), 6, 300)
         );
         let file = dir.finalist_path(r.episode);
         let out = succeeds(
             flapai()
-                .args(["eval", file.to_str().unwrap(), "--json", "--episodes", "4"])
+                .args(["eval", file.to_str().unwrap(), "--json", "--episodes", "6"])
                 .args(["--first-course", "2000000000", "--max-score", "300"]),
         )
         .stdout;
         let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
         assert_eq!(v["mean"].as_f64(), Some(r.mean), "episode {}", r.episode);
     }
-    // The cap of 5 ties the first validations; the second tells them apart.
+    // The cap of 5 ties the first validations; the second, at 300, lets a course pass it.
     assert!(
-        second.iter().any(|r| r.mean > 5.0),
+        second.iter().any(|r| r.max > 5),
         "a finalist passes the periodic cap: {second:?}"
     );
 

@@ -101,6 +101,10 @@ pub struct TrainArgs {
     /// Score cap of the finalists' second validation (default 10000, the protocol's).
     #[arg(long)]
     finalist_max_score: Option<u32>,
+    /// Courses of the finalists' second validation, from the first of the periodic evaluations'
+    /// (default: as many as --eval-episodes).
+    #[arg(long, value_name = "N")]
+    finalist_episodes: Option<u32>,
 
     /// Tabular: grid size r of d(n, r) = r * floor(n / r) for x_diff and y_diff, or `none`
     /// (default 10).
@@ -305,6 +309,7 @@ impl TrainArgs {
             eval_max_score,
             finalists,
             finalist_max_score,
+            finalist_episodes,
             discretization,
             features,
             lr,
@@ -387,16 +392,26 @@ impl TrainArgs {
             c.schedule.total_steps = Some(n);
         }
         if let Some(count) = self.finalists {
-            let max_score = c
+            let (max_score, episodes) = c
                 .evaluation
                 .finalists
-                .map_or(EVAL_MAX_SCORE, |f| f.max_score);
-            c.evaluation.finalists = (count > 0).then_some(Finalists { count, max_score });
+                .map_or((EVAL_MAX_SCORE, None), |f| (f.max_score, f.episodes));
+            c.evaluation.finalists = (count > 0).then_some(Finalists {
+                count,
+                max_score,
+                episodes,
+            });
         }
         if let Some(max_score) = self.finalist_max_score {
             match &mut c.evaluation.finalists {
                 Some(f) => f.max_score = max_score,
                 None => bail!("--finalist-max-score {max_score} needs --finalists K"),
+            }
+        }
+        if let Some(n) = self.finalist_episodes {
+            match &mut c.evaluation.finalists {
+                Some(f) => f.episodes = Some(n),
+                None => bail!("--finalist-episodes {n} needs --finalists K"),
             }
         }
         let agent = c.agent;
@@ -545,6 +560,16 @@ mod tests {
             let c = resolve(&["--preset", preset, "--seed", "3", "--net-lr", "1e-3"]).unwrap();
             assert_eq!((c.seed, c.net().unwrap().lr), (3, 1e-3));
         }
+        // The finalists' second validation plays the periodic evaluations' courses unless
+        // --finalist-episodes says how many.
+        let f = resolve(&["--preset", "ffnn"])
+            .unwrap()
+            .evaluation
+            .finalists
+            .unwrap();
+        assert_eq!((f.episodes, f.courses(20)), (None, 20));
+        let c = resolve(&["--preset", "ffnn", "--finalist-episodes", "100"]).unwrap();
+        assert_eq!(c.evaluation.finalists.unwrap().courses(20), 100);
         // `--finalists 0`: the preset's runs choose best.ckpt, as before session 17.
         let c = resolve(&["--preset", "ffnn", "--finalists", "0"]).unwrap();
         assert_eq!(c.evaluation.finalists, None);

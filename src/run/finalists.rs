@@ -20,7 +20,7 @@ fn second_validations(run: &RunDir, config: &RunConfig, f: Finalists) -> Result<
         .into_iter()
         .filter(|r| {
             r.first_course == Some(e.first_course)
-                && r.episodes == e.episodes
+                && r.episodes == f.courses(e.episodes)
                 && r.cap == f.max_score
         })
         .collect())
@@ -56,7 +56,7 @@ pub fn validate_finalists(
             &loaded.policy,
             &env,
             e.first_course,
-            e.episodes,
+            f.courses(e.episodes),
             f.max_score,
         );
         log.write(&report.row(*episode))?;
@@ -66,7 +66,7 @@ pub fn validate_finalists(
             i + 1,
             todo.len(),
             report.mean,
-            e.episodes,
+            f.courses(e.episodes),
             f.max_score
         );
     }
