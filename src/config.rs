@@ -157,9 +157,9 @@ pub struct Finalists {
     /// Score cap of their second validation.
     pub max_score: u32,
     /// Courses of their second validation, the first of the periodic evaluations' block (none:
-    /// as many as the periodic evaluations play). More courses rank close finalists better: 20
-    /// courses of a CNN whose scores spread as widely as their mean are one standard error of
-    /// a fifth of it apart (`docs/results.md`, "Its pair").
+    /// as many as the periodic evaluations play): a CNN's scores spread about as widely as their
+    /// mean, so 20 courses tell close finalists apart by chance (`docs/results.md`, "More
+    /// courses for the finalists").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episodes: Option<u32>,
 }

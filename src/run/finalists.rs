@@ -45,6 +45,7 @@ pub fn validate_finalists(
         .filter(|(n, _)| !done.iter().any(|r| r.episode == *n))
         .collect();
     let e = &config.evaluation;
+    let courses = f.courses(e.episodes);
     let mut log = CsvLog::append(&run.finalists_path())?;
     let env = config.train_env();
     for (i, (episode, path)) in todo.iter().enumerate() {
@@ -52,13 +53,7 @@ pub fn validate_finalists(
             return Ok(false);
         }
         let loaded = load_from(config.clone(), path.clone(), Choice::Given, None)?;
-        let report = evaluate(
-            &loaded.policy,
-            &env,
-            e.first_course,
-            f.courses(e.episodes),
-            f.max_score,
-        );
+        let report = evaluate(&loaded.policy, &env, e.first_course, courses, f.max_score);
         log.write(&report.row(*episode))?;
         log.sync()?;
         eprintln!(
@@ -66,7 +61,7 @@ pub fn validate_finalists(
             i + 1,
             todo.len(),
             report.mean,
-            f.courses(e.episodes),
+            courses,
             f.max_score
         );
     }
