@@ -16,7 +16,7 @@ use crate::eval::EvalReport;
 use crate::metrics::{EpisodeRow, read_rows};
 use crate::plot::{comparison_plot, training_plot};
 use crate::replay::Order;
-use crate::run::RunDir;
+use crate::run::{RunDir, is_empty_dir};
 use crate::train::train_new;
 
 /// One row of the paper's Table 1 and its reported result.
@@ -122,12 +122,7 @@ Differences from the paper's protocol:
 
 /// Trains and evaluates every row into `out`, in parallel, and writes the table and figures.
 pub fn run_paper(base: &RunConfig, out: &Path) -> Result<Vec<RowResult>> {
-    if out.exists()
-        && std::fs::read_dir(out)
-            .map_err(|e| Error::io(out, e))?
-            .next()
-            .is_some()
-    {
+    if out.exists() && !is_empty_dir(out)? {
         return Err(Error::invalid(format!(
             "{}: the folder exists and is not empty; pick another --out",
             out.display()

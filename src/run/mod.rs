@@ -49,7 +49,8 @@ struct AnyManifest {
     config: serde_json::Value,
 }
 
-fn is_empty_dir(path: &Path) -> Result<bool> {
+/// Whether the folder `path` (which must exist) holds nothing.
+pub fn is_empty_dir(path: &Path) -> Result<bool> {
     Ok(fs::read_dir(path)
         .map_err(|e| Error::io(path, e))?
         .next()

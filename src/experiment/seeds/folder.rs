@@ -11,7 +11,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_SEED_BASE, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::metrics::{EpisodeRow, env_steps, read_rows};
-use crate::run::RunDir;
+use crate::run::{RunDir, is_empty_dir};
 
 #[derive(Serialize, Deserialize)]
 pub(super) struct Manifest {
@@ -97,12 +97,7 @@ pub(super) fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifes
             found.plan
         )));
     }
-    if out.exists()
-        && fs::read_dir(out)
-            .map_err(|e| Error::io(out, e))?
-            .next()
-            .is_some()
-    {
+    if out.exists() && !is_empty_dir(out)? {
         return Err(Error::invalid(format!(
             "{}: the folder exists and holds no experiment; pick another --out",
             out.display()
