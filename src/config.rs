@@ -478,10 +478,15 @@ impl Preset {
                 (n.mode, n.lr, n.target_every) = (LearnMode::Ebu, 2.5e-4, 1000);
                 (n.epsilon_final, n.epsilon_steps) = (0.001, 200_000);
             }
+            // Training episodes truncated at 30 pipes, as the FFNN's: at 1000, a good bird's
+            // episodes grow to thousands of env steps, so the memory holds few of them (few
+            // starts) and a run validates rarely per env step; at 30 every seed of three at the
+            // AVX2 level passed 200 where 1000 passed it on two (`docs/results.md`, "CNN
+            // variants over seeds").
             Preset::Cnn => {
                 c = RunConfig::new(AgentKind::Cnn);
                 c.env = EnvSettings {
-                    train_max_score: 1000,
+                    train_max_score: 30,
                     ..scaled
                 };
                 // A length in env steps, not episodes: 1500 episodes were 2.0 M env steps for
@@ -489,10 +494,16 @@ impl Preset {
                 // sooner), which then stopped with a quarter of the experience
                 // (`docs/results.md`, session 13). Seed 0's 1500 episodes end at 2.0 M.
                 (c.schedule.episodes, c.schedule.total_steps) = (1_000_000, Some(2_000_000));
+                // Most good checkpoints cap the validations at 200, as the FFNN's do at 1000.
                 c.evaluation = Evaluation {
                     every: 50,
                     episodes: 20,
                     max_score: 200,
+                    finalists: Some(Finalists {
+                        count: 5,
+                        max_score: EVAL_MAX_SCORE,
+                        episodes: None,
+                    }),
                     ..c.evaluation
                 };
                 c.checkpoints.every = 1000;

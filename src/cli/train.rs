@@ -551,7 +551,8 @@ mod tests {
             --epsilon-steps 20000 --reward-alive 0.1 --reward-pipe 1 --reward-death -1 \
             --replay-capacity 200000 --target-tau 0.005 --train-every 4 --learning-starts 1000 \
             --eval-every 50 --eval-episodes 20 --eval-max-score 200 --checkpoint-every 1000 \
-            --checkpoint-minutes 10 --train-max-score 1000 --policy-net target";
+            --checkpoint-minutes 10 --train-max-score 30 --policy-net target --finalists 5 \
+            --finalist-max-score 10000";
         for (preset, flags) in [("ffnn", ffnn), ("cnn", cnn)] {
             let flags: Vec<&str> = flags.split_whitespace().collect();
             let want = resolve(&flags).unwrap();
