@@ -434,6 +434,13 @@ impl Preset {
             reward_death: -1.0,
             ..EnvSettings::default()
         };
+        // The networks' choice: the 5 best periodic validations, played again at the
+        // protocol's cap when the run ends (`docs/results.md`, "Choosing among finalists").
+        let finalists = Some(Finalists {
+            count: 5,
+            max_score: EVAL_MAX_SCORE,
+            episodes: None,
+        });
         match self {
             Preset::Paper => {}
             // Never dies in evaluation (100 of 100 courses reach the 10,000 cap): the lookahead
@@ -460,18 +467,13 @@ impl Preset {
                     ..scaled
                 };
                 c.schedule.episodes = 16_000;
-                // Most good checkpoints cap the validations at 1000: their 5 best play the same
-                // courses again at 10,000 when the run ends, which tells them apart
-                // (`docs/results.md`, "Choosing among finalists").
+                // Most good checkpoints cap the validations at 1000: the finalists tell them
+                // apart.
                 c.evaluation = Evaluation {
                     every: 250,
                     episodes: 20,
                     max_score: 1000,
-                    finalists: Some(Finalists {
-                        count: 5,
-                        max_score: EVAL_MAX_SCORE,
-                        episodes: None,
-                    }),
+                    finalists,
                     ..c.evaluation
                 };
                 let n = c.net_mut().expect("a network");
@@ -494,16 +496,13 @@ impl Preset {
                 // sooner), which then stopped with a quarter of the experience
                 // (`docs/results.md`, session 13). Seed 0's 1500 episodes end at 2.0 M.
                 (c.schedule.episodes, c.schedule.total_steps) = (1_000_000, Some(2_000_000));
-                // Most good checkpoints cap the validations at 200, as the FFNN's do at 1000.
+                // Most good checkpoints cap the validations at 200: the finalists tell them
+                // apart.
                 c.evaluation = Evaluation {
                     every: 50,
                     episodes: 20,
                     max_score: 200,
-                    finalists: Some(Finalists {
-                        count: 5,
-                        max_score: EVAL_MAX_SCORE,
-                        episodes: None,
-                    }),
+                    finalists,
                     ..c.evaluation
                 };
                 c.checkpoints.every = 1000;
