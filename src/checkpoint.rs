@@ -159,9 +159,13 @@ pub fn load_with<T>(
     decode(version, payload).map_err(|e| bad(format!("corrupt checkpoint: {e}")))
 }
 
-/// Writes `bytes` to `path` through a synced temporary file and a rename.
+/// Writes `bytes` to `path` through a synced temporary file and a rename. The temporary file's
+/// name is this process's own (`NAME.PID.tmp`): an experiment's report may be written by two of
+/// its tasks at once, each whole.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
+    let mut name = path.file_name().unwrap_or_default().to_owned();
+    name.push(format!(".{}.tmp", std::process::id()));
+    let tmp = path.with_file_name(name);
     let result = (|| {
         let mut f = File::create(&tmp)?;
         f.write_all(bytes)?;

@@ -26,6 +26,74 @@ enum Experiment {
     /// every seed's result and the mean, median and IQM over all of them, printed (Markdown, or
     /// JSON with --json); nothing is trained or written.
     Pool(PoolArgs),
+    /// One run of an experiment, the unit of work every executor runs: task K trains (or
+    /// resumes) the run of the plan's K-th seed, evaluates its chosen model on the protocol, and
+    /// writes the report if it was the last; a finished run's task ends at once. Run it by hand,
+    /// or from a Slurm array, a Kubernetes Indexed Job or GNU parallel (docs/cluster.md).
+    Run(RunArgs),
+    /// Where each run of an experiment stands: pending, running, stopped, finished or failed,
+    /// with its episode, env steps, newest validation and the Slurm job or process holding it.
+    Status(StatusArgs),
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    /// The experiment's folder (made by `flapai experiment seeds`).
+    out: PathBuf,
+    /// Which run: its index in the plan's seeds, from 0 (a Slurm array's $SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    task: usize,
+}
+
+#[derive(Args, Debug)]
+struct StatusArgs {
+    /// The experiment's folder.
+    out: PathBuf,
+    /// Print it as JSON instead.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Where an experiment's runs train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Executor {
+    /// Processes on this machine, --jobs at once.
+    Local,
+    /// One Slurm job array (sbatch), one array task per run.
+    Slurm,
+    /// None: only write the plan, for another engine to run its tasks (`experiment run`).
+    None,
+}
+
+/// The scheduler's options, for `--executor slurm`.
+#[derive(Args, Debug)]
+struct SlurmArgs {
+    /// Where the runs train.
+    #[arg(long, value_enum, default_value_t = Executor::Local)]
+    executor: Executor,
+    /// Slurm partition (default: the cluster's).
+    #[arg(long)]
+    partition: Option<String>,
+    /// Each task's time limit, in Slurm's forms ("90" minutes, "2:00:00", "1-00:00:00");
+    /// default: the partition's. A task checkpoints and requeues itself before it.
+    #[arg(long)]
+    time: Option<String>,
+    /// CPUs of each task (its threads).
+    #[arg(long, default_value_t = 1)]
+    cpus_per_task: usize,
+    /// Memory of each task, as sbatch's --mem ("4G"; default: the cluster's).
+    #[arg(long)]
+    mem: Option<String>,
+    /// Seconds before the time limit at which a task is signalled to checkpoint and requeue.
+    #[arg(long, default_value_t = 300)]
+    signal_seconds: u32,
+    /// One more sbatch option for every task (repeatable), e.g. --sbatch-arg=--account=lab.
+    #[arg(long, allow_hyphen_values = true)]
+    sbatch_arg: Vec<String>,
+    /// With Slurm: wait for the array to end, then write the report (otherwise the command
+    /// returns once submitted, and the last task writes it).
+    #[arg(long)]
+    wait: bool,
 }
 
 #[derive(Args, Debug)]
@@ -68,7 +136,8 @@ struct SeedsArgs {
     /// The first seed (the runs train seeds F, F + 1, ...).
     #[arg(long, default_value_t = 0)]
     first_seed: u64,
-    /// Runs at once (default: one per core, one for the CNN, which uses every core).
+    /// Runs at once (default: one per core, one for the CNN, which uses every core; with
+    /// --executor slurm: the array's limit of running tasks, default none).
     #[arg(long)]
     jobs: Option<usize>,
     /// Training episodes of each run (default: the preset's).
@@ -87,6 +156,8 @@ struct SeedsArgs {
     /// resumes it.
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    slurm: SlurmArgs,
     /// More `flapai train` flags for every run, after `--`: a variant of the preset, e.g.
     /// `-- --target-tau 0.005 --policy-net target`.
     #[arg(last = true, allow_hyphen_values = true)]
@@ -98,7 +169,52 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
         Experiment::Paper(args) => paper(args),
         Experiment::Seeds(args) => seeds(args),
         Experiment::Pool(args) => pool(args),
+        Experiment::Run(args) => run_task(args),
+        Experiment::Status(args) => status(args),
     }
+}
+
+fn run_task(args: RunArgs) -> Result<()> {
+    use flapai::experiment::seeds::{TaskOutcome, slurm};
+    let resolve = |argv: &[String]| {
+        super::train::resolve_flags(argv).map_err(|e| flapai::Error::invalid(format!("{e:#}")))
+    };
+    flapai::train::install_time_limit_handler();
+    match flapai::experiment::seeds::run_task(&args.out, args.task, &resolve)? {
+        TaskOutcome::Finished { result, all } => {
+            let mean = result.protocol.as_ref().map_or(f64::NAN, |p| p.mean);
+            println!(
+                "task {}: seed {} finished: {mean:.2} on the protocol",
+                args.task, result.seed
+            );
+            if all {
+                println!("every run finished: wrote report.md to {}", args.out.display());
+            }
+        }
+        TaskOutcome::Stopped { episode } => {
+            println!(
+                "task {}: stopped at episode {episode}, its checkpoint saved",
+                args.task
+            );
+            let time_up = flapai::train::TIME_UP.load(std::sync::atomic::Ordering::Relaxed);
+            if time_up && std::env::var_os("SLURM_JOB_ID").is_some() {
+                // Said first: Slurm ends this process as it requeues the job.
+                println!("task {}: requeued before its time limit", args.task);
+                slurm::requeue_self()?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn status(args: StatusArgs) -> Result<()> {
+    let runs = flapai::experiment::seeds::status(&args.out)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&runs)?);
+    } else {
+        println!("{}", flapai::experiment::seeds::status_table(&runs));
+    }
+    Ok(())
 }
 
 fn pool(args: PoolArgs) -> Result<()> {
@@ -164,9 +280,7 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         },
         flags: args.flags,
     };
-    let mut argv = vec!["flapai".to_owned(), "--preset".into(), name.into()];
-    argv.extend(plan.length.flags());
-    argv.extend(plan.flags.iter().cloned());
+    let argv = plan.train_argv(None);
     // The experiment sets each run's seed, folder and length.
     let experiments = [
         ["--seed", "--run-dir", "--resume"].as_slice(),
@@ -198,6 +312,27 @@ fn seeds(args: SeedsArgs) -> Result<()> {
         "--preset {name} on {seeds}, {jobs} at a time, into {}",
         out.display()
     );
+    let rerun = if args.extend {
+        Rerun::Extend
+    } else {
+        Rerun::Same
+    };
+    match args.slurm.executor {
+        Executor::Slurm => return submit_to_slurm(&plan, &out, rerun, &args.slurm, args.jobs),
+        Executor::None => {
+            flapai::experiment::seeds::write_plan(&plan, &out, rerun)?;
+            println!(
+                "wrote the plan of {} to {}: run `flapai experiment run {} --task K` for K in \
+                 0..{}",
+                count(plan.seeds.len(), "run"),
+                out.join("experiment.json").display(),
+                out.display(),
+                plan.seeds.len()
+            );
+            return Ok(());
+        }
+        Executor::Local => {}
+    }
     // Every run of the experiment trains with this binary, even if a rebuild replaces its file
     // while the experiment runs (Linux's /proc/self/exe is the running binary, not a path).
     let running = Path::new("/proc/self/exe");
@@ -206,24 +341,78 @@ fn seeds(args: SeedsArgs) -> Result<()> {
     } else {
         std::env::current_exe()?
     };
-    let rerun = if args.extend {
-        Rerun::Extend
-    } else {
-        Rerun::Same
-    };
     match run_seeds(&plan, &out, jobs, rerun, &exe)? {
         SeedsOutcome::Interrupted => println!(
             "stopped: the same command resumes the experiment, each run from its newest checkpoint"
         ),
-        SeedsOutcome::Done(report) => {
-            println!("{}", flapai::experiment::seeds::markdown(&report));
-            println!(
-                "wrote report.md, report.json and curves.png to {}",
-                out.display()
-            );
+        SeedsOutcome::Done(report) => print_report(&report, &out),
+    }
+    Ok(())
+}
+
+fn print_report(report: &flapai::experiment::seeds::SeedsReport, out: &Path) {
+    println!("{}", flapai::experiment::seeds::markdown(report));
+    println!(
+        "wrote report.md, report.json and curves.png to {}",
+        out.display()
+    );
+}
+
+/// `--executor slurm`: the runs neither finished nor queued, submitted as one job array.
+fn submit_to_slurm(
+    plan: &flapai::experiment::seeds::SeedsPlan,
+    out: &Path,
+    rerun: flapai::experiment::seeds::Rerun,
+    args: &SlurmArgs,
+    max_running: Option<usize>,
+) -> Result<()> {
+    use flapai::experiment::seeds::slurm::{SlurmOptions, submit, wait};
+    let options = SlurmOptions {
+        partition: args.partition.clone(),
+        time: args.time.clone(),
+        cpus_per_task: args.cpus_per_task,
+        mem: args.mem.clone(),
+        max_running,
+        signal_seconds: args.signal_seconds,
+        sbatch_args: args.sbatch_arg.clone(),
+    };
+    // The nodes run this executable's file: a path they can reach (a shared disk).
+    let exe = std::env::current_exe()?;
+    let s = submit(plan, out, rerun, &exe, &options)?;
+    for seed in &s.finished {
+        eprintln!("seed {seed}: finished earlier");
+    }
+    for (seed, job) in &s.queued {
+        eprintln!("seed {seed}: already queued or running as Slurm job {job}");
+    }
+    match &s.job {
+        Some((job, tasks)) => println!(
+            "submitted {} as Slurm job array {job} ({}); follow it with `flapai experiment \
+             status {}`",
+            count(tasks.len(), "run"),
+            out.join("slurm/array.sh").display(),
+            out.display()
+        ),
+        None => println!("nothing to submit: every run is finished or queued"),
+    }
+    if args.wait {
+        match wait(plan, out, std::time::Duration::from_secs(30))? {
+            Some(report) => print_report(&report, out),
+            None => println!(
+                "{}",
+                flapai::experiment::seeds::status_table(&flapai::experiment::seeds::status(out)?)
+            ),
         }
     }
     Ok(())
+}
+
+/// `n` things, in the singular for one.
+fn count(n: usize, thing: &str) -> String {
+    match n {
+        1 => format!("1 {thing}"),
+        n => format!("{n} {thing}s"),
+    }
 }
 
 #[derive(Args, Debug)]

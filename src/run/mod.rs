@@ -22,7 +22,9 @@ pub use crate::metrics::{EVAL_FILE, METRICS_FILE};
 
 mod finalists;
 mod load;
+mod lock;
 pub use finalists::{chosen_finalist, validate_finalists};
+pub use lock::{FolderLock, Holder, LOCK_FILE, read_holder};
 pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
 
 pub const CONFIG_FILE: &str = "config.json";
@@ -57,14 +59,20 @@ pub fn is_empty_dir(path: &Path) -> Result<bool> {
         .is_none())
 }
 
-/// A folder whose only entry is an empty `checkpoints/`: a run killed while it was created.
-fn only_holds_empty_checkpoints(path: &Path) -> Result<bool> {
+/// A folder that holds no run: nothing, or only an empty `checkpoints/` (a run killed while it
+/// was created), besides the lock of the process creating it.
+fn holds_no_run(path: &Path) -> Result<bool> {
     let entries: Vec<_> = fs::read_dir(path)
         .map_err(|e| Error::io(path, e))?
         .collect::<std::io::Result<_>>()
         .map_err(|e| Error::io(path, e))?;
     let ck = path.join(CHECKPOINT_DIR);
-    Ok(entries.len() == 1 && entries[0].path() == ck && ck.is_dir() && is_empty_dir(&ck)?)
+    let mut rest = entries.iter().filter(|e| e.file_name() != LOCK_FILE);
+    Ok(match (rest.next(), rest.next()) {
+        (None, _) => true,
+        (Some(only), None) => only.path() == ck && ck.is_dir() && is_empty_dir(&ck)?,
+        _ => false,
+    })
 }
 
 /// An existing or new run folder.
@@ -78,8 +86,7 @@ impl RunDir {
     /// not empty is refused: nothing in it is touched.
     pub fn create(path: &Path, config: &RunConfig) -> Result<RunDir> {
         if path.exists() {
-            let empty = is_empty_dir(path)? || only_holds_empty_checkpoints(path)?;
-            if !empty {
+            if !holds_no_run(path)? {
                 return Err(Error::invalid(format!(
                     "{}: the folder exists; pick a new --run-dir, or continue it with --resume {}",
                     path.display(),

@@ -33,6 +33,34 @@ pub fn install_stop_handler() {
     });
 }
 
+/// Set by SIGUSR1, the signal a Slurm job asks for some minutes before its time limit
+/// (`sbatch --signal=B:USR1@SECONDS`): stop as on Ctrl-C, and the task then asks to be
+/// requeued.
+pub static TIME_UP: AtomicBool = AtomicBool::new(false);
+
+/// Makes SIGUSR1 stop the training loop as Ctrl-C does, and set [`TIME_UP`] (once per process;
+/// nothing where there are no signals).
+pub fn install_time_limit_handler() {
+    #[cfg(unix)]
+    {
+        static ONCE: Once = Once::new();
+        extern "C" fn on_usr1(_: libc::c_int) {
+            // Only atomic stores: async-signal-safe.
+            TIME_UP.store(true, Ordering::SeqCst);
+            STOP.store(true, Ordering::SeqCst);
+        }
+        ONCE.call_once(|| {
+            let handler = on_usr1 as extern "C" fn(libc::c_int);
+            // SAFETY: the handler only stores to atomics, which is async-signal-safe, and it
+            // lives for the whole program; `signal` with a valid signal number has no other
+            // precondition.
+            unsafe {
+                libc::signal(libc::SIGUSR1, handler as libc::sighandler_t);
+            }
+        });
+    }
+}
+
 /// Which checkpoint the training loop's `save` writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Saved {

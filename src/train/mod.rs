@@ -5,6 +5,7 @@
 
 mod log;
 
+use std::fs;
 use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::atomic::Ordering;
@@ -13,7 +14,7 @@ use std::time::{Duration, Instant};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
-pub use log::{STOP, TrainOutcome, install_stop_handler};
+pub use log::{STOP, TIME_UP, TrainOutcome, install_stop_handler, install_time_limit_handler};
 
 use crate::agents::net::{NetAgent, Replay};
 use crate::agents::tabular::TabularAgent;
@@ -22,7 +23,7 @@ use crate::config::{AgentConfig, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
-use crate::run::{RunDir, validate_finalists};
+use crate::run::{FolderLock, RunDir, validate_finalists};
 use log::{EpisodeLog, Saved, progress_bar};
 
 /// Starts a new run in `dir` (refused if it exists and is not empty).
@@ -30,6 +31,8 @@ pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<
     config.validate()?;
     check_memory(config)?;
     let (agent, counters, pending) = agent_of(config, None)?;
+    fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let _held = FolderLock::acquire(dir, "flapai train")?;
     let run = RunDir::create(dir, config)?;
     run_loop(&run, config, agent, counters, pending, show_progress)
 }
@@ -103,6 +106,8 @@ impl std::fmt::Display for Length {
 /// Continues the run in `dir` up to `length` in total (or its config's).
 pub fn train_resume(dir: &Path, length: Length, show_progress: bool) -> Result<TrainOutcome> {
     let (run, mut config) = RunDir::open(dir)?;
+    // Before anything is touched: a live trainer's files are its own.
+    let _held = FolderLock::acquire(dir, "flapai train --resume")?;
     let schedule = length.applied_to(&config.schedule);
     let relength = schedule != config.schedule;
     if relength {

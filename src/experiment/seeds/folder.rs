@@ -43,10 +43,55 @@ pub(super) fn seed_dir(out: &Path, seed: u64) -> PathBuf {
     out.join(format!("seed-{seed}"))
 }
 
+/// The manifest of the experiment in `out`, which must hold one.
+pub(super) fn read(out: &Path) -> Result<Manifest> {
+    let manifest = out.join(MANIFEST_FILE);
+    let text = match fs::read_to_string(&manifest) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(Error::invalid(format!(
+                "{}: no experiment here (no {MANIFEST_FILE})",
+                out.display()
+            )));
+        }
+        Err(e) => return Err(Error::io(&manifest, e)),
+    };
+    serde_json::from_str(&text).map_err(|e| Error::invalid(format!("{}: {e}", manifest.display())))
+}
+
+/// The experiment's manifest in its folder.
+pub(super) const MANIFEST_FILE: &str = "experiment.json";
+
+/// Refuses to start a run of an experiment whose preset has changed since it began: the run
+/// would train another recipe than its siblings.
+pub(super) fn check_recipe(out: &Path, experiment: &Manifest) -> Result<()> {
+    let plan = &experiment.plan;
+    if experiment
+        .preset_config
+        .as_ref()
+        .is_some_and(|c| *c != plan.preset.config())
+    {
+        return Err(Error::invalid(format!(
+            "{}: --preset {} has changed since this experiment started (with flapai {}): \
+             the runs not yet started would train another recipe; resume it with that \
+             flapai, or pick another --out",
+            out.display(),
+            plan.preset.name(),
+            experiment.flapai
+        )));
+    }
+    Ok(())
+}
+
+/// The file that says why seed `seed`'s task failed (removed when it starts again).
+pub(super) fn failure_path(out: &Path, seed: u64) -> PathBuf {
+    out.join("logs").join(format!("seed-{seed}.failed"))
+}
+
 /// The experiment folder: created, or an earlier one of the same plan (with [`Rerun::Extend`],
 /// one whose runs were shorter: its manifest then records the new length). Returns its manifest.
 pub(super) fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
-    let manifest = out.join("experiment.json");
+    let manifest = out.join(MANIFEST_FILE);
     if manifest.is_file() {
         let text = fs::read_to_string(&manifest).map_err(|e| Error::io(&manifest, e))?;
         let found: Manifest = serde_json::from_str(&text)

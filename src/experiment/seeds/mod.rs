@@ -16,6 +16,9 @@
 
 mod folder;
 mod report;
+pub mod slurm;
+mod status;
+mod task;
 
 use std::fs;
 use std::path::Path;
@@ -27,9 +30,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Preset;
 use crate::error::{Error, Result};
+use crate::run::FolderLock;
 use crate::train::{Length, STOP, install_stop_handler};
-use folder::{Stage, episodes_done, last_line, open, resume_point, seed_dir, stage, steps_done};
+use folder::{
+    Stage, check_recipe, episodes_done, last_line, open, resume_point, stage, steps_done,
+};
 pub use report::{ProtocolScore, SeedResult, SeedsReport, markdown, pool, threshold};
+pub use status::{RunState, RunStatus, status, status_table};
+pub use task::{TaskOutcome, run_task};
 
 /// What a seeds experiment trains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,6 +53,18 @@ pub struct SeedsPlan {
 }
 
 impl SeedsPlan {
+    /// The `flapai train` arguments of one of its runs (`argv[0]` the program's name), seed
+    /// `seed` (none: the flags shared by every run); the experiment gives the run folder.
+    pub fn train_argv(&self, seed: Option<u64>) -> Vec<String> {
+        let mut argv = vec!["flapai".to_owned(), "--preset".into(), self.preset.name().into()];
+        argv.extend(self.length.flags());
+        argv.extend(self.flags.iter().cloned());
+        if let Some(seed) = seed {
+            argv.extend(["--seed".to_owned(), seed.to_string()]);
+        }
+        argv
+    }
+
     /// The command line of this plan (for the report; the output folder left out).
     pub fn command(&self) -> String {
         let first = self.seeds.first().copied().unwrap_or(0);
@@ -83,6 +103,12 @@ pub enum Rerun {
     Extend,
 }
 
+/// Writes the plan into `out` (or checks it against the one there) and trains nothing: another
+/// engine runs its tasks ([`run_task`]).
+pub fn write_plan(plan: &SeedsPlan, out: &Path, rerun: Rerun) -> Result<()> {
+    open(out, plan, rerun).map(|_| ())
+}
+
 /// Trains every seed of `plan` into `out` (`jobs` runs at once, each on cores / jobs threads),
 /// with the `flapai` executable `exe`, then evaluates and reports. `rerun` says how the plan
 /// may differ from an experiment already in `out`.
@@ -97,6 +123,8 @@ pub fn run_seeds(
         return Err(Error::invalid("--seeds and --jobs must be positive"));
     }
     let manifest = open(out, plan, rerun)?;
+    // One command runs an experiment at a time (its runs are held each by its own task).
+    let _held = FolderLock::acquire(out, "flapai experiment seeds")?;
     install_stop_handler();
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let threads = (cores / jobs).max(1);
@@ -114,19 +142,8 @@ pub fn run_seeds(
         }
     }
     // A run that has not started would train today's preset: it must be the experiment's.
-    let recipe_changed = manifest
-        .preset_config
-        .as_ref()
-        .is_some_and(|c| *c != plan.preset.config());
-    if recipe_changed && queue.iter().any(|(_, s)| matches!(s, Stage::Start)) {
-        return Err(Error::invalid(format!(
-            "{}: --preset {} has changed since this experiment started (with flapai {}): \
-             the runs not yet started would train another recipe; resume it with that \
-             flapai, or pick another --out",
-            out.display(),
-            plan.preset.name(),
-            manifest.flapai
-        )));
+    if queue.iter().any(|(_, s)| matches!(s, Stage::Start)) {
+        check_recipe(out, &manifest)?;
     }
     queue.reverse();
     let mut running: Vec<InFlight> = Vec::new();
@@ -168,7 +185,7 @@ pub fn run_seeds(
                 },
                 _ => ("started".to_string(), 0),
             };
-            let child = spawn(exe, out, plan, seed, &stage, threads)?;
+            let child = spawn(exe, out, plan, seed, threads)?;
             eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
             running.push(InFlight {
                 seed,
@@ -270,39 +287,18 @@ fn time_left(done: u64, left: u64, elapsed: Duration) -> Option<String> {
     })
 }
 
-fn spawn(
-    exe: &Path,
-    out: &Path,
-    plan: &SeedsPlan,
-    seed: u64,
-    stage: &Stage,
-    threads: usize,
-) -> Result<Child> {
-    let dir = seed_dir(out, seed);
+/// Starts the task of seed `seed` (its index in the plan): `flapai experiment run OUT --task K`,
+/// its output in `OUT/logs/seed-N.log`.
+fn spawn(exe: &Path, out: &Path, plan: &SeedsPlan, seed: u64, threads: usize) -> Result<Child> {
+    let task = plan
+        .seeds
+        .iter()
+        .position(|&s| s == seed)
+        .expect("a seed of the plan");
     let mut c = Command::new(exe);
-    match stage {
-        Stage::Resume(schedule) => {
-            c.args(["train", "--quiet", "--resume"]).arg(&dir);
-            // The run's length in the experiment, which --extend may have made longer than
-            // its config's.
-            c.args(Length::of(schedule).flags());
-        }
-        _ => {
-            let preset = plan.preset.name();
-            c.args([
-                "train",
-                "--quiet",
-                "--preset",
-                preset,
-                "--seed",
-                &seed.to_string(),
-            ])
-            .arg("--run-dir")
-            .arg(&dir);
-            c.args(plan.length.flags());
-            c.args(&plan.flags);
-        }
-    }
+    c.args(["experiment", "run"])
+        .arg(out)
+        .args(["--task", &task.to_string()]);
     let log_path = out.join("logs").join(format!("seed-{seed}.log"));
     let log = fs::OpenOptions::new()
         .create(true)

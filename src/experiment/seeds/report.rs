@@ -87,7 +87,7 @@ struct Cached {
     score: ProtocolScore,
 }
 
-fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
+pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
     let dir = seed_dir(out, seed);
     let loaded = load_chosen(&dir, None)?;
     let checkpoint = loaded.checkpoint.display().to_string();

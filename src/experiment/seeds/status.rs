@@ -1,0 +1,126 @@
+//! Where each run of an experiment stands (`flapai experiment status OUT`), read from the
+//! experiment folder alone, and from `squeue` where the experiment was submitted to Slurm.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::folder::{self, Stage, episodes_done, failure_path, seed_dir, stage, steps_done};
+use super::slurm::live_tasks;
+use crate::config::EVAL_SEED_BASE;
+use crate::error::Result;
+use crate::metrics::{EvalRow, read_rows};
+use crate::run::FolderLock;
+
+/// A run's state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunState {
+    /// No run folder yet, and no task queued for it.
+    NotStarted,
+    /// Its Slurm task waits in the queue.
+    Pending,
+    /// A trainer holds its folder (or its Slurm task runs).
+    Running,
+    /// Stopped before its end (a signal, a kill): the same command resumes it.
+    Stopped,
+    /// Trained to its length, its final evaluation recorded.
+    Finished,
+    /// Its last task failed (why: `error`).
+    Failed,
+}
+
+/// One run's line of the status.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunStatus {
+    pub task: usize,
+    pub seed: u64,
+    pub state: RunState,
+    pub episode: usize,
+    pub env_steps: Option<u64>,
+    /// The mean of its newest periodic validation.
+    pub last_validation: Option<f64>,
+    /// The Slurm job of its queued or running task (`ARRAY_TASK`), or the holder of its folder.
+    pub held_by: Option<String>,
+    pub error: Option<String>,
+}
+
+/// Every run's status, in task order.
+pub fn status(out: &Path) -> Result<Vec<RunStatus>> {
+    let manifest = folder::read(out)?;
+    // Never submitted to Slurm: no squeue needed (nor asked).
+    let live = if out.join("slurm").is_dir() {
+        live_tasks(out)?
+    } else {
+        Default::default()
+    };
+    let mut all = Vec::new();
+    for (task, &seed) in manifest.plan.seeds.iter().enumerate() {
+        let dir = seed_dir(out, seed);
+        let holder = FolderLock::live_holder(&dir).ok().flatten();
+        let failed = std::fs::read_to_string(failure_path(out, seed)).ok();
+        let slurm = live.get(&task);
+        let state = match stage(out, &manifest, seed)? {
+            Stage::Done => RunState::Finished,
+            _ if slurm.is_some_and(|(_, s)| s == "PENDING") => RunState::Pending,
+            _ if slurm.is_some() || holder.is_some() => RunState::Running,
+            _ if failed.is_some() => RunState::Failed,
+            Stage::Resume(_) => RunState::Stopped,
+            Stage::Start => RunState::NotStarted,
+        };
+        let evals: Vec<EvalRow> = read_rows(&dir.join(crate::run::EVAL_FILE)).unwrap_or_default();
+        all.push(RunStatus {
+            task,
+            seed,
+            episode: episodes_done(out, seed),
+            env_steps: steps_done(out, seed),
+            last_validation: evals
+                .iter()
+                .rev()
+                .find(|e| e.first_course != Some(EVAL_SEED_BASE))
+                .map(|e| e.mean),
+            held_by: slurm
+                .map(|(job, _)| format!("Slurm job {job}"))
+                .or(holder.map(|h| h.to_string())),
+            error: failed
+                .filter(|_| state == RunState::Failed)
+                .map(|e| e.trim().to_owned()),
+            state,
+        });
+    }
+    Ok(all)
+}
+
+/// The status as a table for people.
+pub fn status_table(runs: &[RunStatus]) -> String {
+    let mut s = String::from("task  seed  state        episode  env steps  last validation  held by\n");
+    for r in runs {
+        let state = match r.state {
+            RunState::NotStarted => "not started",
+            RunState::Pending => "pending",
+            RunState::Running => "running",
+            RunState::Stopped => "stopped",
+            RunState::Finished => "finished",
+            RunState::Failed => "failed",
+        };
+        let _ = writeln!(
+            s,
+            "{:>4}  {:>4}  {:<11}  {:>7}  {:>9}  {:>15}  {}",
+            r.task,
+            r.seed,
+            state,
+            r.episode,
+            r.env_steps.map_or("-".into(), |n| n.to_string()),
+            r.last_validation.map_or("-".into(), |m| format!("{m:.2}")),
+            match (&r.held_by, &r.error) {
+                (_, Some(e)) => format!("error: {e}"),
+                (Some(h), None) => h.clone(),
+                (None, None) => "-".into(),
+            }
+        );
+    }
+    let done = runs.iter().filter(|r| r.state == RunState::Finished).count();
+    let _ = write!(s, "{done} of {} runs finished", runs.len());
+    s
+}
