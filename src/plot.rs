@@ -248,3 +248,55 @@ mod tests {
         assert_eq!(thinned(short.clone(), 1000), short);
     }
 }
+
+/// One point estimate with its interval per label, side by side (a sweep's IQM of each variant
+/// with its 95% bootstrap interval): `(label, value, low, high)`.
+pub fn interval_plot(
+    points: &[(String, f64, f64, f64)],
+    title: &str,
+    y: &str,
+    path: &Path,
+) -> Result<()> {
+    fonts();
+    let top = points.iter().map(|p| p.3).fold(1.0, f64::max);
+    let n = points.len().max(1);
+    let root = BitMapBackend::new(path, (300 + 120 * n as u32, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", caption_size(title)))
+        .margin(15)
+        .x_label_area_size(60)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..top * 1.1)
+        .map_err(|e| err(path, e))?;
+    let labels: Vec<String> = points.iter().map(|p| p.0.clone()).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let k = x.round();
+            if (x - k).abs() < 1e-6 && k >= 0.0 {
+                labels.get(k as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(y)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    chart
+        .draw_series(points.iter().enumerate().map(|(k, p)| {
+            ErrorBar::new_vertical(k as f64, p.2, p.1, p.3, BLUE.stroke_width(2), 16)
+        }))
+        .map_err(|e| err(path, e))?;
+    chart
+        .draw_series(
+            points
+                .iter()
+                .enumerate()
+                .map(|(k, p)| Circle::new((k as f64, p.1), 5, BLUE.filled())),
+        )
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}

@@ -361,8 +361,9 @@ fn a_run_stopped_on_its_own_is_not_reported_as_finished() {
     let args = ["--episodes", "20000"];
     let child = spawn_until_rows(&out, &args, &[0]);
     let metrics = out.join("seed-0/metrics.csv");
-    let run = format!("{} ", out.join("seed-0").display());
-    let pid = pid_of(&format!("--run-dir {run}")).expect("seed 0's training process");
+    // Seed 0's task: `flapai experiment run OUT --task 0`.
+    let task = format!("experiment run {} --task 0 ", out.display());
+    let pid = pid_of(&task).expect("seed 0's training process");
     let kill = Command::new("kill")
         .args(["-INT", &pid.to_string()])
         .status();

@@ -16,8 +16,14 @@ fn wait_until_training(child: &mut Child, dir: &Path) {
     while !(dir.join("lock.json").is_file()
         && std::fs::read_to_string(dir.join("metrics.csv")).is_ok_and(|t| t.lines().count() > 2))
     {
-        assert!(child.try_wait().unwrap().is_none(), "the first run ended early");
-        assert!(start.elapsed() < Duration::from_secs(60), "no episode in 60 s");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the first run ended early"
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no episode in 60 s"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -28,7 +34,14 @@ fn a_second_trainer_on_a_folder_refuses_and_the_first_finishes_whole() {
     let dir = tmp.path().join("run");
     let episodes = "8000";
     let mut first = flapai()
-        .args(["train", "--episodes", episodes, "--checkpoint-every", "200", "--quiet"])
+        .args([
+            "train",
+            "--episodes",
+            episodes,
+            "--checkpoint-every",
+            "200",
+            "--quiet",
+        ])
         .arg("--run-dir")
         .arg(&dir)
         .stdout(Stdio::null())
@@ -44,7 +57,10 @@ fn a_second_trainer_on_a_folder_refuses_and_the_first_finishes_whole() {
         assert!(!second.status.success(), "{args:?}");
         let err = String::from_utf8_lossy(&second.stderr);
         let holder = format!("pid {}", first.id());
-        assert!(err.contains("held by flapai train") && err.contains(&holder), "{args:?}: {err}");
+        assert!(
+            err.contains("held by flapai train") && err.contains(&holder),
+            "{args:?}: {err}"
+        );
     }
     assert!(first.wait().unwrap().success());
     // The first run's rows: every episode once, in order; the lock is gone with it.
@@ -64,7 +80,14 @@ fn a_lock_left_by_a_killed_trainer_is_taken_over_and_says_so() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let mut first = flapai()
-        .args(["train", "--episodes", "8000", "--checkpoint-every", "100", "--quiet"])
+        .args([
+            "train",
+            "--episodes",
+            "8000",
+            "--checkpoint-every",
+            "100",
+            "--quiet",
+        ])
         .arg("--run-dir")
         .arg(&dir)
         .stdout(Stdio::null())
@@ -85,6 +108,12 @@ fn a_lock_left_by_a_killed_trainer_is_taken_over_and_says_so() {
     if dir.join("checkpoints").read_dir().unwrap().next().is_some() {
         assert!(resumed.status.success(), "{err}");
     }
-    assert!(err.contains("taking over the lock of flapai train"), "{err}");
-    assert!(err.contains(&format!("its process {} has ended", first.id())), "{err}");
+    assert!(
+        err.contains("taking over the lock of flapai train"),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("its process {} has ended", first.id())),
+        "{err}"
+    );
 }

@@ -28,7 +28,10 @@ fn cluster(test: &str) -> bool {
         .output()
         .is_ok_and(|o| {
             let text = String::from_utf8_lossy(&o.stdout);
-            o.status.success() && text.lines().any(|l| ["idle", "mixed", "allocated"].contains(&l.trim()))
+            o.status.success()
+                && text
+                    .lines()
+                    .any(|l| ["idle", "mixed", "allocated"].contains(&l.trim()))
         });
     if !up {
         eprintln!(
@@ -99,7 +102,10 @@ fn wait_for(out: &Path, limit: Duration, what: &str, until: impl Fn(&serde_json:
         if until(&s) {
             return;
         }
-        assert!(start.elapsed() < limit, "{what}: not within {limit:?}: {s:#}");
+        assert!(
+            start.elapsed() < limit,
+            "{what}: not within {limit:?}: {s:#}"
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
 }
@@ -137,12 +143,18 @@ fn slurm_runs_give_the_local_figures_run_for_run_and_a_rerun_submits_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let (local, slurm) = (tmp.path().join("local"), tmp.path().join("slurm"));
     let length = ["--episodes", "300"];
-    ok(&seeds(&local, &length).args(["--jobs", "2"]).output().unwrap());
+    ok(&seeds(&local, &length)
+        .args(["--jobs", "2"])
+        .output()
+        .unwrap());
     let text = ok(&seeds(&slurm, &length)
         .args(["--executor", "slurm", "--jobs", "2", "--wait"])
         .output()
         .unwrap());
-    assert!(text.contains("submitted 3 runs as Slurm job array"), "{text}");
+    assert!(
+        text.contains("submitted 3 runs as Slurm job array"),
+        "{text}"
+    );
     assert!(text.contains("over 3 seeds"), "the report, written: {text}");
     assert_eq!(figures(&slurm, 3), figures(&local, 3));
     let (a, b) = (report(&local), report(&slurm));
@@ -160,7 +172,10 @@ fn slurm_runs_give_the_local_figures_run_for_run_and_a_rerun_submits_nothing() {
     assert!(text.contains("nothing to submit"), "{text}");
     let s = status(&slurm);
     assert!(
-        s.as_array().unwrap().iter().all(|r| r["state"] == "finished"),
+        s.as_array()
+            .unwrap()
+            .iter()
+            .all(|r| r["state"] == "finished"),
         "{s:#}"
     );
 }
@@ -176,7 +191,10 @@ fn a_task_killed_or_signalled_at_its_time_limit_resumes_to_the_uninterrupted_fig
     let _one = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let (reference, out) = (tmp.path().join("reference"), tmp.path().join("slurm"));
-    ok(&seeds(&reference, &["--jobs", "2"]).args(LONG).output().unwrap());
+    ok(&seeds(&reference, &["--jobs", "2"])
+        .args(LONG)
+        .output()
+        .unwrap());
     let submit = |extra: &[&str]| {
         let o = seeds(&out, &["--executor", "slurm", "--jobs", "1"])
             .args(extra)
@@ -196,23 +214,37 @@ fn a_task_killed_or_signalled_at_its_time_limit_resumes_to_the_uninterrupted_fig
     let past_checkpoint = |s: &serde_json::Value, k: usize| {
         s[k]["state"] == "running" && s[k]["episode"].as_u64().unwrap_or(0) > 700
     };
-    wait_for(&out, Duration::from_secs(120), "task 0 past a checkpoint", |s| {
-        past_checkpoint(s, 0)
-    });
+    wait_for(
+        &out,
+        Duration::from_secs(120),
+        "task 0 past a checkpoint",
+        |s| past_checkpoint(s, 0),
+    );
     let kill = Command::new("scancel")
         .args(["--signal=KILL", &format!("{job}_0")])
         .output()
         .unwrap();
-    assert!(kill.status.success(), "{}", String::from_utf8_lossy(&kill.stderr));
+    assert!(
+        kill.status.success(),
+        "{}",
+        String::from_utf8_lossy(&kill.stderr)
+    );
     // Task 1 (the array runs one at a time), signalled as its time limit would.
-    wait_for(&out, Duration::from_secs(120), "task 1 past a checkpoint", |s| {
-        past_checkpoint(s, 1)
-    });
+    wait_for(
+        &out,
+        Duration::from_secs(120),
+        "task 1 past a checkpoint",
+        |s| past_checkpoint(s, 1),
+    );
     let usr1 = Command::new("scancel")
         .args(["--batch", "--signal=USR1", &format!("{job}_1")])
         .output()
         .unwrap();
-    assert!(usr1.status.success(), "{}", String::from_utf8_lossy(&usr1.stderr));
+    assert!(
+        usr1.status.success(),
+        "{}",
+        String::from_utf8_lossy(&usr1.stderr)
+    );
     start_requeued_now(&format!("{job}_1"));
     // While the array runs, the same command submits only the killed task; another one, which
     // waits on the folder, and then any command on it, refuse.
@@ -228,7 +260,10 @@ fn a_task_killed_or_signalled_at_its_time_limit_resumes_to_the_uninterrupted_fig
     let second = seeds(&out, &["--jobs", "1"]).args(LONG).output().unwrap();
     assert!(!second.status.success());
     let err = String::from_utf8_lossy(&second.stderr);
-    assert!(err.contains("held by flapai experiment --executor slurm --wait"), "{err}");
+    assert!(
+        err.contains("held by flapai experiment --executor slurm --wait"),
+        "{err}"
+    );
     let text = ok(&waiting.wait_with_output().unwrap());
     assert!(text.contains("over 3 seeds"), "{text}");
     assert_eq!(figures(&out, 3), figures(&reference, 3));

@@ -22,6 +22,11 @@ enum Experiment {
     /// model evaluated on the protocol, and a report across seeds: mean, median and IQM with
     /// 95% bootstrap intervals.
     Seeds(SeedsArgs),
+    /// Variants of one preset (named sets of `flapai train` flags: --variant, --grid,
+    /// --variants) trained over the same seeds, and one report comparing them: per variant the
+    /// mean, median and IQM with 95% bootstrap intervals, and its difference from the baseline
+    /// (the preset as it is) paired per seed.
+    Sweep(SweepArgs),
     /// One report across several `seeds` experiments of one recipe (e.g. seeds 0-4 and 5-9):
     /// every seed's result and the mean, median and IQM over all of them, printed (Markdown, or
     /// JSON with --json); nothing is trained or written.
@@ -125,8 +130,10 @@ struct PaperArgs {
     lr: f64,
 }
 
+/// What every experiment of runs over seeds asks for: the preset, the seeds, their length,
+/// where, and how they run.
 #[derive(Args, Debug)]
-struct SeedsArgs {
+struct PlanArgs {
     /// The recipe every run trains.
     #[arg(long, value_enum)]
     preset: Preset,
@@ -152,22 +159,143 @@ struct SeedsArgs {
     /// the longer run.
     #[arg(long)]
     extend: bool,
-    /// Output folder (default checkpoints/experiment-seeds-PRESET); the same command again
-    /// resumes it.
+    /// Output folder (default checkpoints/experiment-seeds-PRESET, or -sweep-PRESET); the same
+    /// command again resumes it.
     #[arg(long)]
     out: Option<PathBuf>,
     #[command(flatten)]
     slurm: SlurmArgs,
+}
+
+/// A plan's checked parts.
+struct Plan {
+    seeds: Vec<u64>,
+    length: flapai::train::Length,
+    rerun: flapai::experiment::seeds::Rerun,
+    /// Seeds as the README names them: "seed 2", "seeds 0-4".
+    named: String,
+}
+
+impl PlanArgs {
+    fn check(&self) -> Result<Plan> {
+        use flapai::experiment::seeds::Rerun;
+        if self.seeds == 0
+            || self.jobs == Some(0)
+            || self.episodes == Some(0)
+            || self.total_steps == Some(0)
+        {
+            bail!("--seeds, --jobs, --episodes and --total-steps must be positive");
+        }
+        if self.extend && self.episodes.is_none() && self.total_steps.is_none() {
+            bail!("--extend needs the new length: --episodes or --total-steps");
+        }
+        let Some(last) = self.first_seed.checked_add(self.seeds) else {
+            bail!(
+                "--first-seed {} + --seeds {} overflows",
+                self.first_seed,
+                self.seeds
+            );
+        };
+        Ok(Plan {
+            seeds: (self.first_seed..last).collect(),
+            length: flapai::train::Length {
+                episodes: self.episodes,
+                total_steps: self.total_steps,
+            },
+            rerun: if self.extend {
+                Rerun::Extend
+            } else {
+                Rerun::Same
+            },
+            named: match self.seeds {
+                1 => format!("seed {}", self.first_seed),
+                _ => format!("seeds {}-{}", self.first_seed, last - 1),
+            },
+        })
+    }
+
+    /// Runs at once on this machine: --jobs, or one per core (one for a network that sees
+    /// frames, which uses every core); no more than `runs`.
+    fn local_jobs(&self, frames: bool, runs: usize) -> usize {
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        self.jobs
+            .unwrap_or(if frames { 1 } else { cores })
+            .min(runs)
+    }
+
+    fn out(&self, kind: &str) -> PathBuf {
+        self.out.clone().unwrap_or_else(|| {
+            PathBuf::from(format!(
+                "checkpoints/experiment-{kind}-{}",
+                self.preset.name()
+            ))
+        })
+    }
+
+    fn slurm_options(&self) -> flapai::experiment::seeds::slurm::SlurmOptions {
+        let a = &self.slurm;
+        flapai::experiment::seeds::slurm::SlurmOptions {
+            partition: a.partition.clone(),
+            time: a.time.clone(),
+            cpus_per_task: a.cpus_per_task,
+            mem: a.mem.clone(),
+            max_running: self.jobs,
+            signal_seconds: a.signal_seconds,
+            sbatch_args: a.sbatch_arg.clone(),
+        }
+    }
+}
+
+/// Checks a variant's flags before anything starts: none that the experiment sets itself, and
+/// the config of `flapai train` with them resolves. Returns that config (of any seed).
+fn check_variant(plan: &flapai::experiment::seeds::SeedsPlan) -> Result<RunConfig> {
+    use flapai::train::Length;
+    // The experiment sets each run's seed, folder and length.
+    let experiments = [
+        ["--seed", "--run-dir", "--resume"].as_slice(),
+        &Length::FLAGS,
+    ]
+    .concat();
+    if let Some(f) = plan.flags.iter().find(|f| {
+        let name = f.split_once('=').map_or(f.as_str(), |(name, _)| name);
+        experiments.contains(&name)
+    }) {
+        bail!("{f} is the experiment's to set, not a variant's");
+    }
+    super::train::resolve_flags(&plan.train_argv(None))
+}
+
+#[derive(Args, Debug)]
+struct SeedsArgs {
+    #[command(flatten)]
+    plan: PlanArgs,
     /// More `flapai train` flags for every run, after `--`: a variant of the preset, e.g.
     /// `-- --target-tau 0.005 --policy-net target`.
     #[arg(last = true, allow_hyphen_values = true)]
     flags: Vec<String>,
 }
 
+#[derive(Args, Debug)]
+struct SweepArgs {
+    #[command(flatten)]
+    plan: PlanArgs,
+    /// A variant, NAME=FLAGS (repeatable): `--variant 'slow-lr=--lr 0.0001'`.
+    #[arg(long, allow_hyphen_values = true)]
+    variant: Vec<String>,
+    /// A grid of variants, one per value of each flag given (repeatable; combined):
+    /// `--grid=--lr=0.001,0.0003 --grid=--batch-size=32,64` makes four variants.
+    #[arg(long, allow_hyphen_values = true)]
+    grid: Vec<String>,
+    /// Variants from a JSON file: {"variants": [{"name": "slow-lr", "flags": "--lr 0.0001"}]}.
+    #[arg(long)]
+    variants: Option<PathBuf>,
+}
+
 pub fn experiment(args: ExperimentArgs) -> Result<()> {
     match args.which {
         Experiment::Paper(args) => paper(args),
         Experiment::Seeds(args) => seeds(args),
+        Experiment::Sweep(args) => sweep(args),
         Experiment::Pool(args) => pool(args),
         Experiment::Run(args) => run_task(args),
         Experiment::Status(args) => status(args),
@@ -180,7 +308,7 @@ fn run_task(args: RunArgs) -> Result<()> {
         super::train::resolve_flags(argv).map_err(|e| flapai::Error::invalid(format!("{e:#}")))
     };
     flapai::train::install_time_limit_handler();
-    match flapai::experiment::seeds::run_task(&args.out, args.task, &resolve)? {
+    match flapai::experiment::run_task(&args.out, args.task, &resolve)? {
         TaskOutcome::Finished { result, all } => {
             let mean = result.protocol.as_ref().map_or(f64::NAN, |p| p.mean);
             println!(
@@ -188,7 +316,10 @@ fn run_task(args: RunArgs) -> Result<()> {
                 args.task, result.seed
             );
             if all {
-                println!("every run finished: wrote report.md to {}", args.out.display());
+                println!(
+                    "every run finished: wrote report.md to {}",
+                    args.out.display()
+                );
             }
         }
         TaskOutcome::Stopped { episode } => {
@@ -208,7 +339,7 @@ fn run_task(args: RunArgs) -> Result<()> {
 }
 
 fn status(args: StatusArgs) -> Result<()> {
-    let runs = flapai::experiment::seeds::status(&args.out)?;
+    let runs = flapai::experiment::status(&args.out)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&runs)?);
     } else {
@@ -250,140 +381,153 @@ fn paper(args: PaperArgs) -> Result<()> {
 }
 
 fn seeds(args: SeedsArgs) -> Result<()> {
-    use flapai::experiment::seeds::{Rerun, SeedsOutcome, SeedsPlan, run_seeds};
-    use flapai::train::Length;
-    let name = args.preset.name();
-    if args.seeds == 0
-        || args.jobs == Some(0)
-        || args.episodes == Some(0)
-        || args.total_steps == Some(0)
-    {
-        bail!("--seeds, --jobs, --episodes and --total-steps must be positive");
-    }
-    if args.extend && args.episodes.is_none() && args.total_steps.is_none() {
-        bail!("--extend needs the new length: --episodes or --total-steps");
-    }
-    let Some(last) = args.first_seed.checked_add(args.seeds) else {
-        bail!(
-            "--first-seed {} + --seeds {} overflows",
-            args.first_seed,
-            args.seeds
-        );
-    };
-    // Every run's config is checked before any starts, as `flapai train` will resolve it.
+    use flapai::experiment::seeds::{SeedsOutcome, SeedsPlan, run_seeds, write_plan};
+    let name = args.plan.preset.name();
+    let p = args.plan.check()?;
     let plan = SeedsPlan {
-        preset: args.preset,
-        seeds: (args.first_seed..last).collect(),
-        length: Length {
-            episodes: args.episodes,
-            total_steps: args.total_steps,
-        },
+        preset: args.plan.preset,
+        seeds: p.seeds,
+        length: p.length,
         flags: args.flags,
     };
-    let argv = plan.train_argv(None);
-    // The experiment sets each run's seed, folder and length.
-    let experiments = [
-        ["--seed", "--run-dir", "--resume"].as_slice(),
-        &Length::FLAGS,
-    ]
-    .concat();
-    if let Some(f) = plan.flags.iter().find(|f| {
-        let name = f.split_once('=').map_or(f.as_str(), |(name, _)| name);
-        experiments.contains(&name)
-    }) {
-        bail!("{f} is the experiment's to set, not a variant's");
-    }
-    let check = super::train::resolve_flags(&argv)?;
-    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-    // No more runs at once than seeds: the cores left over go to the runs' threads.
-    let jobs = args
-        .jobs
-        .unwrap_or(if check.agent.sees_frames() { 1 } else { cores })
-        .min(plan.seeds.len());
-    let out = args
-        .out
-        .unwrap_or_else(|| PathBuf::from(format!("checkpoints/experiment-seeds-{name}")));
-    // Seeds as the README names them: "seed 2", "seeds 0-4".
-    let seeds = match args.seeds {
-        1 => format!("seed {}", args.first_seed),
-        _ => format!("seeds {}-{}", args.first_seed, last - 1),
-    };
-    eprintln!(
-        "--preset {name} on {seeds}, {jobs} at a time, into {}",
-        out.display()
-    );
-    let rerun = if args.extend {
-        Rerun::Extend
-    } else {
-        Rerun::Same
-    };
-    match args.slurm.executor {
-        Executor::Slurm => return submit_to_slurm(&plan, &out, rerun, &args.slurm, args.jobs),
-        Executor::None => {
-            flapai::experiment::seeds::write_plan(&plan, &out, rerun)?;
-            println!(
-                "wrote the plan of {} to {}: run `flapai experiment run {} --task K` for K in \
-                 0..{}",
-                count(plan.seeds.len(), "run"),
-                out.join("experiment.json").display(),
-                out.display(),
-                plan.seeds.len()
+    // Every run's config is checked before any starts, as `flapai train` will resolve it.
+    let check = check_variant(&plan)?;
+    let out = args.plan.out("seeds");
+    match args.plan.slurm.executor {
+        Executor::Slurm => {
+            eprintln!(
+                "--preset {name} on {}, through Slurm, into {}",
+                p.named,
+                out.display()
             );
-            return Ok(());
+            let options = args.plan.slurm_options();
+            let exe = std::env::current_exe()?;
+            let s = flapai::experiment::seeds::slurm::submit(&plan, &out, p.rerun, &exe, &options)?;
+            say_submitted(&s, &out);
+            if args.plan.slurm.wait {
+                let every = std::time::Duration::from_secs(30);
+                match flapai::experiment::seeds::slurm::wait_seeds(&plan, &out, every)? {
+                    Some(report) => print_report(&report, &out),
+                    None => print_status(&out)?,
+                }
+            }
         }
-        Executor::Local => {}
-    }
-    // Every run of the experiment trains with this binary, even if a rebuild replaces its file
-    // while the experiment runs (Linux's /proc/self/exe is the running binary, not a path).
-    let running = Path::new("/proc/self/exe");
-    let exe = if cfg!(target_os = "linux") && running.exists() {
-        running.to_path_buf()
-    } else {
-        std::env::current_exe()?
-    };
-    match run_seeds(&plan, &out, jobs, rerun, &exe)? {
-        SeedsOutcome::Interrupted => println!(
-            "stopped: the same command resumes the experiment, each run from its newest checkpoint"
-        ),
-        SeedsOutcome::Done(report) => print_report(&report, &out),
+        Executor::None => {
+            write_plan(&plan, &out, p.rerun)?;
+            say_plan(plan.seeds.len(), &out);
+        }
+        Executor::Local => {
+            let jobs = args
+                .plan
+                .local_jobs(check.agent.sees_frames(), plan.seeds.len());
+            eprintln!(
+                "--preset {name} on {}, {jobs} at a time, into {}",
+                p.named,
+                out.display()
+            );
+            match run_seeds(&plan, &out, jobs, p.rerun, &this_binary()?)? {
+                SeedsOutcome::Interrupted => say_stopped(),
+                SeedsOutcome::Done(report) => print_report(&report, &out),
+            }
+        }
     }
     Ok(())
 }
 
-fn print_report(report: &flapai::experiment::seeds::SeedsReport, out: &Path) {
-    println!("{}", flapai::experiment::seeds::markdown(report));
+fn sweep(args: SweepArgs) -> Result<()> {
+    use flapai::experiment::sweep::{self, SweepPlan, Variant};
+    let p = args.plan.check()?;
+    let mut variants = Vec::new();
+    for spec in &args.variant {
+        variants.push(Variant::parse(spec)?);
+    }
+    variants.extend(Variant::grid(&args.grid)?);
+    if let Some(file) = &args.variants {
+        variants.extend(Variant::from_file(file)?);
+    }
+    let plan = SweepPlan::new(args.plan.preset, p.seeds, p.length, variants)?;
+    // Every variant's flags are checked before anything starts.
+    let mut frames = false;
+    for v in &plan.variants {
+        let config =
+            check_variant(&plan.variant_plan(v)).with_context(|| format!("variant {}", v.name))?;
+        frames |= config.agent.sees_frames();
+    }
+    let out = args.plan.out("sweep");
+    let runs = plan.variants.len() * plan.seeds.len();
+    let what = format!(
+        "--preset {}: {} variants (the baseline and {}) on {}",
+        plan.preset.name(),
+        plan.variants.len(),
+        plan.variants[1..]
+            .iter()
+            .map(|v| v.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        p.named
+    );
+    match args.plan.slurm.executor {
+        Executor::Slurm => {
+            eprintln!("{what}, through Slurm, into {}", out.display());
+            let exe = std::env::current_exe()?;
+            let s = sweep::submit(&plan, &out, p.rerun, &exe, &args.plan.slurm_options())?;
+            say_submitted(&s, &out);
+            if args.plan.slurm.wait {
+                let every = std::time::Duration::from_secs(30);
+                match sweep::wait(&plan, &out, every)? {
+                    Some(report) => print_sweep(&report, &out),
+                    None => print_status(&out)?,
+                }
+            }
+        }
+        Executor::None => {
+            sweep::open_sweep(&out, &plan, p.rerun)?;
+            say_plan(runs, &out);
+        }
+        Executor::Local => {
+            let jobs = args.plan.local_jobs(frames, runs);
+            eprintln!("{what}, {jobs} at a time, into {}", out.display());
+            match sweep::run_local(&plan, &out, jobs, p.rerun, &this_binary()?)? {
+                None => say_stopped(),
+                Some(report) => print_sweep(&report, &out),
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Every run trains with this binary, even if a rebuild replaces its file while the experiment
+/// runs (Linux's /proc/self/exe is the running binary, not a path).
+fn this_binary() -> Result<PathBuf> {
+    let running = Path::new("/proc/self/exe");
+    Ok(if cfg!(target_os = "linux") && running.exists() {
+        running.to_path_buf()
+    } else {
+        std::env::current_exe()?
+    })
+}
+
+fn say_stopped() {
     println!(
-        "wrote report.md, report.json and curves.png to {}",
+        "stopped: the same command resumes the experiment, each run from its newest checkpoint"
+    );
+}
+
+fn say_plan(runs: usize, out: &Path) {
+    println!(
+        "wrote the plan of {} to {}: run `flapai experiment run {} --task K` for K in 0..{runs}",
+        count(runs, "run"),
+        out.display(),
         out.display()
     );
 }
 
-/// `--executor slurm`: the runs neither finished nor queued, submitted as one job array.
-fn submit_to_slurm(
-    plan: &flapai::experiment::seeds::SeedsPlan,
-    out: &Path,
-    rerun: flapai::experiment::seeds::Rerun,
-    args: &SlurmArgs,
-    max_running: Option<usize>,
-) -> Result<()> {
-    use flapai::experiment::seeds::slurm::{SlurmOptions, submit, wait};
-    let options = SlurmOptions {
-        partition: args.partition.clone(),
-        time: args.time.clone(),
-        cpus_per_task: args.cpus_per_task,
-        mem: args.mem.clone(),
-        max_running,
-        signal_seconds: args.signal_seconds,
-        sbatch_args: args.sbatch_arg.clone(),
-    };
-    // The nodes run this executable's file: a path they can reach (a shared disk).
-    let exe = std::env::current_exe()?;
-    let s = submit(plan, out, rerun, &exe, &options)?;
-    for seed in &s.finished {
-        eprintln!("seed {seed}: finished earlier");
+fn say_submitted(s: &flapai::experiment::seeds::slurm::Submitted, out: &Path) {
+    for run in &s.finished {
+        eprintln!("{run}: finished earlier");
     }
-    for (seed, job) in &s.queued {
-        eprintln!("seed {seed}: already queued or running as Slurm job {job}");
+    for (run, job) in &s.queued {
+        eprintln!("{run}: already queued or running as Slurm job {job}");
     }
     match &s.job {
         Some((job, tasks)) => println!(
@@ -395,16 +539,28 @@ fn submit_to_slurm(
         ),
         None => println!("nothing to submit: every run is finished or queued"),
     }
-    if args.wait {
-        match wait(plan, out, std::time::Duration::from_secs(30))? {
-            Some(report) => print_report(&report, out),
-            None => println!(
-                "{}",
-                flapai::experiment::seeds::status_table(&flapai::experiment::seeds::status(out)?)
-            ),
-        }
-    }
+}
+
+fn print_status(out: &Path) -> Result<()> {
+    let runs = flapai::experiment::status(out)?;
+    println!("{}", flapai::experiment::seeds::status_table(&runs));
     Ok(())
+}
+
+fn print_sweep(report: &flapai::experiment::sweep::SweepReport, out: &Path) {
+    println!("{}", flapai::experiment::sweep::markdown(report));
+    println!(
+        "wrote report.md, report.json, iqm.png and curves.png to {}",
+        out.display()
+    );
+}
+
+fn print_report(report: &flapai::experiment::seeds::SeedsReport, out: &Path) {
+    println!("{}", flapai::experiment::seeds::markdown(report));
+    println!(
+        "wrote report.md, report.json and curves.png to {}",
+        out.display()
+    );
 }
 
 /// `n` things, in the singular for one.

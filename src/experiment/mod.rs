@@ -5,7 +5,52 @@
 pub mod paper;
 pub mod seeds;
 pub mod stats;
+pub mod sweep;
+
+use std::path::Path;
+use std::rc::Rc;
+
+use crate::config::RunConfig;
+use crate::error::Result;
+use seeds::{RunStatus, TaskOutcome, Unit};
 
 pub use paper::{
     PROTOCOL_NOTES, PaperRow, RowResult, default_out, markdown, paper_rows, run_paper,
 };
+
+/// Runs task `task` of the experiment in `out`, a seeds experiment or a sweep (the unit of work
+/// of every executor: [`seeds::run_task`]); the task that finishes a sweep's last run writes the
+/// sweep's report.
+pub fn run_task(
+    out: &Path,
+    task: usize,
+    resolve: &dyn Fn(&[String]) -> Result<RunConfig>,
+) -> Result<TaskOutcome> {
+    if !sweep::is_sweep(out) {
+        return seeds::run_task(out, task, resolve);
+    }
+    let (dir, k) = sweep::variant_task(out, task)?;
+    let outcome = seeds::run_task(&dir, k, resolve)?;
+    if let TaskOutcome::Finished { all: true, .. } = &outcome {
+        let plan = sweep::read_plan(out)?;
+        if sweep::finished(out, &plan)? {
+            sweep::write_reports(out, &plan, &[])?;
+        }
+    }
+    Ok(outcome)
+}
+
+/// The runs of the experiment in `out` (a seeds experiment or a sweep), as its tasks.
+pub(crate) fn units(out: &Path) -> Result<Vec<Unit>> {
+    if sweep::is_sweep(out) {
+        sweep::units(out, &sweep::read_plan(out)?)
+    } else {
+        let manifest = Rc::new(seeds::read_manifest(out)?);
+        Ok(Unit::of(out, &manifest, ""))
+    }
+}
+
+/// Where each run of the experiment in `out` stands (`flapai experiment status`).
+pub fn status(out: &Path) -> Result<Vec<RunStatus>> {
+    seeds::status_of(out, &units(out)?)
+}

@@ -284,7 +284,10 @@ mod tests {
         let err = FolderLock::acquire(tmp.path(), "second").unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("held by first"), "{msg}");
-        assert!(msg.contains(&format!("pid {}", std::process::id())), "{msg}");
+        assert!(
+            msg.contains(&format!("pid {}", std::process::id())),
+            "{msg}"
+        );
         drop(first);
         assert!(!tmp.path().join(LOCK_FILE).exists());
         FolderLock::acquire(tmp.path(), "second").unwrap();
@@ -357,9 +360,6 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("not a lock this flapai reads"), "{msg}");
-        assert_eq!(
-            fs::read(tmp.path().join(LOCK_FILE)).unwrap(),
-            b"{not json"
-        );
+        assert_eq!(fs::read(tmp.path().join(LOCK_FILE)).unwrap(), b"{not json");
     }
 }

@@ -24,8 +24,8 @@ mod finalists;
 mod load;
 mod lock;
 pub use finalists::{chosen_finalist, validate_finalists};
-pub use lock::{FolderLock, Holder, LOCK_FILE, read_holder};
 pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
+pub use lock::{FolderLock, Holder, LOCK_FILE, read_holder};
 
 pub const CONFIG_FILE: &str = "config.json";
 pub const CHECKPOINT_DIR: &str = "checkpoints";

@@ -14,14 +14,14 @@ use crate::metrics::{EpisodeRow, env_steps, read_rows};
 use crate::run::{RunDir, is_empty_dir};
 
 #[derive(Serialize, Deserialize)]
-pub(super) struct Manifest {
-    pub(super) flapai: String,
-    pub(super) plan: SeedsPlan,
+pub(crate) struct Manifest {
+    pub(crate) flapai: String,
+    pub(crate) plan: SeedsPlan,
     /// The preset's config when the experiment started: the plan names the preset, and a
     /// flapai whose preset has changed since must not start the remaining runs on another
     /// recipe (manifests before it: not checked).
     #[serde(default)]
-    pub(super) preset_config: Option<RunConfig>,
+    pub(crate) preset_config: Option<RunConfig>,
 }
 
 impl Manifest {
@@ -29,22 +29,22 @@ impl Manifest {
     /// length over the experiment's preset's, as a fresh run of the plan gets it (so that an
     /// extended plan's runs are those of a fresh experiment), or over the run's own where the
     /// manifest predates the recorded preset.
-    pub(super) fn schedule(&self, own: &Schedule) -> Schedule {
+    pub(crate) fn schedule(&self, own: &Schedule) -> Schedule {
         let base = self.preset_config.as_ref().map_or(own, |c| &c.schedule);
         self.plan.length.applied_to(base)
     }
 }
 
 /// Where each seed's chosen model is exported (`OUT/models/seed-N`, a run folder of its own).
-pub(super) const MODELS_DIR: &str = "models";
+pub(crate) const MODELS_DIR: &str = "models";
 
 /// The folder of seed `seed`'s run.
-pub(super) fn seed_dir(out: &Path, seed: u64) -> PathBuf {
+pub(crate) fn seed_dir(out: &Path, seed: u64) -> PathBuf {
     out.join(format!("seed-{seed}"))
 }
 
 /// The manifest of the experiment in `out`, which must hold one.
-pub(super) fn read(out: &Path) -> Result<Manifest> {
+pub(crate) fn read(out: &Path) -> Result<Manifest> {
     let manifest = out.join(MANIFEST_FILE);
     let text = match fs::read_to_string(&manifest) {
         Ok(t) => t,
@@ -60,11 +60,11 @@ pub(super) fn read(out: &Path) -> Result<Manifest> {
 }
 
 /// The experiment's manifest in its folder.
-pub(super) const MANIFEST_FILE: &str = "experiment.json";
+pub(crate) const MANIFEST_FILE: &str = "experiment.json";
 
 /// Refuses to start a run of an experiment whose preset has changed since it began: the run
 /// would train another recipe than its siblings.
-pub(super) fn check_recipe(out: &Path, experiment: &Manifest) -> Result<()> {
+pub(crate) fn check_recipe(out: &Path, experiment: &Manifest) -> Result<()> {
     let plan = &experiment.plan;
     if experiment
         .preset_config
@@ -84,13 +84,13 @@ pub(super) fn check_recipe(out: &Path, experiment: &Manifest) -> Result<()> {
 }
 
 /// The file that says why seed `seed`'s task failed (removed when it starts again).
-pub(super) fn failure_path(out: &Path, seed: u64) -> PathBuf {
+pub(crate) fn failure_path(out: &Path, seed: u64) -> PathBuf {
     out.join("logs").join(format!("seed-{seed}.failed"))
 }
 
 /// The experiment folder: created, or an earlier one of the same plan (with [`Rerun::Extend`],
 /// one whose runs were shorter: its manifest then records the new length). Returns its manifest.
-pub(super) fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
+pub(crate) fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifest> {
     let manifest = out.join(MANIFEST_FILE);
     if manifest.is_file() {
         let text = fs::read_to_string(&manifest).map_err(|e| Error::io(&manifest, e))?;
@@ -162,7 +162,7 @@ pub(super) fn open(out: &Path, plan: &SeedsPlan, rerun: Rerun) -> Result<Manifes
 
 /// Where seed `seed`'s run stands: done, to resume (to its schedule under the plan), or to
 /// start.
-pub(super) enum Stage {
+pub(crate) enum Stage {
     Done,
     Resume(Schedule),
     Start,
@@ -220,7 +220,7 @@ fn past_end(schedule: &Schedule, rows: &[EpisodeRow]) -> Option<String> {
 
 /// A run is finished at its length in the experiment ([`Manifest::schedule`]), with the final
 /// evaluation recorded.
-pub(super) fn stage(out: &Path, experiment: &Manifest, seed: u64) -> Result<Stage> {
+pub(crate) fn stage(out: &Path, experiment: &Manifest, seed: u64) -> Result<Stage> {
     let Some((schedule, rows, evals)) = run_rows(out, experiment, seed)? else {
         return Ok(Stage::Start);
     };
@@ -245,7 +245,7 @@ pub(super) fn stage(out: &Path, experiment: &Manifest, seed: u64) -> Result<Stag
 }
 
 /// The last non-empty line of a log (why a run failed).
-pub(super) fn last_line(path: &Path) -> String {
+pub(crate) fn last_line(path: &Path) -> String {
     fs::read_to_string(path)
         .ok()
         .and_then(|t| {
@@ -258,7 +258,7 @@ pub(super) fn last_line(path: &Path) -> String {
 }
 
 /// Env steps of the episodes recorded so far by seed `seed`'s run (none: unreadable yet).
-pub(super) fn steps_done(out: &Path, seed: u64) -> Option<u64> {
+pub(crate) fn steps_done(out: &Path, seed: u64) -> Option<u64> {
     let path = seed_dir(out, seed).join(crate::run::METRICS_FILE);
     let rows: Vec<EpisodeRow> = read_rows(&path).ok()?;
     Some(env_steps(&rows))
@@ -266,7 +266,7 @@ pub(super) fn steps_done(out: &Path, seed: u64) -> Option<u64> {
 
 /// Where seed `seed`'s run resumes: its newest checkpoint's episode (none: it has none, and
 /// starts again) and the env steps played by then.
-pub(super) fn resume_point(out: &Path, seed: u64) -> Result<(Option<u64>, u64)> {
+pub(crate) fn resume_point(out: &Path, seed: u64) -> Result<(Option<u64>, u64)> {
     let run = RunDir::open(&seed_dir(out, seed))?.0;
     let episode = run.latest_checkpoint()?.map(|(e, _)| e);
     let rows: Vec<EpisodeRow> = read_rows(&run.metrics_path())?;
@@ -275,7 +275,7 @@ pub(super) fn resume_point(out: &Path, seed: u64) -> Result<(Option<u64>, u64)> 
 }
 
 /// Episodes recorded so far by seed `seed`'s run.
-pub(super) fn episodes_done(out: &Path, seed: u64) -> usize {
+pub(crate) fn episodes_done(out: &Path, seed: u64) -> usize {
     let path = seed_dir(out, seed).join(crate::run::METRICS_FILE);
     fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
 }

@@ -21,8 +21,9 @@ mod status;
 mod task;
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::rc::Rc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -32,11 +33,12 @@ use crate::config::Preset;
 use crate::error::{Error, Result};
 use crate::run::FolderLock;
 use crate::train::{Length, STOP, install_stop_handler};
-use folder::{
-    Stage, check_recipe, episodes_done, last_line, open, resume_point, stage, steps_done,
-};
+pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
+use folder::{check_recipe, episodes_done, last_line, resume_point, stage, steps_done};
+pub(crate) use report::write as write_report;
 pub use report::{ProtocolScore, SeedResult, SeedsReport, markdown, pool, threshold};
-pub use status::{RunState, RunStatus, status, status_table};
+pub(crate) use status::status_of;
+pub use status::{RunState, RunStatus, status_table};
 pub use task::{TaskOutcome, run_task};
 
 /// What a seeds experiment trains.
@@ -56,7 +58,11 @@ impl SeedsPlan {
     /// The `flapai train` arguments of one of its runs (`argv[0]` the program's name), seed
     /// `seed` (none: the flags shared by every run); the experiment gives the run folder.
     pub fn train_argv(&self, seed: Option<u64>) -> Vec<String> {
-        let mut argv = vec!["flapai".to_owned(), "--preset".into(), self.preset.name().into()];
+        let mut argv = vec![
+            "flapai".to_owned(),
+            "--preset".into(),
+            self.preset.name().into(),
+        ];
         argv.extend(self.length.flags());
         argv.extend(self.flags.iter().cloned());
         if let Some(seed) = seed {
@@ -122,32 +128,99 @@ pub fn run_seeds(
     if plan.seeds.is_empty() || jobs == 0 {
         return Err(Error::invalid("--seeds and --jobs must be positive"));
     }
-    let manifest = open(out, plan, rerun)?;
+    let manifest = Rc::new(open(out, plan, rerun)?);
     // One command runs an experiment at a time (its runs are held each by its own task).
     let _held = FolderLock::acquire(out, "flapai experiment seeds")?;
+    let units = Unit::of(out, &manifest, "");
+    let failed = match run_units(out, &units, jobs, exe)? {
+        None => return Ok(SeedsOutcome::Interrupted),
+        Some(failed) => failed,
+    };
+    let failed: Vec<(u64, String)> = failed
+        .into_iter()
+        .map(|(task, why)| (units[task].seed, why))
+        .collect();
+    Ok(SeedsOutcome::Done(report::write(plan, out, &failed)?))
+}
+
+/// One run of an experiment as a task of the experiment folder `root` that holds it (a seeds
+/// experiment, or a sweep of several): its task index there, its name in messages, the seeds
+/// experiment whose run it is, and its seed.
+#[derive(Clone)]
+pub(crate) struct Unit {
+    pub(crate) task: usize,
+    pub(crate) label: String,
+    pub(crate) out: PathBuf,
+    pub(crate) manifest: Rc<Manifest>,
+    pub(crate) seed: u64,
+}
+
+impl Unit {
+    /// The runs of the seeds experiment in `out`, named "PREFIXseed K", their tasks counted
+    /// from 0.
+    pub(crate) fn of(out: &Path, manifest: &Rc<Manifest>, prefix: &str) -> Vec<Unit> {
+        manifest
+            .plan
+            .seeds
+            .iter()
+            .enumerate()
+            .map(|(task, &seed)| Unit {
+                task,
+                label: format!("{prefix}seed {seed}"),
+                out: out.to_owned(),
+                manifest: Rc::clone(manifest),
+                seed,
+            })
+            .collect()
+    }
+
+    pub(crate) fn stage(&self) -> Result<Stage> {
+        stage(&self.out, &self.manifest, self.seed)
+    }
+
+    /// Each run's length, for the progress lines: the preset's under the plan's (an experiment
+    /// from before the preset was recorded: the plan's alone).
+    fn length(&self) -> Length {
+        match &self.manifest.preset_config {
+            Some(c) => Length::of(&self.manifest.schedule(&c.schedule)),
+            None => self.manifest.plan.length,
+        }
+    }
+
+    fn log(&self) -> PathBuf {
+        self.out
+            .join("logs")
+            .join(format!("seed-{}.log", self.seed))
+    }
+}
+
+/// Trains `units`, the runs of the experiment folder `root`, `jobs` at once (each task a
+/// `flapai experiment run ROOT --task K` process of `exe`, on cores / jobs threads). Returns
+/// the tasks that failed, with why; none if it was stopped (Ctrl-C, SIGTERM, or a run stopped
+/// by a signal of its own): the same command resumes.
+pub(crate) fn run_units(
+    root: &Path,
+    units: &[Unit],
+    jobs: usize,
+    exe: &Path,
+) -> Result<Option<Vec<(usize, String)>>> {
     install_stop_handler();
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let threads = (cores / jobs).max(1);
-    // Each run's length, for the progress lines: the preset's under the plan's (an experiment
-    // from before the preset was recorded: the plan's alone).
-    let length = match &manifest.preset_config {
-        Some(c) => Length::of(&manifest.schedule(&c.schedule)),
-        None => plan.length,
-    };
-    let mut queue: Vec<(u64, Stage)> = Vec::new();
-    for &seed in &plan.seeds {
-        match stage(out, &manifest, seed)? {
-            Stage::Done => eprintln!("seed {seed}: finished earlier"),
-            s => queue.push((seed, s)),
+    let mut queue: Vec<(&Unit, Stage)> = Vec::new();
+    for unit in units {
+        match unit.stage()? {
+            Stage::Done => eprintln!("{}: finished earlier", unit.label),
+            s => queue.push((unit, s)),
         }
     }
     // A run that has not started would train today's preset: it must be the experiment's.
-    if queue.iter().any(|(_, s)| matches!(s, Stage::Start)) {
-        check_recipe(out, &manifest)?;
+    for (unit, _) in queue.iter().filter(|(_, s)| matches!(s, Stage::Start)) {
+        check_recipe(&unit.out, &unit.manifest)?;
     }
     queue.reverse();
     let mut running: Vec<InFlight> = Vec::new();
-    let mut failed: Vec<(u64, String)> = Vec::new();
+    let mut failed: Vec<(usize, String)> = Vec::new();
     let mut last_progress = Instant::now();
     loop {
         if STOP.load(Ordering::Relaxed) {
@@ -156,27 +229,27 @@ pub fn run_seeds(
                 crate::model::signal::terminate(run.child.id());
             }
             for mut run in running {
-                let seed = run.seed;
+                let label = &run.unit.label;
                 match run.child.wait() {
                     Ok(status) if status.success() => {
-                        eprintln!("seed {seed}: stopped, its checkpoint saved")
+                        eprintln!("{label}: stopped, its checkpoint saved")
                     }
                     // A second signal (to the run's own process too, say) exits at once: its
                     // newest checkpoint on disk is the one it resumes from.
                     _ => eprintln!(
-                        "seed {seed}: stopped without a checkpoint of where it was (it had \
+                        "{label}: stopped without a checkpoint of where it was (it had \
                          another signal); it resumes from its newest checkpoint"
                     ),
                 }
             }
-            return Ok(SeedsOutcome::Interrupted);
+            return Ok(None);
         }
         while running.len() < jobs
-            && let Some((seed, stage)) = queue.pop()
+            && let Some((unit, stage)) = queue.pop()
         {
             // Read before the run starts: a resumed run drops its rows past its checkpoint.
             let (how, steps_then) = match stage {
-                Stage::Resume(_) => match resume_point(out, seed)? {
+                Stage::Resume(_) => match resume_point(&unit.out, unit.seed)? {
                     (Some(episode), steps) => (
                         format!("resumed from its checkpoint of episode {episode}"),
                         steps,
@@ -185,10 +258,10 @@ pub fn run_seeds(
                 },
                 _ => ("started".to_string(), 0),
             };
-            let child = spawn(exe, out, plan, seed, threads)?;
-            eprintln!("seed {seed}: {how} ({})", count(threads, "thread"));
+            let child = spawn(exe, root, unit, threads)?;
+            eprintln!("{}: {how} ({})", unit.label, count(threads, "thread"));
             running.push(InFlight {
-                seed,
+                unit,
                 child,
                 started: Instant::now(),
                 steps_then,
@@ -205,51 +278,53 @@ pub fn run_seeds(
                 k += 1;
                 continue;
             };
-            let InFlight { seed, started, .. } = running.swap_remove(k);
-            let minutes = started.elapsed().as_secs_f64() / 60.0;
-            if status.success() && !matches!(stage(out, &manifest, seed)?, Stage::Done) {
+            let InFlight { unit, started, .. } = running.swap_remove(k);
+            let (label, minutes) = (&unit.label, started.elapsed().as_secs_f64() / 60.0);
+            if status.success() && !matches!(unit.stage()?, Stage::Done) {
                 // Its own process was stopped (a signal to it alone): it checkpointed and left
                 // before its end. The experiment stops as on Ctrl-C, to be resumed; a report
                 // now would count an unfinished run.
-                let done = episodes_done(out, seed);
-                eprintln!("seed {seed}: stopped at episode {done}, its checkpoint saved");
+                let done = episodes_done(&unit.out, unit.seed);
+                eprintln!("{label}: stopped at episode {done}, its checkpoint saved");
                 STOP.store(true, Ordering::Relaxed);
             } else if status.success() {
-                eprintln!("seed {seed}: finished ({minutes:.1} min in this session)");
+                eprintln!("{label}: finished ({minutes:.1} min in this session)");
             } else {
-                let why = last_line(&out.join("logs").join(format!("seed-{seed}.log")));
-                eprintln!("seed {seed}: FAILED ({status}): {why}");
-                failed.push((seed, why));
+                let why = last_line(&unit.log());
+                eprintln!("{label}: FAILED ({status}): {why}");
+                failed.push((unit.task, why));
             }
         }
         if last_progress.elapsed() > Duration::from_secs(60) {
-            let line: Vec<String> = running
-                .iter()
-                .map(|run| run.progress(out, &length))
-                .collect();
+            let line: Vec<String> = running.iter().map(InFlight::progress).collect();
             eprintln!("{}", line.join(", "));
             last_progress = Instant::now();
         }
     }
-    Ok(SeedsOutcome::Done(report::write(plan, out, &failed)?))
+    Ok(Some(failed))
 }
 
 /// A run of the experiment in flight: its process, when this experiment started it, and the
 /// env steps its run had played then (a resumed run's earlier steps do not count in its rate).
-struct InFlight {
-    seed: u64,
+struct InFlight<'a> {
+    unit: &'a Unit,
     child: Child,
     started: Instant,
     steps_then: u64,
 }
 
-impl InFlight {
+impl InFlight<'_> {
     /// How far along its length the run is: "seed 3 at episode 812 (166387 of 2000000 env
     /// steps, 8%, 2 h 13 min left at this rate)", from env steps where the length has them (the
     /// rows are a few MB at most), else episodes.
-    fn progress(&self, out: &Path, length: &Length) -> String {
-        let seed = self.seed;
-        let at = format!("seed {seed} at episode {}", episodes_done(out, seed));
+    fn progress(&self) -> String {
+        let (out, seed) = (&self.unit.out, self.unit.seed);
+        let at = format!(
+            "{} at episode {}",
+            self.unit.label,
+            episodes_done(out, seed)
+        );
+        let length = self.unit.length();
         match (length.total_steps, length.episodes) {
             (Some(n), _) => match steps_done(out, seed) {
                 Some(played) => format!(
@@ -287,19 +362,14 @@ fn time_left(done: u64, left: u64, elapsed: Duration) -> Option<String> {
     })
 }
 
-/// Starts the task of seed `seed` (its index in the plan): `flapai experiment run OUT --task K`,
-/// its output in `OUT/logs/seed-N.log`.
-fn spawn(exe: &Path, out: &Path, plan: &SeedsPlan, seed: u64, threads: usize) -> Result<Child> {
-    let task = plan
-        .seeds
-        .iter()
-        .position(|&s| s == seed)
-        .expect("a seed of the plan");
+/// Starts `unit`'s task, `flapai experiment run ROOT --task K`, its output in its experiment's
+/// `logs/seed-N.log`.
+fn spawn(exe: &Path, root: &Path, unit: &Unit, threads: usize) -> Result<Child> {
     let mut c = Command::new(exe);
     c.args(["experiment", "run"])
-        .arg(out)
-        .args(["--task", &task.to_string()]);
-    let log_path = out.join("logs").join(format!("seed-{seed}.log"));
+        .arg(root)
+        .args(["--task", &unit.task.to_string()]);
+    let log_path = unit.log();
     let log = fs::OpenOptions::new()
         .create(true)
         .append(true)

@@ -149,7 +149,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
 }
 
 /// Evaluates every finished run and writes `report.md`, `report.json` and `curves.png`.
-pub(super) fn write(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<SeedsReport> {
+pub(crate) fn write(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<SeedsReport> {
     let mut results = Vec::new();
     let mut curves = Vec::new();
     for &seed in &plan.seeds {

@@ -30,11 +30,12 @@ use serde::{Deserialize, Serialize};
 
 use super::folder::{Stage, check_recipe, open, stage};
 use super::report::{self, SeedsReport};
-use super::{Rerun, SeedsPlan};
+use super::{Rerun, SeedsPlan, Unit};
 use crate::checkpoint::write_atomic;
 use crate::error::{Error, Result};
 use crate::run::FolderLock;
 use crate::train::{STOP, install_stop_handler};
+use std::rc::Rc;
 
 /// The scheduler's options of a submission (the command's flags).
 #[derive(Clone, Debug, Default)]
@@ -73,9 +74,9 @@ pub struct Submitted {
     /// The new array job and its tasks (none: nothing was left to submit).
     pub job: Option<(String, Vec<usize>)>,
     /// Runs already queued or running, with their Slurm job (`ARRAY_TASK`).
-    pub queued: Vec<(u64, String)>,
+    pub queued: Vec<(String, String)>,
     /// Runs already finished.
-    pub finished: Vec<u64>,
+    pub finished: Vec<String>,
 }
 
 /// Submits every run of `plan` in `out` that is neither finished nor queued, as one job array
@@ -88,38 +89,56 @@ pub fn submit(
     options: &SlurmOptions,
 ) -> Result<Submitted> {
     check_options(options)?;
-    let manifest = open(out, plan, rerun)?;
+    let manifest = Rc::new(open(out, plan, rerun)?);
+    let units = Unit::of(out, &manifest, "");
+    submit_units(out, &plan.command(), &units, exe, options)
+}
+
+/// Submits the `units` of the experiment folder `root` (made by `command`) that are neither
+/// finished nor queued, as one job array.
+pub(crate) fn submit_units(
+    root: &Path,
+    command: &str,
+    units: &[Unit],
+    exe: &Path,
+    options: &SlurmOptions,
+) -> Result<Submitted> {
+    check_options(options)?;
     // Two submissions at once would both see a run unqueued.
-    let _held = FolderLock::acquire(out, "flapai experiment --executor slurm (submitting)")?;
-    let live = live_tasks(out)?;
+    let _held = FolderLock::acquire(root, "flapai experiment --executor slurm (submitting)")?;
+    let live = live_tasks(root)?;
     let mut submitted = Submitted {
         job: None,
         queued: Vec::new(),
         finished: Vec::new(),
     };
     let mut tasks = Vec::new();
-    let mut starts = false;
-    for (k, &seed) in plan.seeds.iter().enumerate() {
-        let s = stage(out, &manifest, seed)?;
+    for unit in units {
+        let s = unit.stage()?;
         if matches!(s, Stage::Done) {
-            submitted.finished.push(seed);
-        } else if let Some((job, _)) = live.get(&k) {
-            submitted.queued.push((seed, job.clone()));
+            submitted.finished.push(unit.label.clone());
+        } else if let Some((job, _)) = live.get(&unit.task) {
+            submitted.queued.push((unit.label.clone(), job.clone()));
         } else {
-            starts |= matches!(s, Stage::Start);
-            tasks.push(k);
+            if matches!(s, Stage::Start) {
+                check_recipe(&unit.out, &unit.manifest)?;
+            }
+            tasks.push(unit.task);
         }
     }
     if tasks.is_empty() {
         return Ok(submitted);
     }
-    if starts {
-        check_recipe(out, &manifest)?;
+    let dir = root.join(SLURM_DIR);
+    // Slurm opens each task's output there: a task without the folder fails before it runs.
+    for d in [dir.clone(), root.join("logs")] {
+        fs::create_dir_all(&d).map_err(|e| Error::io(&d, e))?;
     }
-    let dir = out.join(SLURM_DIR);
-    fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let script = dir.join(SCRIPT_FILE);
-    write_atomic(&script, job_script(plan, out, exe, options)?.as_bytes())?;
+    write_atomic(
+        &script,
+        job_script(command, units.len(), root, exe, options)?.as_bytes(),
+    )?;
     let mut array = array_list(&tasks);
     if let Some(p) = options.max_running {
         array += &format!("%{p}");
@@ -143,7 +162,7 @@ pub fn submit(
             "sbatch answered {text:?}, not a job id"
         )));
     }
-    let mut jobs = submissions(out)?;
+    let mut jobs = submissions(root)?;
     jobs.push(Submission {
         job: job.clone(),
         tasks: tasks.clone(),
@@ -158,7 +177,7 @@ pub fn submit(
 }
 
 /// Bad options named before anything is written.
-fn check_options(o: &SlurmOptions) -> Result<()> {
+pub(crate) fn check_options(o: &SlurmOptions) -> Result<()> {
     if o.cpus_per_task == 0 || o.max_running == Some(0) {
         return Err(Error::invalid(
             "--cpus-per-task and --max-running must be positive",
@@ -199,8 +218,15 @@ fn check_options(o: &SlurmOptions) -> Result<()> {
     Ok(())
 }
 
-/// The job script: `#SBATCH` lines, then task `$SLURM_ARRAY_TASK_ID` of the experiment.
-fn job_script(plan: &SeedsPlan, out: &Path, exe: &Path, o: &SlurmOptions) -> Result<String> {
+/// The job script of the experiment in `out` (made by `command`, of `tasks` runs): `#SBATCH`
+/// lines, then its task `$SLURM_ARRAY_TASK_ID`.
+fn job_script(
+    command: &str,
+    tasks: usize,
+    out: &Path,
+    exe: &Path,
+    o: &SlurmOptions,
+) -> Result<String> {
     let out = absolute(out)?;
     let exe = absolute(exe)?;
     let name = out
@@ -208,17 +234,19 @@ fn job_script(plan: &SeedsPlan, out: &Path, exe: &Path, o: &SlurmOptions) -> Res
         .map_or("experiment".into(), |n| n.to_string_lossy().into_owned());
     let mut s = String::from("#!/bin/bash\n");
     s += &format!(
-        "# flapai: {}\n# Array task K trains (or resumes) run K of {}/experiment.json and \
-         evaluates its chosen model.\n# Resubmit by hand with `sbatch --array=0-{} {}` (a \
+        "# flapai: {command}\n# Array task K trains (or resumes) run K of the experiment in {} \
+         and evaluates its chosen model.\n# Resubmit by hand with `sbatch --array=0-{} {}` (a \
          finished run's task ends at once),\n# or run the command above again: it submits only \
          the runs neither finished nor queued.\n",
-        plan.command(),
         out.display(),
-        plan.seeds.len() - 1,
+        tasks - 1,
         out.join(SLURM_DIR).join(SCRIPT_FILE).display()
     );
     let mut sbatch = vec![
-        format!("--job-name=flapai-{}", name.replace(char::is_whitespace, "_")),
+        format!(
+            "--job-name=flapai-{}",
+            name.replace(char::is_whitespace, "_")
+        ),
         format!("--output={}/logs/slurm-%A_%a.log", out.display()),
         "--open-mode=append".into(),
         "--requeue".into(),
@@ -279,8 +307,9 @@ fn array_list(tasks: &[usize]) -> String {
 fn submissions(out: &Path) -> Result<Vec<Submission>> {
     let path = out.join(SLURM_DIR).join(JOBS_FILE);
     match fs::read_to_string(&path) {
-        Ok(t) => serde_json::from_str(&t)
-            .map_err(|e| Error::invalid(format!("{}: {e}", path.display()))),
+        Ok(t) => {
+            serde_json::from_str(&t).map_err(|e| Error::invalid(format!("{}: {e}", path.display())))
+        }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
         Err(e) => Err(Error::io(&path, e)),
     }
@@ -367,22 +396,20 @@ pub fn requeue_self() -> Result<bool> {
     Ok(true)
 }
 
-/// Waits until none of the experiment's tasks is queued or running (a line of where they stand
-/// each `every`), then writes the report if every run finished. Ctrl-C stops the waiting only:
-/// the tasks go on in the cluster.
-pub fn wait(plan: &SeedsPlan, out: &Path, every: Duration) -> Result<Option<SeedsReport>> {
-    // Two waits would write the report twice; a second submission meanwhile submits nothing.
-    let _held = FolderLock::acquire(out, "flapai experiment --executor slurm --wait")?;
+/// Waits until none of the tasks of the experiment in `root` is queued or running (a line of
+/// where they stand each `every`); false if Ctrl-C stopped the waiting (the tasks go on in the
+/// cluster). The caller holds the folder's lock: a second waiter would write the report twice.
+pub(crate) fn wait(root: &Path, every: Duration) -> Result<bool> {
     install_stop_handler();
     let mut last = Instant::now();
     loop {
-        let live = live_tasks(out)?;
+        let live = live_tasks(root)?;
         if live.is_empty() {
-            break;
+            return Ok(true);
         }
         if STOP.load(Ordering::Relaxed) {
             eprintln!("stopped waiting: the tasks go on in the cluster");
-            return Ok(None);
+            return Ok(false);
         }
         if last.elapsed() >= every {
             let line: Vec<String> = live
@@ -393,6 +420,14 @@ pub fn wait(plan: &SeedsPlan, out: &Path, every: Duration) -> Result<Option<Seed
             last = Instant::now();
         }
         std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+/// [`wait`] for the seeds experiment in `out`, then its report if every run finished.
+pub fn wait_seeds(plan: &SeedsPlan, out: &Path, every: Duration) -> Result<Option<SeedsReport>> {
+    let _held = FolderLock::acquire(out, "flapai experiment --executor slurm --wait")?;
+    if !wait(out, every)? {
+        return Ok(None);
     }
     let manifest = super::folder::read(out)?;
     for &seed in &plan.seeds {

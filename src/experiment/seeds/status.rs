@@ -6,7 +6,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::folder::{self, Stage, episodes_done, failure_path, seed_dir, stage, steps_done};
+use super::Unit;
+use super::folder::{Stage, episodes_done, failure_path, seed_dir, steps_done};
 use super::slurm::live_tasks;
 use crate::config::EVAL_SEED_BASE;
 use crate::error::Result;
@@ -35,6 +36,8 @@ pub enum RunState {
 #[derive(Clone, Debug, Serialize)]
 pub struct RunStatus {
     pub task: usize,
+    /// "seed K", or in a sweep "VARIANT seed K".
+    pub run: String,
     pub seed: u64,
     pub state: RunState,
     pub episode: usize,
@@ -46,22 +49,22 @@ pub struct RunStatus {
     pub error: Option<String>,
 }
 
-/// Every run's status, in task order.
-pub fn status(out: &Path) -> Result<Vec<RunStatus>> {
-    let manifest = folder::read(out)?;
+/// The status of `units`, the runs of the experiment folder `root`, in task order.
+pub(crate) fn status_of(root: &Path, units: &[Unit]) -> Result<Vec<RunStatus>> {
     // Never submitted to Slurm: no squeue needed (nor asked).
-    let live = if out.join("slurm").is_dir() {
-        live_tasks(out)?
+    let live = if root.join("slurm").is_dir() {
+        live_tasks(root)?
     } else {
         Default::default()
     };
     let mut all = Vec::new();
-    for (task, &seed) in manifest.plan.seeds.iter().enumerate() {
+    for unit in units {
+        let (out, seed, task) = (unit.out.as_path(), unit.seed, unit.task);
         let dir = seed_dir(out, seed);
         let holder = FolderLock::live_holder(&dir).ok().flatten();
         let failed = std::fs::read_to_string(failure_path(out, seed)).ok();
         let slurm = live.get(&task);
-        let state = match stage(out, &manifest, seed)? {
+        let state = match unit.stage()? {
             Stage::Done => RunState::Finished,
             _ if slurm.is_some_and(|(_, s)| s == "PENDING") => RunState::Pending,
             _ if slurm.is_some() || holder.is_some() => RunState::Running,
@@ -72,6 +75,7 @@ pub fn status(out: &Path) -> Result<Vec<RunStatus>> {
         let evals: Vec<EvalRow> = read_rows(&dir.join(crate::run::EVAL_FILE)).unwrap_or_default();
         all.push(RunStatus {
             task,
+            run: unit.label.clone(),
             seed,
             episode: episodes_done(out, seed),
             env_steps: steps_done(out, seed),
@@ -94,7 +98,11 @@ pub fn status(out: &Path) -> Result<Vec<RunStatus>> {
 
 /// The status as a table for people.
 pub fn status_table(runs: &[RunStatus]) -> String {
-    let mut s = String::from("task  seed  state        episode  env steps  last validation  held by\n");
+    let width = runs.iter().map(|r| r.run.len()).max().unwrap_or(0).max(3);
+    let mut s = format!(
+        "task  {:<width$}  state        episode  env steps  last validation  held by\n",
+        "run"
+    );
     for r in runs {
         let state = match r.state {
             RunState::NotStarted => "not started",
@@ -106,9 +114,9 @@ pub fn status_table(runs: &[RunStatus]) -> String {
         };
         let _ = writeln!(
             s,
-            "{:>4}  {:>4}  {:<11}  {:>7}  {:>9}  {:>15}  {}",
+            "{:>4}  {:<width$}  {:<11}  {:>7}  {:>9}  {:>15}  {}",
             r.task,
-            r.seed,
+            r.run,
             state,
             r.episode,
             r.env_steps.map_or("-".into(), |n| n.to_string()),
@@ -120,7 +128,10 @@ pub fn status_table(runs: &[RunStatus]) -> String {
             }
         );
     }
-    let done = runs.iter().filter(|r| r.state == RunState::Finished).count();
+    let done = runs
+        .iter()
+        .filter(|r| r.state == RunState::Finished)
+        .count();
     let _ = write!(s, "{done} of {} runs finished", runs.len());
     s
 }

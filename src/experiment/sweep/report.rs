@@ -1,0 +1,215 @@
+//! A sweep's report: per variant the per-seed protocol means, the mean, median and IQM with 95%
+//! bootstrap intervals, the share past the preset's threshold, the env steps and minutes to the
+//! chosen models, and the difference from the baseline paired per seed; one plot of every
+//! variant's IQM with its interval, and one of every run's curve.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::{SweepPlan, Variant};
+use crate::checkpoint::write_atomic;
+use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, Preset};
+use crate::error::Result;
+use crate::experiment::seeds::{SeedResult, SeedsReport, threshold};
+use crate::experiment::stats::{Aggregate, Estimate, bootstrap, mean};
+use crate::metrics::{EpisodeRow, read_rows};
+use crate::plot::{comparison_plot, interval_plot};
+
+/// A variant's difference from the baseline, over the seeds both finished: the mean of the
+/// per-seed differences of their protocol means, with its 95% bootstrap interval.
+#[derive(Clone, Debug, Serialize)]
+pub struct Paired {
+    pub seeds: usize,
+    pub difference: Estimate,
+}
+
+/// One variant's line of the report.
+#[derive(Clone, Debug, Serialize)]
+pub struct VariantResult {
+    pub name: String,
+    pub flags: Vec<String>,
+    pub results: Vec<SeedResult>,
+    pub aggregate: Option<Aggregate>,
+    /// Means over its finished runs.
+    pub env_steps_to_chosen: Option<f64>,
+    pub minutes_to_chosen: Option<f64>,
+    /// Against the baseline (none for the baseline itself, or with no seed finished by both).
+    pub paired: Option<Paired>,
+}
+
+/// What the sweep's `report.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepReport {
+    pub command: String,
+    pub preset: Preset,
+    pub seeds: Vec<u64>,
+    pub threshold: f64,
+    pub protocol_courses: u32,
+    pub protocol_cap: u32,
+    pub variants: Vec<VariantResult>,
+}
+
+/// The seed's protocol mean in `results`, if that run finished.
+fn score_of(results: &[SeedResult], seed: u64) -> Option<f64> {
+    results
+        .iter()
+        .find(|r| r.seed == seed)
+        .and_then(|r| r.protocol.as_ref())
+        .map(|p| p.mean)
+}
+
+fn mean_of(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let v: Vec<f64> = values.collect();
+    (!v.is_empty()).then(|| mean(&v))
+}
+
+/// The report of the sweep in `out` from its variants' own reports (the baseline first), written
+/// as `report.json`, `report.md`, `iqm.png` and `curves.png`.
+pub(super) fn write(
+    out: &Path,
+    plan: &SweepPlan,
+    variants: Vec<(Variant, SeedsReport)>,
+) -> Result<SweepReport> {
+    let baseline = variants[0].1.results.clone();
+    let mut lines = Vec::new();
+    let mut curves = Vec::new();
+    for (variant, r) in variants {
+        let diffs: Vec<f64> = plan
+            .seeds
+            .iter()
+            .filter_map(|&s| Some(score_of(&r.results, s)? - score_of(&baseline, s)?))
+            .collect();
+        let paired = (!lines.is_empty() && !diffs.is_empty()).then(|| Paired {
+            seeds: diffs.len(),
+            difference: bootstrap(&diffs, mean, 4),
+        });
+        for x in r.results.iter().filter(|x| x.protocol.is_some()) {
+            let dir = out.join(&variant.name).join(format!("seed-{}", x.seed));
+            let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
+            curves.push((format!("{} seed {}", variant.name, x.seed), rows));
+        }
+        lines.push(VariantResult {
+            name: variant.name,
+            flags: variant.flags,
+            env_steps_to_chosen: mean_of(
+                r.results
+                    .iter()
+                    .filter_map(|x| x.env_steps_to_chosen.map(|n| n as f64)),
+            ),
+            minutes_to_chosen: mean_of(r.results.iter().filter_map(|x| x.minutes_to_chosen)),
+            aggregate: r.aggregate,
+            results: r.results,
+            paired,
+        });
+    }
+    let report = SweepReport {
+        command: plan.command(),
+        preset: plan.preset,
+        seeds: plan.seeds.clone(),
+        threshold: threshold(plan.preset),
+        protocol_courses: EVAL_EPISODES,
+        protocol_cap: EVAL_MAX_SCORE,
+        variants: lines,
+    };
+    let json = serde_json::to_vec_pretty(&report).expect("a report always serializes");
+    write_atomic(&out.join("report.json"), &json)?;
+    write_atomic(&out.join("report.md"), markdown(&report).as_bytes())?;
+    let points: Vec<(String, f64, f64, f64)> = report
+        .variants
+        .iter()
+        .filter_map(|v| {
+            let iqm = v.aggregate.as_ref()?.iqm;
+            Some((v.name.clone(), iqm.value, iqm.low, iqm.high))
+        })
+        .collect();
+    if !points.is_empty() {
+        let title = format!(
+            "--preset {} sweep: each variant's IQM over {} seeds (95% bootstrap CI)",
+            plan.preset.name(),
+            plan.seeds.len()
+        );
+        interval_plot(
+            &points,
+            &title,
+            "protocol mean score (IQM over seeds)",
+            &out.join("iqm.png"),
+        )?;
+    }
+    if !curves.is_empty() {
+        let title = format!(
+            "--preset {} sweep: every run's training curve",
+            plan.preset.name()
+        );
+        comparison_plot(&curves, &title, &out.join("curves.png"))?;
+    }
+    Ok(report)
+}
+
+/// The report for people.
+pub fn markdown(r: &SweepReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# A sweep of `--preset {}` over {} seeds\n\nEach run's chosen model evaluated on the \
+         protocol's {} courses capped at {}; per variant, the figures across its seeds (95% \
+         bootstrap confidence intervals over seeds), and its difference from the baseline \
+         (the preset as it is) paired per seed.\n\n```\n{}\n```\n",
+        r.preset.name(),
+        r.seeds.len(),
+        r.protocol_courses,
+        r.protocol_cap,
+        r.command
+    );
+    let _ = writeln!(
+        s,
+        "| variant | flags | per-seed means | mean | median | IQM | past {} | env steps to the chosen | minutes to the chosen | vs baseline (paired) |",
+        r.threshold
+    );
+    let _ = writeln!(s, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    let e = |e: &Estimate| format!("{:.2} [{:.2}, {:.2}]", e.value, e.low, e.high);
+    for v in &r.variants {
+        let per_seed: Vec<String> = v
+            .results
+            .iter()
+            .map(|x| {
+                x.protocol
+                    .as_ref()
+                    .map_or("-".into(), |p| format!("{:.2}", p.mean))
+            })
+            .collect();
+        let a = v.aggregate.as_ref();
+        let flags = match v.flags.is_empty() {
+            true => "(the preset)".to_string(),
+            false => format!("`{}`", v.flags.join(" ")),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {flags} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            v.name,
+            per_seed.join(", "),
+            a.map_or("-".into(), |a| e(&a.mean)),
+            a.map_or("-".into(), |a| e(&a.median)),
+            a.map_or("-".into(), |a| e(&a.iqm)),
+            a.map_or("-".into(), |a| format!("{:.0}%", a.share_past * 100.0)),
+            v.env_steps_to_chosen
+                .map_or("-".into(), |n| format!("{n:.0}")),
+            v.minutes_to_chosen
+                .map_or("-".into(), |m| format!("{m:.2}")),
+            match &v.paired {
+                Some(p) => format!(
+                    "{:+.2} [{:+.2}, {:+.2}] (n={})",
+                    p.difference.value, p.difference.low, p.difference.high, p.seeds
+                ),
+                None => "-".into(),
+            },
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nEach variant's runs: `VARIANT/report.md`; its chosen models: `VARIANT/models/seed-K`. \
+         `iqm.png`: every variant's IQM with its interval; `curves.png`: every run's curve."
+    );
+    s
+}
