@@ -134,43 +134,87 @@ fn start_requeued_now(job: &str) {
     }
 }
 
+/// `flapai experiment sweep` of the paper's preset and one variant on 3 seeds into `out`.
+fn sweep(out: &Path, extra: &[&str]) -> Command {
+    let mut c = flapai();
+    c.args(["experiment", "sweep", "--preset", "paper", "--seeds", "3"])
+        .args(["--episodes", "300", "--grid=--lr=0.5"])
+        .arg("--out")
+        .arg(out)
+        .args(extra);
+    c
+}
+
 #[test]
-fn slurm_runs_give_the_local_figures_run_for_run_and_a_rerun_submits_nothing() {
-    if !cluster("slurm_runs_give_the_local_figures") {
+fn a_sweep_through_slurm_gives_the_local_figures_run_for_run_and_a_rerun_submits_nothing() {
+    if !cluster("a_sweep_through_slurm_gives_the_local_figures") {
         return;
     }
     let _one = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let (local, slurm) = (tmp.path().join("local"), tmp.path().join("slurm"));
-    let length = ["--episodes", "300"];
-    ok(&seeds(&local, &length)
-        .args(["--jobs", "2"])
-        .output()
-        .unwrap());
-    let text = ok(&seeds(&slurm, &length)
-        .args(["--executor", "slurm", "--jobs", "2", "--wait"])
-        .output()
-        .unwrap());
+    ok(&sweep(&local, &["--jobs", "2"]).output().unwrap());
+    let text = ok(
+        &sweep(&slurm, &["--executor", "slurm", "--jobs", "2", "--wait"])
+            .output()
+            .unwrap(),
+    );
     assert!(
-        text.contains("submitted 3 runs as Slurm job array"),
+        text.contains("submitted 6 runs as Slurm job array"),
         "{text}"
     );
-    assert!(text.contains("over 3 seeds"), "the report, written: {text}");
-    assert_eq!(figures(&slurm, 3), figures(&local, 3));
-    let (a, b) = (report(&local), report(&slurm));
-    assert_eq!(a["aggregate"], b["aggregate"]);
+    assert!(
+        text.contains("A sweep of `--preset paper` over 3 seeds"),
+        "the report: {text}"
+    );
+    for variant in ["baseline", "lr-0.5"] {
+        assert_eq!(
+            figures(&slurm.join(variant), 3),
+            figures(&local.join(variant), 3),
+            "{variant}"
+        );
+    }
+    // The same report but for timings: every variant's figures and its paired difference.
+    let strip = |r: serde_json::Value| -> Vec<serde_json::Value> {
+        r["variants"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| {
+                let results: Vec<_> = v["results"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| {
+                        (
+                            x["seed"].clone(),
+                            x["episode"].clone(),
+                            x["protocol"].clone(),
+                        )
+                    })
+                    .collect();
+                serde_json::json!([
+                    v["name"],
+                    v["flags"],
+                    results,
+                    v["aggregate"],
+                    v["paired"],
+                    v["env_steps_to_chosen"]
+                ])
+            })
+            .collect()
+    };
+    assert_eq!(strip(report(&slurm)), strip(report(&local)));
+    assert!(slurm.join("iqm.png").is_file() && slurm.join("curves.png").is_file());
     // The job script stays for a user to read and resubmit.
     let script = std::fs::read_to_string(slurm.join("slurm/array.sh")).unwrap();
     assert!(script.contains("#SBATCH --signal=B:USR1@300"), "{script}");
     assert!(script.contains("experiment run"), "{script}");
     // The same command again: every run finished, nothing submitted.
-    let again = seeds(&slurm, &length)
-        .args(["--executor", "slurm"])
-        .output()
-        .unwrap();
-    let text = ok(&again);
+    let text = ok(&sweep(&slurm, &["--executor", "slurm"]).output().unwrap());
     assert!(text.contains("nothing to submit"), "{text}");
     let s = status(&slurm);
+    assert_eq!(s.as_array().unwrap().len(), 6);
     assert!(
         s.as_array()
             .unwrap()

@@ -178,6 +178,11 @@ impl Unit {
         stage(&self.out, &self.manifest, self.seed)
     }
 
+    /// Finished, and its chosen model evaluated on the protocol by its task.
+    pub(crate) fn evaluated(&self) -> Result<bool> {
+        Ok(matches!(self.stage()?, Stage::Done) && report::evaluated(&self.out, self.seed))
+    }
+
     /// Each run's length, for the progress lines: the preset's under the plan's (an experiment
     /// from before the preset was recorded: the plan's alone).
     fn length(&self) -> Length {

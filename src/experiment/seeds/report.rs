@@ -87,11 +87,19 @@ struct Cached {
     score: ProtocolScore,
 }
 
+/// A run's chosen model's protocol evaluation, beside the run.
+const PROTOCOL_FILE: &str = "protocol.json";
+
+/// Whether seed `seed`'s run has had its chosen model evaluated on the protocol (by its task).
+pub(crate) fn evaluated(out: &Path, seed: u64) -> bool {
+    seed_dir(out, seed).join(PROTOCOL_FILE).is_file()
+}
+
 pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
     let dir = seed_dir(out, seed);
     let loaded = load_chosen(&dir, None)?;
     let checkpoint = loaded.checkpoint.display().to_string();
-    let cache = dir.join("protocol.json");
+    let cache = dir.join(PROTOCOL_FILE);
     let cached: Option<Cached> = fs::read_to_string(&cache)
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())

@@ -85,14 +85,12 @@ fn train_and_evaluate(
         let _held = FolderLock::acquire(&dir, "flapai experiment run (the protocol evaluation)")?;
         report::result_of(out, seed)?
     };
-    let all = experiment
-        .plan
-        .seeds
-        .iter()
-        .map(|&s| stage(out, experiment, s))
-        .collect::<Result<Vec<_>>>()?
-        .iter()
-        .all(|s| matches!(s, Stage::Done));
+    // The last: every run finished and evaluated by its own task (a run still being evaluated
+    // is its task's to report, not this one's to evaluate beside it).
+    let mut all = true;
+    for &s in &experiment.plan.seeds {
+        all &= matches!(stage(out, experiment, s)?, Stage::Done) && report::evaluated(out, s);
+    }
     if all {
         report::write(&experiment.plan, out, &[])?;
     }

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
 use super::seeds::slurm::{self, SlurmOptions, Submitted};
-use super::seeds::{Manifest, Rerun, SeedsPlan, Stage, Unit, open};
+use super::seeds::{Manifest, Rerun, SeedsPlan, Unit, open};
 use crate::checkpoint::write_atomic;
 use crate::config::Preset;
 use crate::error::{Error, Result};
@@ -339,10 +339,10 @@ pub(crate) fn variant_task(out: &Path, task: usize) -> Result<(PathBuf, usize)> 
     Ok((variant_dir(out, &plan.variants[task / n].name), task % n))
 }
 
-/// Whether every run of the sweep is finished.
+/// Whether every run of the sweep is finished and evaluated by its task.
 pub(crate) fn finished(out: &Path, plan: &SweepPlan) -> Result<bool> {
     for unit in units(out, plan)? {
-        if !matches!(unit.stage()?, Stage::Done) {
+        if !unit.evaluated()? {
             return Ok(false);
         }
     }
