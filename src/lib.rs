@@ -36,6 +36,7 @@ pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod tensorboard;
 pub mod trace;
 pub mod train;
 pub mod vec_env;

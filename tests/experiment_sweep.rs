@@ -152,10 +152,7 @@ fn variants_from_a_file_are_those_of_the_command_line() {
     )
     .unwrap();
     let from_file = tmp.path().join("file");
-    ok(&sweep(
-        &from_file,
-        &["--variants", file.to_str().unwrap()],
-    ));
+    ok(&sweep(&from_file, &["--variants", file.to_str().unwrap()]));
     let plan = json(&from_file.join("sweep.json"));
     let variants = &plan["plan"]["variants"];
     assert_eq!(variants[1]["name"], "lr-0.5");

@@ -27,12 +27,14 @@ pub fn run_task(
     resolve: &dyn Fn(&[String]) -> Result<RunConfig>,
 ) -> Result<TaskOutcome> {
     if !sweep::is_sweep(out) {
-        return seeds::run_task(out, task, resolve);
+        return seeds::run_task(out, task, resolve, None);
     }
     let (dir, k) = sweep::variant_task(out, task)?;
-    let outcome = seeds::run_task(&dir, k, resolve)?;
+    let plan = sweep::read_plan(out)?;
+    let variant = &plan.variants[task / plan.seeds.len()];
+    let hparams = plan.hparams(variant);
+    let outcome = seeds::run_task(&dir, k, resolve, Some((&variant.name, &hparams)))?;
     if let TaskOutcome::Finished { all: true, .. } = &outcome {
-        let plan = sweep::read_plan(out)?;
         if sweep::finished(out, &plan)? {
             sweep::write_reports(out, &plan, &[])?;
         }

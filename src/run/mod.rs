@@ -60,14 +60,17 @@ pub fn is_empty_dir(path: &Path) -> Result<bool> {
 }
 
 /// A folder that holds no run: nothing, or only an empty `checkpoints/` (a run killed while it
-/// was created), besides the lock of the process creating it.
+/// was created), besides the lock of the process creating it and the TensorBoard folder that an
+/// experiment writes its hyperparameters into before the run starts.
 fn holds_no_run(path: &Path) -> Result<bool> {
     let entries: Vec<_> = fs::read_dir(path)
         .map_err(|e| Error::io(path, e))?
         .collect::<std::io::Result<_>>()
         .map_err(|e| Error::io(path, e))?;
     let ck = path.join(CHECKPOINT_DIR);
-    let mut rest = entries.iter().filter(|e| e.file_name() != LOCK_FILE);
+    let mut rest = entries.iter().filter(|e| {
+        e.file_name() != LOCK_FILE && e.file_name() != crate::tensorboard::TENSORBOARD_DIR
+    });
     Ok(match (rest.next(), rest.next()) {
         (None, _) => true,
         (Some(only), None) => only.path() == ck && ck.is_dir() && is_empty_dir(&ck)?,

@@ -14,6 +14,7 @@ use crate::error::Result;
 use crate::eval::EvalReport;
 use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, env_steps, read_rows};
 use crate::run::RunDir;
+use crate::tensorboard::{EventFile, row_scalars};
 
 /// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
 pub static STOP: AtomicBool = AtomicBool::new(false);
@@ -103,6 +104,8 @@ pub struct TrainOutcome {
 pub(super) struct EpisodeLog {
     metrics: CsvLog,
     evals: CsvLog,
+    /// Both as TensorBoard scalars.
+    events: EventFile,
     pub recent: Recent,
     /// Env steps of the episodes recorded (what `--total-steps` counts).
     pub played: u64,
@@ -136,9 +139,18 @@ impl EpisodeLog {
         for r in rows.iter().rev().take(100).rev() {
             recent.push(r.score);
         }
+        // TensorBoard's view of the rows kept (a resumed run dropped those past its checkpoint).
+        let evals: Vec<EvalRow> = read_rows(&run.eval_path())?;
+        let mut scalars: Vec<(u64, Vec<(String, f32)>)> = rows
+            .iter()
+            .map(|r| (r.episode, row_scalars(r, str::to_owned)))
+            .chain(evals.iter().map(|r| (r.episode, eval_scalars(r))))
+            .collect();
+        scalars.sort_by_key(|s| s.0);
         Ok(EpisodeLog {
             metrics: CsvLog::append(&run.metrics_path())?,
             evals: CsvLog::append(&run.eval_path())?,
+            events: EventFile::rewrite(run.path(), &scalars)?,
             recent,
             played: env_steps(&rows),
             validations,
@@ -151,6 +163,8 @@ impl EpisodeLog {
     /// Writes a finished episode's row.
     pub fn record(&mut self, row: &EpisodeRow) -> Result<()> {
         self.metrics.write(row)?;
+        self.events
+            .write(row.episode, &row_scalars(row, str::to_owned))?;
         self.recent.push(row.score);
         self.played += row.steps;
         Ok(())
@@ -174,8 +188,7 @@ impl EpisodeLog {
         // of `--eval-every`.
         if config.evaluation.every > 0 && (crossed(config.evaluation.every) || done) {
             let report = evaluate();
-            self.evals.write(&report.row(to))?;
-            self.evals.sync()?;
+            self.write_eval(&report.row(to))?;
             let best = self.validations.iter().all(|&(_, m)| report.mean > m);
             self.validations.push((to, report.mean));
             if best {
@@ -206,9 +219,18 @@ impl EpisodeLog {
         // checkpoint anyway.
         if self.last_flush.elapsed() >= FLUSH_EVERY {
             self.metrics.flush()?;
+            self.events.flush()?;
             self.last_flush = Instant::now();
         }
         Ok(())
+    }
+
+    /// Records an evaluation (synced: a checkpoint may follow that counts on it).
+    fn write_eval(&mut self, row: &EvalRow) -> Result<()> {
+        self.evals.write(row)?;
+        self.evals.sync()?;
+        self.events.write(row.episode, &eval_scalars(row))?;
+        self.events.flush()
     }
 
     /// Ends a session: on an interrupt, checkpoints; otherwise evaluates and records the final
@@ -227,6 +249,7 @@ impl EpisodeLog {
             ..
         } = *counters;
         self.metrics.sync()?;
+        self.events.flush()?;
         let eval = if interrupted {
             save()?;
             None
@@ -238,8 +261,7 @@ impl EpisodeLog {
                 .last()
                 .is_none_or(|r| (r.episode, r.first_course) != (row.episode, row.first_course))
             {
-                self.evals.write(&row)?;
-                self.evals.sync()?;
+                self.write_eval(&row)?;
             }
             Some(report)
         };
@@ -251,6 +273,20 @@ impl EpisodeLog {
             total_steps,
         })
     }
+}
+
+/// An evaluation's scalars: `eval/...` for the periodic validations, `protocol/...` for the
+/// protocol's (the run's final evaluation).
+fn eval_scalars(row: &EvalRow) -> Vec<(String, f32)> {
+    let protocol = row.first_course.unwrap_or(EVAL_SEED_BASE) == EVAL_SEED_BASE;
+    row_scalars(row, |name| match (protocol, name.strip_prefix("eval/")) {
+        (true, Some(rest)) => format!("protocol/{rest}"),
+        _ => name.to_owned(),
+    })
+    .into_iter()
+    // Which courses: a label, not a figure (and past f32's exact integers).
+    .filter(|(name, _)| !name.ends_with("/first_course"))
+    .collect()
 }
 
 /// The progress bar of a training run (hidden when not shown or stderr is not a terminal).

@@ -16,6 +16,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::RunConfig;
 use crate::error::{Error, Result};
 use crate::run::FolderLock;
+use crate::tensorboard::{HParam, write_hparams};
 use crate::train::{Length, train_new, train_resume};
 
 /// How a task ended.
@@ -30,10 +31,14 @@ pub enum TaskOutcome {
 /// Runs task `task` of the experiment in `out`. `resolve` turns `flapai train` arguments into
 /// the config they train (the command line's parser). A failure is also written beside the
 /// run's log (`logs/seed-K.failed`), for `flapai experiment status` to tell.
+///
+/// `hparams`: the run's hyperparameters for TensorBoard, with the session group they belong to
+/// (a sweep's variant), written into the run's `tensorboard/` before it trains.
 pub fn run_task(
     out: &Path,
     task: usize,
     resolve: &dyn Fn(&[String]) -> Result<RunConfig>,
+    hparams: Option<(&str, &[(String, HParam)])>,
 ) -> Result<TaskOutcome> {
     let experiment = folder::read(out)?;
     let seeds = &experiment.plan.seeds;
@@ -50,6 +55,9 @@ pub fn run_task(
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
         Err(e) => return Err(Error::io(&failed, e)),
+    }
+    if let Some((group, hparams)) = hparams {
+        write_hparams(&seed_dir(out, seed), group, hparams)?;
     }
     let outcome = train_and_evaluate(out, &experiment, seed, resolve);
     if let Err(e) = &outcome {

@@ -29,6 +29,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::Preset;
 use crate::error::{Error, Result};
 use crate::run::{FolderLock, is_empty_dir};
+use crate::tensorboard::HParam;
 use crate::train::Length;
 pub use report::{Paired, SweepReport, VariantResult, markdown};
 
@@ -224,6 +225,30 @@ impl SweepPlan {
         }
     }
 
+    /// A variant's hyperparameters for TensorBoard: its name, and every flag that any variant
+    /// gives, with this one's value ("preset" where it leaves the flag to the preset; "on" for
+    /// a flag without a value).
+    pub fn hparams(&self, v: &Variant) -> Vec<(String, HParam)> {
+        let mut all = vec![("variant".to_owned(), HParam::Text(v.name.clone()))];
+        let mut names: Vec<String> = Vec::new();
+        for w in &self.variants {
+            for (name, _) in flag_values(&w.flags) {
+                if !names.contains(&name) {
+                    names.push(name);
+                }
+            }
+        }
+        let mine = flag_values(&v.flags);
+        for name in names {
+            let value = mine
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map_or("preset".to_owned(), |(_, value)| value.clone());
+            all.push((name, HParam::Text(value)));
+        }
+        all
+    }
+
     /// The command that runs (or resumes) the sweep, the output folder left out.
     pub fn command(&self) -> String {
         let seeds = self.variant_plan(&self.variants[0]).command();
@@ -236,6 +261,28 @@ impl SweepPlan {
         }
         c
     }
+}
+
+/// A variant's flags as (name without dashes, value): `--lr 0.5`, `--lr=0.5`, and a flag without
+/// a value (`--lr-decay`: "on").
+fn flag_values(flags: &[String]) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k < flags.len() {
+        let flag = flags[k].trim_start_matches('-');
+        match flag.split_once('=') {
+            Some((name, value)) => out.push((name.to_owned(), value.to_owned())),
+            None => match flags.get(k + 1).filter(|next| !next.starts_with("--")) {
+                Some(value) => {
+                    out.push((flag.to_owned(), value.clone()));
+                    k += 1;
+                }
+                None => out.push((flag.to_owned(), "on".to_owned())),
+            },
+        }
+        k += 1;
+    }
+    out
 }
 
 const MANIFEST_FILE: &str = "sweep.json";
