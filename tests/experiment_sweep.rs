@@ -3,8 +3,6 @@
 //! from the command line (explicit and a grid) and from a file, every one checked before
 //! anything starts; the same command resumes, another plan is refused; the tasks of one list.
 
-mod common;
-
 use std::path::Path;
 use std::process::{Command, Output};
 

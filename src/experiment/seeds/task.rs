@@ -95,9 +95,13 @@ fn train_and_evaluate(
     };
     // The last: every run finished and evaluated by its own task (a run still being evaluated
     // is its task's to report, not this one's to evaluate beside it).
+    // (The cheap test first: most tasks stop at a run not yet evaluated.)
     let mut all = true;
     for &s in &experiment.plan.seeds {
-        all &= matches!(stage(out, experiment, s)?, Stage::Done) && report::evaluated(out, s);
+        if !report::evaluated(out, s) || !matches!(stage(out, experiment, s)?, Stage::Done) {
+            all = false;
+            break;
+        }
     }
     if all {
         report::write(&experiment.plan, out, &[])?;
