@@ -232,23 +232,6 @@ pub fn comparison_plot(
     root.present().map_err(|e| err(path, e))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn thinned_lines_keep_their_ends_and_at_most_one_point_a_stride() {
-        let points: Vec<(f64, f64)> = (0..16_000).map(|i| (i as f64, (i % 7) as f64)).collect();
-        let thin = thinned(points.clone(), 1000);
-        assert_eq!(thin.len(), 1001);
-        assert_eq!(thin[0], points[0]);
-        assert_eq!(thin[1], points[16]);
-        assert_eq!(*thin.last().unwrap(), points[15_999]);
-        let short = points[..900].to_vec();
-        assert_eq!(thinned(short.clone(), 1000), short);
-    }
-}
-
 /// One point estimate with its interval per label, side by side (a sweep's IQM of each variant
 /// with its 95% bootstrap interval): `(label, value, low, high)`.
 pub fn interval_plot(
@@ -299,4 +282,21 @@ pub fn interval_plot(
         )
         .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thinned_lines_keep_their_ends_and_at_most_one_point_a_stride() {
+        let points: Vec<(f64, f64)> = (0..16_000).map(|i| (i as f64, (i % 7) as f64)).collect();
+        let thin = thinned(points.clone(), 1000);
+        assert_eq!(thin.len(), 1001);
+        assert_eq!(thin[0], points[0]);
+        assert_eq!(thin[1], points[16]);
+        assert_eq!(*thin.last().unwrap(), points[15_999]);
+        let short = points[..900].to_vec();
+        assert_eq!(thinned(short.clone(), 1000), short);
+    }
 }

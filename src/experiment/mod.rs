@@ -34,10 +34,10 @@ pub fn run_task(
     let variant = &plan.variants[task / plan.seeds.len()];
     let hparams = plan.hparams(variant);
     let outcome = seeds::run_task(&dir, k, resolve, Some((&variant.name, &hparams)))?;
-    if let TaskOutcome::Finished { all: true, .. } = &outcome {
-        if sweep::finished(out, &plan)? {
-            sweep::write_reports(out, &plan, &[])?;
-        }
+    if let TaskOutcome::Finished { all: true, .. } = &outcome
+        && sweep::finished(out, &plan)?
+    {
+        sweep::write_reports(out, &plan, &[])?;
     }
     Ok(outcome)
 }

@@ -88,14 +88,12 @@ impl RunDir {
     /// Creates a new run folder and saves the config in it. A folder that already exists and is
     /// not empty is refused: nothing in it is touched.
     pub fn create(path: &Path, config: &RunConfig) -> Result<RunDir> {
-        if path.exists() {
-            if !holds_no_run(path)? {
-                return Err(Error::invalid(format!(
-                    "{}: the folder exists; pick a new --run-dir, or continue it with --resume {}",
-                    path.display(),
-                    path.display()
-                )));
-            }
+        if path.exists() && !holds_no_run(path)? {
+            return Err(Error::invalid(format!(
+                "{}: the folder exists; pick a new --run-dir, or continue it with --resume {}",
+                path.display(),
+                path.display()
+            )));
         }
         // The config first: a folder killed before it is written is empty (or holds only an
         // empty checkpoints/), and a folder with it is a run that `--resume` continues.
