@@ -457,9 +457,9 @@ impl Preset {
             }
             // Truncating training episodes at 30 pipes keeps episode starts (the first pipe's
             // far x distances, which no later frame shows) in the memory: with long episodes
-            // the network forgets them and collapses (`docs/results.md`, session 9). 16,000
+            // the network forgets them and collapses (`docs/results.md`, "The FFNN over seeds"). 16,000
             // episodes, not 8000: the runs that had not learned by 8000 were the short ones
-            // (birds that die early play few steps), and the longer runs catch up (session 11).
+            // (birds that die early play few steps), and the longer runs catch up (`docs/results.md`).
             Preset::Ffnn => {
                 c = RunConfig::new(AgentKind::Ffnn);
                 c.env = EnvSettings {
@@ -494,7 +494,7 @@ impl Preset {
                 // A length in env steps, not episodes: 1500 episodes were 2.0 M env steps for
                 // seed 0 and 0.5-0.8 M for the seeds that learned slower (their birds die
                 // sooner), which then stopped with a quarter of the experience
-                // (`docs/results.md`, session 13). Seed 0's 1500 episodes end at 2.0 M.
+                // (`docs/results.md`, "`--preset cnn` in env steps"). Seed 0's 1500 episodes end at 2.0 M.
                 (c.schedule.episodes, c.schedule.total_steps) = (1_000_000, Some(2_000_000));
                 // Most good checkpoints cap the validations at 200: the finalists tell them
                 // apart.

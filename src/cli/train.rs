@@ -571,7 +571,7 @@ mod tests {
         assert_eq!((f.episodes, f.courses(20)), (None, 20));
         let c = resolve(&["--preset", "ffnn", "--finalist-episodes", "100"]).unwrap();
         assert_eq!(c.evaluation.finalists.unwrap().courses(20), 100);
-        // `--finalists 0`: the preset's runs choose best.ckpt, as before session 17.
+        // `--finalists 0`: the preset's runs choose best.ckpt, as the presets did before they chose among finalists.
         let c = resolve(&["--preset", "ffnn", "--finalists", "0"]).unwrap();
         assert_eq!(c.evaluation.finalists, None);
         let e = resolve(&["--preset", "cnn", "--agent", "qlearning"]).unwrap_err();

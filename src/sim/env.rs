@@ -145,7 +145,7 @@ impl Env {
     /// # Panics
     /// If the episode is over and [`Env::reset`] was not called.
     // Always inlined, with the physics under it: as calls, with the `Step` returned through
-    // memory, one env stepped 1.32x slower (docs/speed.md, session 12).
+    // memory, one env stepped 1.32x slower (docs/speed.md).
     #[inline(always)]
     pub fn step(&mut self, action: Action) -> Step {
         assert!(
