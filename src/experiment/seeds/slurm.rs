@@ -412,15 +412,36 @@ pub(crate) fn wait(root: &Path, every: Duration) -> Result<bool> {
             return Ok(false);
         }
         if last.elapsed() >= every {
-            let line: Vec<String> = live
-                .values()
-                .map(|(job, state)| format!("{job} {}", state.to_lowercase()))
-                .collect();
-            eprintln!("{}", line.join(", "));
+            eprintln!("{}", queue_line(&live));
             last = Instant::now();
         }
         std::thread::sleep(Duration::from_secs(1));
     }
+}
+
+/// Where the live tasks stand, by state: "2 running (25_6, 25_7), 3 pending (25_8, 25_9, and
+/// 1 more)".
+fn queue_line(live: &BTreeMap<usize, (String, String)>) -> String {
+    let mut by_state: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    for (job, state) in live.values() {
+        by_state
+            .entry(state.as_str())
+            .or_default()
+            .push(job.as_str());
+    }
+    let parts: Vec<String> = by_state
+        .iter()
+        .rev()
+        .map(|(state, jobs)| {
+            let shown = jobs.iter().take(4).copied().collect::<Vec<_>>().join(", ");
+            let more = match jobs.len() {
+                0..=4 => String::new(),
+                n => format!(", and {} more", n - 4),
+            };
+            format!("{} {} ({shown}{more})", jobs.len(), state.to_lowercase())
+        })
+        .collect();
+    parts.join(", ")
 }
 
 /// [`wait`] for the seeds experiment in `out`, then its report if every run finished.
@@ -447,6 +468,19 @@ mod tests {
         assert_eq!(array_list(&[0, 1, 2, 3, 5, 7, 8]), "0-3,5,7-8");
         assert_eq!(array_list(&[4]), "4");
         assert_eq!(array_list(&[0, 2, 4]), "0,2,4");
+    }
+
+    #[test]
+    fn the_queue_line_counts_tasks_by_state_and_names_a_few() {
+        let mut live = BTreeMap::new();
+        for k in 0..7 {
+            let state = if k < 2 { "RUNNING" } else { "PENDING" };
+            live.insert(k, (format!("25_{k}"), state.to_owned()));
+        }
+        assert_eq!(
+            queue_line(&live),
+            "2 running (25_0, 25_1), 5 pending (25_2, 25_3, 25_4, 25_5, and 1 more)"
+        );
     }
 
     #[test]
