@@ -243,7 +243,7 @@ pub fn interval_plot(
     fonts();
     let top = points.iter().map(|p| p.3).fold(1.0, f64::max);
     let n = points.len().max(1);
-    let root = BitMapBackend::new(path, (300 + 120 * n as u32, 600)).into_drawing_area();
+    let root = BitMapBackend::new(path, (600 + 120 * n as u32, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", caption_size(title)))

@@ -309,17 +309,14 @@ fn run_task(args: RunArgs) -> Result<()> {
     };
     flapai::train::install_time_limit_handler();
     match flapai::experiment::run_task(&args.out, args.task, &resolve)? {
-        TaskOutcome::Finished { result, all } => {
+        TaskOutcome::Finished { result, report } => {
             let mean = result.protocol.as_ref().map_or(f64::NAN, |p| p.mean);
             println!(
                 "task {}: seed {} finished: {mean:.2} on the protocol",
                 args.task, result.seed
             );
-            if all {
-                println!(
-                    "every run finished: wrote report.md to {}",
-                    args.out.display()
-                );
+            if let Some(report) = report {
+                println!("its experiment's last run: wrote {}", report.display());
             }
         }
         TaskOutcome::Stopped { episode } => {

@@ -33,11 +33,13 @@ pub fn run_task(
     let plan = sweep::read_plan(out)?;
     let variant = &plan.variants[task / plan.seeds.len()];
     let hparams = plan.hparams(variant);
-    let outcome = seeds::run_task(&dir, k, resolve, Some((&variant.name, &hparams)))?;
-    if let TaskOutcome::Finished { all: true, .. } = &outcome
+    let mut outcome = seeds::run_task(&dir, k, resolve, Some((&variant.name, &hparams)))?;
+    if let TaskOutcome::Finished { report, .. } = &mut outcome
+        && report.is_some()
         && sweep::finished(out, &plan)?
     {
         sweep::write_reports(out, &plan, &[])?;
+        *report = Some(out.join("report.md"));
     }
     Ok(outcome)
 }

@@ -8,7 +8,7 @@
 //! checkpoint, and a run folder held by a live trainer is refused (`run::FolderLock`).
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::folder::{self, Manifest, Stage, check_recipe, failure_path, seed_dir, stage};
 use super::report::{self, SeedResult};
@@ -21,9 +21,12 @@ use crate::train::{Length, train_new, train_resume};
 
 /// How a task ended.
 pub enum TaskOutcome {
-    /// The run is finished and its chosen model evaluated; `all` when it was the experiment's
-    /// last (the report is then written).
-    Finished { result: Box<SeedResult>, all: bool },
+    /// The run is finished and its chosen model evaluated; `report`: the report it wrote, when
+    /// it was the experiment's last run.
+    Finished {
+        result: Box<SeedResult>,
+        report: Option<PathBuf>,
+    },
     /// Stopped (a signal) after its checkpoint: the same task again resumes it.
     Stopped { episode: u64 },
 }
@@ -103,11 +106,15 @@ fn train_and_evaluate(
             break;
         }
     }
-    if all {
-        report::write(&experiment.plan, out, &[])?;
-    }
+    let written = match all {
+        true => {
+            report::write(&experiment.plan, out, &[])?;
+            Some(out.join("report.md"))
+        }
+        false => None,
+    };
     Ok(TaskOutcome::Finished {
         result: Box::new(result),
-        all,
+        report: written,
     })
 }

@@ -126,7 +126,7 @@ pub(super) fn write(
         .collect();
     if !points.is_empty() {
         let title = format!(
-            "--preset {} sweep: each variant's IQM over {} seeds (95% bootstrap CI)",
+            "--preset {}: each variant's IQM over {} seeds, 95% CI",
             plan.preset.name(),
             plan.seeds.len()
         );
