@@ -3,6 +3,9 @@
 //! from the command line (explicit and a grid) and from a file, every one checked before
 //! anything starts; the same command resumes, another plan is refused; the tasks of one list.
 
+mod common;
+
+use common::ok;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -19,16 +22,6 @@ fn sweep(out: &Path, extra: &[&str]) -> Output {
         .args(extra)
         .output()
         .unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
 }
 
 fn refused(out: &Output) -> String {

@@ -9,6 +9,8 @@
 
 mod common;
 
+use common::ok;
+
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::sync::Mutex;
@@ -40,16 +42,6 @@ fn cluster(test: &str) -> bool {
         );
     }
     up
-}
-
-fn ok(out: &Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
 }
 
 /// `flapai experiment seeds` of the paper's preset on 3 seeds into `out`, with `extra` flags.

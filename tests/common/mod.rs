@@ -1,5 +1,8 @@
 //! Helpers shared by the integration tests.
 
+// Each test binary that includes this module uses some of its helpers, not all.
+#![allow(dead_code)]
+
 /// A run's `metrics.csv` text as rows (its header first), less the wall-clock (`time/`)
 /// columns: what two runs of the same training must agree on.
 pub fn rows_less_wall_clock(metrics: &str) -> Vec<String> {
@@ -15,4 +18,15 @@ pub fn rows_less_wall_clock(metrics: &str) -> Vec<String> {
                 .join(",")
         })
         .collect()
+}
+
+/// A command's stdout, after asserting that it succeeded (its output shown if not).
+pub fn ok(out: &std::process::Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
 }
