@@ -39,6 +39,9 @@ enum Experiment {
     /// Where each run of an experiment stands: pending, running, stopped, finished or failed,
     /// with its episode, env steps, newest validation and the Slurm job or process holding it.
     Status(StatusArgs),
+    /// The report of an experiment now, from its finished runs (the others listed with where
+    /// they stand): report.md, report.json and the plots, printed too. Trains nothing.
+    Report(StatusArgs),
 }
 
 #[derive(Args, Debug)]
@@ -299,6 +302,7 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
         Experiment::Pool(args) => pool(args),
         Experiment::Run(args) => run_task(args),
         Experiment::Status(args) => status(args),
+        Experiment::Report(args) => report(args),
     }
 }
 
@@ -341,6 +345,17 @@ fn status(args: StatusArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&runs)?);
     } else {
         println!("{}", flapai::experiment::seeds::status_table(&runs));
+    }
+    Ok(())
+}
+
+fn report(args: StatusArgs) -> Result<()> {
+    use flapai::experiment::Report;
+    match flapai::experiment::report_now(&args.out)? {
+        Report::Seeds(r) if args.json => println!("{}", serde_json::to_string_pretty(&r)?),
+        Report::Sweep(r) if args.json => println!("{}", serde_json::to_string_pretty(&r)?),
+        Report::Seeds(r) => print_report(&r, &args.out),
+        Report::Sweep(r) => print_sweep(&r, &args.out),
     }
     Ok(())
 }

@@ -58,3 +58,52 @@ pub(crate) fn units(out: &Path) -> Result<Vec<Unit>> {
 pub fn status(out: &Path) -> Result<Vec<RunStatus>> {
     seeds::status_of(out, &units(out)?)
 }
+
+/// The report of the experiment in `out` now (`flapai experiment report`): every run finished
+/// and evaluated counts, the others are listed with where they stand. Trains and evaluates
+/// nothing.
+pub fn report_now(out: &Path) -> Result<Report> {
+    let runs = status(out)?;
+    let units = units(out)?;
+    let mut left = Vec::new();
+    for (unit, run) in units.iter().zip(&runs) {
+        if !unit.evaluated()? {
+            let status = match run.state {
+                seeds::RunState::Finished => format!(
+                    "trained, not yet evaluated (`flapai experiment run {} --task {}` \
+                     evaluates it)",
+                    out.display(),
+                    unit.task
+                ),
+                _ => {
+                    let state = serde_json::to_value(&run.state).expect("a state serializes");
+                    format!(
+                        "not finished: {}",
+                        state.as_str().unwrap_or("?").replace('_', " ")
+                    )
+                }
+            };
+            left.push((unit.task, status));
+        }
+    }
+    if sweep::is_sweep(out) {
+        let plan = sweep::read_plan(out)?;
+        return Ok(Report::Sweep(sweep::write_reports(out, &plan, &left)?));
+    }
+    let manifest = seeds::read_manifest(out)?;
+    let left: Vec<(u64, String)> = left
+        .into_iter()
+        .map(|(task, s)| (units[task].seed, s))
+        .collect();
+    Ok(Report::Seeds(seeds::write_report(
+        &manifest.plan,
+        out,
+        &left,
+    )?))
+}
+
+/// A report of either kind of experiment.
+pub enum Report {
+    Seeds(seeds::SeedsReport),
+    Sweep(sweep::SweepReport),
+}

@@ -138,7 +138,7 @@ pub fn run_seeds(
     };
     let failed: Vec<(u64, String)> = failed
         .into_iter()
-        .map(|(task, why)| (units[task].seed, why))
+        .map(|(task, why)| (units[task].seed, format!("failed: {why}")))
         .collect();
     Ok(SeedsOutcome::Done(report::write(plan, out, &failed)?))
 }

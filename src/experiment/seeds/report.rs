@@ -157,14 +157,16 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
 }
 
 /// Evaluates every finished run and writes `report.md`, `report.json` and `curves.png`.
-pub(crate) fn write(plan: &SeedsPlan, out: &Path, failed: &[(u64, String)]) -> Result<SeedsReport> {
+/// `left`: the runs that did not finish, with their status ("failed: why", "not finished:
+/// running"); every other run is finished.
+pub(crate) fn write(plan: &SeedsPlan, out: &Path, left: &[(u64, String)]) -> Result<SeedsReport> {
     let mut results = Vec::new();
     let mut curves = Vec::new();
     for &seed in &plan.seeds {
-        if let Some((_, why)) = failed.iter().find(|f| f.0 == seed) {
+        if let Some((_, status)) = left.iter().find(|f| f.0 == seed) {
             results.push(SeedResult {
                 seed,
-                status: format!("failed: {why}"),
+                status: status.clone(),
                 checkpoint: None,
                 choice: None,
                 episode: None,

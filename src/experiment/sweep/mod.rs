@@ -397,22 +397,22 @@ pub(crate) fn finished(out: &Path, plan: &SweepPlan) -> Result<bool> {
 }
 
 /// Writes every variant's report (each of its finished runs evaluated once) and the sweep's.
-/// `failed`: the sweep's tasks that failed, with why.
+/// `left`: the sweep's tasks that did not finish, with their status ("failed: why").
 pub fn write_reports(
     out: &Path,
     plan: &SweepPlan,
-    failed: &[(usize, String)],
+    left: &[(usize, String)],
 ) -> Result<SweepReport> {
     let n = plan.seeds.len();
     let mut variants = Vec::new();
     for (v, variant) in plan.variants.iter().enumerate() {
-        let failed_here: Vec<(u64, String)> = failed
+        let left_here: Vec<(u64, String)> = left
             .iter()
             .filter(|(task, _)| task / n == v)
             .map(|(task, why)| (plan.seeds[task % n], why.clone()))
             .collect();
         let dir = variant_dir(out, &variant.name);
-        let r = super::seeds::write_report(&plan.variant_plan(variant), &dir, &failed_here)?;
+        let r = super::seeds::write_report(&plan.variant_plan(variant), &dir, &left_here)?;
         variants.push((variant.clone(), r));
     }
     report::write(out, plan, variants)
@@ -433,6 +433,10 @@ pub fn run_local(
     let Some(failed) = super::seeds::run_units(out, &units, jobs, exe)? else {
         return Ok(None);
     };
+    let failed: Vec<(usize, String)> = failed
+        .into_iter()
+        .map(|(task, why)| (task, format!("failed: {why}")))
+        .collect();
     Ok(Some(write_reports(out, plan, &failed)?))
 }
 
