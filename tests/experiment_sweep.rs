@@ -206,3 +206,51 @@ fn bad_variants_are_refused_before_anything_starts() {
         assert!(!out.exists(), "{args:?}: nothing written");
     }
 }
+
+#[test]
+fn a_plan_for_other_engines_runs_task_by_task_and_reports_on_demand() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    let text = ok(&sweep(&out, &["--grid=--lr=0.5", "--executor", "none"]));
+    assert!(text.contains("wrote the plan of 4 runs"), "{text}");
+    let run = |task: &str| {
+        let o = flapai()
+            .args(["experiment", "run"])
+            .arg(&out)
+            .args(["--task", task])
+            .output()
+            .unwrap();
+        ok(&o)
+    };
+    assert!(run("0").contains("task 0: seed 0 finished"));
+    assert!(run("3").contains("task 3: seed 1 finished"));
+    let status = flapai()
+        .args(["experiment", "status", "--json"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let status: serde_json::Value = serde_json::from_str(&ok(&status)).unwrap();
+    let states: Vec<&str> = (0..4)
+        .map(|k| status[k]["state"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        states,
+        ["finished", "not_started", "not_started", "finished"]
+    );
+    // The report now: the finished runs, the others listed with where they stand.
+    let report = flapai()
+        .args(["experiment", "report"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(ok(&report).contains("| baseline | (the preset) |"));
+    let base = json(&out.join("baseline/report.json"));
+    assert_eq!(base["results"][0]["status"], "finished");
+    assert_eq!(base["results"][1]["status"], "not finished: not started");
+    assert_eq!(base["aggregate"]["runs"], 1);
+    // The last task writes the sweep's report itself.
+    run("1");
+    assert!(run("2").contains("its experiment's last run: wrote"));
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["variants"][1]["paired"]["seeds"], 2);
+}
