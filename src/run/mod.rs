@@ -69,7 +69,11 @@ fn holds_no_run(path: &Path) -> Result<bool> {
         .map_err(|e| Error::io(path, e))?;
     let ck = path.join(CHECKPOINT_DIR);
     let mut rest = entries.iter().filter(|e| {
-        e.file_name() != LOCK_FILE && e.file_name() != crate::tensorboard::TENSORBOARD_DIR
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        // (A lock being taken is a temporary `.lock.json.PID.tmp` for a moment.)
+        let taking = name.starts_with(&format!(".{LOCK_FILE}.")) && name.ends_with(".tmp");
+        name != LOCK_FILE && !taking && name != crate::tensorboard::TENSORBOARD_DIR
     });
     Ok(match (rest.next(), rest.next()) {
         (None, _) => true,
