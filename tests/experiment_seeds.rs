@@ -4,6 +4,8 @@
 
 mod common;
 
+use common::ok;
+
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
@@ -25,16 +27,6 @@ fn command(out: &Path, extra: &[&str]) -> Command {
 
 fn seeds(out: &Path, extra: &[&str]) -> Output {
     command(out, extra).output().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
 }
 
 fn report(out: &Path) -> serde_json::Value {

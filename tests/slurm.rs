@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::ok;
+use common::{figures, ok};
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -65,25 +65,6 @@ fn status(out: &Path) -> serde_json::Value {
         .output()
         .unwrap();
     serde_json::from_str(&ok(&o)).unwrap()
-}
-
-/// Every run's metrics, less the wall-clock columns, and the protocol figures of its chosen
-/// model: what two executors of one plan must agree on.
-fn figures(out: &Path, seeds: u64) -> (Vec<Vec<String>>, Vec<serde_json::Value>) {
-    let r = report(out);
-    let rows = (0..seeds)
-        .map(|k| {
-            let path = out.join(format!("seed-{k}")).join("metrics.csv");
-            common::rows_less_wall_clock(&std::fs::read_to_string(path).unwrap())
-        })
-        .collect();
-    let protocol = r["results"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x["protocol"].clone())
-        .collect();
-    (rows, protocol)
 }
 
 /// Polls `until` on the experiment's status every 200 ms, for at most `limit`.

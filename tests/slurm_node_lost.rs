@@ -10,7 +10,7 @@
 
 mod common;
 
-use common::ok;
+use common::{figures, ok};
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -231,24 +231,6 @@ fn is_root() -> bool {
     String::from_utf8_lossy(&sh("id", &["-u"]).stdout).trim() == "0"
 }
 
-fn figures(out: &Path) -> (Vec<Vec<String>>, serde_json::Value) {
-    let rows = (0..2)
-        .map(|k| {
-            let path = out.join(format!("seed-{k}")).join("metrics.csv");
-            common::rows_less_wall_clock(&std::fs::read_to_string(path).unwrap())
-        })
-        .collect();
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    let protocol = r["results"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x["protocol"].clone())
-        .collect();
-    (rows, protocol)
-}
-
 #[test]
 fn a_task_on_a_lost_node_is_requeued_and_resumes() {
     let tmp = tempfile::tempdir().unwrap();
@@ -344,7 +326,7 @@ fn a_task_on_a_lost_node_is_requeued_and_resumes() {
     assert!(text.contains("nothing to submit"), "{text}");
     assert!(text.contains("over 2 seeds"), "{text}");
     assert!(cluster.nodes().contains("n2 down"), "{}", cluster.nodes());
-    assert_eq!(figures(&out), figures(&reference));
+    assert_eq!(figures(&out, 2), figures(&reference, 2));
     let logs: String = std::fs::read_dir(out.join("logs"))
         .unwrap()
         .map(|e| e.unwrap().path())

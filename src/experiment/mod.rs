@@ -31,9 +31,8 @@ pub fn run_task(
     if !sweep::is_sweep(out) {
         return seeds::run_task(out, task, resolve, None);
     }
-    let (dir, k) = sweep::variant_task(out, task)?;
     let plan = sweep::read_plan(out)?;
-    let variant = &plan.variants[task / plan.seeds.len()];
+    let (variant, dir, k) = sweep::variant_task(out, &plan, task)?;
     let hparams = plan.hparams(variant);
     let mut outcome = seeds::run_task(&dir, k, resolve, Some((&variant.name, &hparams)))?;
     if let TaskOutcome::Finished { report, .. } = &mut outcome

@@ -30,3 +30,24 @@ pub fn ok(out: &std::process::Output) -> String {
     );
     text
 }
+
+/// Every run's metrics of the seeds experiment in `out` (seeds 0 to `seeds` - 1), less the
+/// wall-clock columns, and the protocol figures of its report: what two executors of one plan
+/// must agree on.
+pub fn figures(out: &std::path::Path, seeds: u64) -> (Vec<Vec<String>>, Vec<serde_json::Value>) {
+    let rows = (0..seeds)
+        .map(|k| {
+            let path = out.join(format!("seed-{k}")).join("metrics.csv");
+            rows_less_wall_clock(&std::fs::read_to_string(path).unwrap())
+        })
+        .collect();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let protocol = report["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["protocol"].clone())
+        .collect();
+    (rows, protocol)
+}

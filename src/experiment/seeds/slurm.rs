@@ -95,7 +95,8 @@ pub fn submit(
 }
 
 /// Submits the `units` of the experiment folder `root` (made by `command`) that are neither
-/// finished nor queued, as one job array.
+/// finished nor queued, as one job array; `options` were checked ([`check_options`]) before
+/// the folder was written.
 pub(crate) fn submit_units(
     root: &Path,
     command: &str,
@@ -103,7 +104,6 @@ pub(crate) fn submit_units(
     exe: &Path,
     options: &SlurmOptions,
 ) -> Result<Submitted> {
-    check_options(options)?;
     // Two submissions at once would both see a run unqueued.
     let _held = FolderLock::acquire(root, "flapai experiment --executor slurm (submitting)")?;
     let live = live_tasks(root)?;

@@ -371,9 +371,13 @@ pub(crate) fn units(out: &Path, plan: &SweepPlan) -> Result<Vec<Unit>> {
     Ok(all)
 }
 
-/// Task `task` of the sweep in `out`: the variant's folder and the run's task there.
-pub(crate) fn variant_task(out: &Path, task: usize) -> Result<(PathBuf, usize)> {
-    let plan = read_plan(out)?;
+/// Task `task` of the sweep `plan` in `out`: its variant, the variant's folder and the run's
+/// task there.
+pub(crate) fn variant_task<'a>(
+    out: &Path,
+    plan: &'a SweepPlan,
+    task: usize,
+) -> Result<(&'a Variant, PathBuf, usize)> {
     let n = plan.seeds.len();
     let total = n * plan.variants.len();
     if task >= total {
@@ -383,7 +387,8 @@ pub(crate) fn variant_task(out: &Path, task: usize) -> Result<(PathBuf, usize)> 
             total - 1
         )));
     }
-    Ok((variant_dir(out, &plan.variants[task / n].name), task % n))
+    let variant = &plan.variants[task / n];
+    Ok((variant, variant_dir(out, &variant.name), task % n))
 }
 
 /// Whether every run of the sweep is finished and evaluated by its task.
