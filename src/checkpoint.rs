@@ -159,6 +159,14 @@ pub fn load_with<T>(
     decode(version, payload).map_err(|e| bad(format!("corrupt checkpoint: {e}")))
 }
 
+/// Whether the folder `path` (which must exist) holds nothing.
+pub fn is_empty_dir(path: &Path) -> Result<bool> {
+    Ok(fs::read_dir(path)
+        .map_err(|e| Error::io(path, e))?
+        .next()
+        .is_none())
+}
+
 /// Writes `bytes` to `path` through a synced temporary file and a rename. The temporary file's
 /// name is this process's own (`NAME.PID.tmp`): an experiment's report may be written by two of
 /// its tasks at once, each whole.

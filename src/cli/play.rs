@@ -67,7 +67,8 @@ pub struct WatchArgs {
     /// The run folder (its best.ckpt if it has one, else its newest checkpoint) or one
     /// checkpoint file in it.
     run: PathBuf,
-    /// Output: a path ending in .gif writes an animated GIF, any other a folder of PNG frames.
+    /// Output: a path ending in .gif writes an animated GIF, any other a new or empty folder of
+    /// PNG frames.
     #[arg(long)]
     gif: PathBuf,
     /// Networks: play the online or the target network (default: the run's --policy-net).
@@ -85,6 +86,8 @@ pub fn watch(args: WatchArgs) -> Result<()> {
     if args.max_score == 0 {
         bail!("--max-score must be positive");
     }
+    flapai::sim::record::check_output(&args.gif)?;
+    flapai::sim::record::check_output(&args.gif)?;
     let loaded = flapai::run::load_chosen(&args.run, args.network)?;
     let env = loaded.config.train_env();
     let (score, pictures) = flapai::watch::record(&loaded.policy, &env, args.seed, args.max_score);
@@ -151,7 +154,8 @@ pub struct DemoArgs {
     /// Stop the game at this score (a time limit, not a death).
     #[arg(long, default_value_t = 50)]
     max_score: u32,
-    /// Save the game: a path ending in .gif writes an animated GIF, any other a folder of PNGs.
+    /// Save the game: a path ending in .gif writes an animated GIF, any other a new or empty
+    /// folder of PNG frames.
     #[arg(long)]
     gif: Option<PathBuf>,
 }
@@ -162,6 +166,9 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         max_score: Some(args.max_score),
         ..EnvConfig::default()
     };
+    if let Some(path) = &args.gif {
+        flapai::sim::record::check_output(path)?;
+    }
     let run = flapai::demo::play(config, args.seed, args.gif.is_some());
     let end = if run.terminated {
         "died"

@@ -51,13 +51,7 @@ struct AnyManifest {
     config: serde_json::Value,
 }
 
-/// Whether the folder `path` (which must exist) holds nothing.
-pub fn is_empty_dir(path: &Path) -> Result<bool> {
-    Ok(fs::read_dir(path)
-        .map_err(|e| Error::io(path, e))?
-        .next()
-        .is_none())
-}
+pub use crate::checkpoint::is_empty_dir;
 
 /// A folder that holds no run: nothing, or only an empty `checkpoints/` (a run killed while it
 /// was created), besides the lock of the process creating it and the TensorBoard folder that an

@@ -28,8 +28,9 @@ pub fn save_gif(frames: &[RgbImage], path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes `frames` as `dir/frame_00000.png`, `frame_00001.png`, ... (creating `dir`).
+/// Writes `frames` as `dir/frame_00000.png`, `frame_00001.png`, ... into `dir`, new or empty.
 pub fn save_png_frames(frames: &[RgbImage], dir: &Path) -> Result<()> {
+    check_output(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     for (i, f) in frames.iter().enumerate() {
         let path = dir.join(format!("frame_{i:05}.png"));
@@ -38,14 +39,40 @@ pub fn save_png_frames(frames: &[RgbImage], dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Saves as a GIF when `path` ends in `.gif`, otherwise as a folder of PNG frames.
+/// Saves as a GIF when `path` ends in `.gif`, otherwise as a folder of PNG frames (a new or
+/// empty folder: see [`check_output`]).
 pub fn save_episode(frames: &[RgbImage], path: &Path) -> Result<()> {
-    if path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("gif"))
-    {
+    if is_gif(path) {
         save_gif(frames, path)
     } else {
         save_png_frames(frames, path)
     }
+}
+
+fn is_gif(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("gif"))
+}
+
+/// Refuses, before an episode is played, an output that [`save_episode`] would refuse: a folder
+/// of frames that already holds something (the frames would land among its files, and overwrite
+/// an earlier episode's), or a path that is a folder where a GIF is asked for.
+pub fn check_output(path: &Path) -> Result<()> {
+    if is_gif(path) {
+        if path.is_dir() {
+            return Err(Error::invalid(format!(
+                "{} is a folder, not a GIF file to write",
+                path.display()
+            )));
+        }
+        return Ok(());
+    }
+    if path.exists() && !(path.is_dir() && crate::checkpoint::is_empty_dir(path)?) {
+        return Err(Error::invalid(format!(
+            "{} already exists and is not an empty folder: PNG frames go into a new or empty \
+             folder (a path ending in .gif writes one GIF file)",
+            path.display()
+        )));
+    }
+    Ok(())
 }
