@@ -9,7 +9,7 @@ use std::time::Instant;
 use burn::nn::conv::Conv2dConfig;
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use flapai::model::conv::conv2d;
+use flapai::kernels::conv::conv2d;
 
 fn time(label: &str, mut f: impl FnMut()) {
     f();
@@ -79,7 +79,7 @@ fn main() {
             let y = conv.forward(xc.clone()).sum();
             let _g = y.backward();
         });
-        // One layer through flapai's host convolution (`model::conv`).
+        // One layer through flapai's host convolution (`kernels::conv`).
         let plain = conv.valid();
         time(&format!("{name} host conv fwd"), || {
             let _ = conv2d(&plain, x.clone(), 2).into_data();
@@ -172,10 +172,10 @@ fn main() {
     let (c1, c2, f) = (conv1.valid(), conv2.valid(), fc.valid());
     let plain = Tensor::<4>::random([b, 2, 80, 80], Distribution::Default, &dev);
     time("whole CNN, fused (flapai) fwd", || {
-        let _ = flapai::model::conv::cnn_q(&c1, &c2, &f, plain.clone(), 2).into_data();
+        let _ = flapai::kernels::conv::cnn_q(&c1, &c2, &f, plain.clone(), 2).into_data();
     });
     time("whole CNN, fused (flapai) fwd+bwd", || {
-        let g = flapai::model::conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2)
+        let g = flapai::kernels::conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2)
             .sum()
             .backward();
         let _ = conv1.weight.val().grad(&g).map(|t| t.into_data());

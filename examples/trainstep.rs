@@ -7,7 +7,7 @@ use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, QNetwork};
 use flapai::sim::FRAME_LEN;
 
 fn main() {
-    flapai::model::malloc::keep_freed_memory();
+    flapai::platform::malloc::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let backend = match args.get(1).map(String::as_str) {
         Some("flex") => BackendKind::Flex,

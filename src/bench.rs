@@ -117,7 +117,7 @@ pub struct SimBench {
     pub physics: &'static str,
     /// Threads of the vectorized cases (the machine's cores).
     pub threads: usize,
-    /// The SIMD level the batches' physics ran at ([`crate::model::simd`]; one env is plain
+    /// The SIMD level the batches' physics ran at ([`crate::platform::simd`]; one env is plain
     /// `f64` at every level).
     pub simd: &'static str,
     pub seconds_per_case: f64,
@@ -153,7 +153,7 @@ pub fn run(config: &EnvConfig, seconds: f64) -> SimBench {
     SimBench {
         physics: config.physics.name(),
         threads: cores,
-        simd: crate::model::simd::level().name(),
+        simd: crate::platform::simd::level().name(),
         seconds_per_case: seconds,
         feature_steps_per_s: feature_steps_per_s(config, min),
         frame_steps_per_s: frame_steps_per_s(config, min),
@@ -204,7 +204,7 @@ pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
 #[derive(Clone, Debug, Serialize)]
 pub struct NetBench {
     pub backend: &'static str,
-    /// The SIMD level of the CNN's CPU kernels ([`crate::model::simd`]).
+    /// The SIMD level of the CNN's CPU kernels ([`crate::platform::simd`]).
     pub simd: &'static str,
     pub case: &'static str,
     pub per_s: f64,
@@ -226,7 +226,7 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
         let mut push = |case, per_s| {
             out.push(NetBench {
                 backend: backend.name(),
-                simd: crate::model::simd::level().name(),
+                simd: crate::platform::simd::level().name(),
                 case,
                 per_s,
             })

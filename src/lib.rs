@@ -4,21 +4,22 @@
 //! Reinforcement Learning Techniques" (Vu & Tran) and goes past it. The layers, each using only
 //! those before it (`docs/design.md`):
 //!
-//! 1. [`error`], [`checkpoint`], [`metrics`]: the error type, checkpoint files, metric rows;
-//! 2. [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
+//! 1. [`platform`]: the SIMD level, the thread pool, the allocator's settings, signals;
+//! 2. [`error`], [`checkpoint`], [`metrics`]: the error type, checkpoint files, metric rows;
+//! 3. [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
 //!    (the paper's features, 80 x 80 frames) and pictures;
-//! 3. [`replay`]: the episode memory and the replay memory of whole episodes;
-//! 4. [`model`]: the Q-networks on Burn (linear, FFNN, CNN), backends, CPU kernels and the
-//!    crate's unsafe code; [`vec_env`]: N games stepped together in SIMD lanes on a pool of
-//!    threads;
-//! 5. [`agents`]: the roles as types ([`agents::Policy`], [`agents::Agent`]) and their two
+//! 4. [`replay`]: the episode memory and the replay memory of whole episodes;
+//! 5. [`kernels`]: the CNN's fused CPU operation (direct SIMD kernels, im2col + `gemm`);
+//!    [`model`]: the Q-networks on Burn (linear, FFNN, CNN) and their backends; [`vec_env`]:
+//!    N games stepped together in SIMD lanes on a pool of threads;
+//! 6. [`agents`]: the roles as types ([`agents::Policy`], [`agents::Agent`]) and their two
 //!    families, tabular and Q-networks;
-//! 6. [`config`]: a run's resolved config in parts;
-//! 7. [`eval`]: the one rollout of greedy play and the evaluation protocol;
-//! 8. [`run`]: run folders, loading a policy from one, exports;
-//! 9. [`train`]: the one training loop; [`experiment`], [`bench`]: reruns and measurements;
-//!    [`plot`], [`watch`], [`demo`], [`trace`]: curves, GIFs, a hand-written controller,
-//!    step-by-step traces.
+//! 7. [`config`]: a run's resolved config in parts;
+//! 8. [`eval`]: the one rollout of greedy play and the evaluation protocol;
+//! 9. [`run`]: run folders, loading a policy from one, exports;
+//! 10. [`train`]: the one training loop; [`experiment`], [`bench`]: reruns and measurements;
+//!     [`plot`], [`watch`], [`demo`], [`trace`]: curves, GIFs, a hand-written controller,
+//!     step-by-step traces.
 //!
 //! The command line (`src/cli/`) parses flags into a [`config::RunConfig`] and calls these.
 
@@ -30,8 +31,10 @@ pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod experiment;
+pub mod kernels;
 pub mod metrics;
 pub mod model;
+pub mod platform;
 pub mod plot;
 pub mod replay;
 pub mod run;

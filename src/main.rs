@@ -10,9 +10,9 @@ use clap::Parser;
 use cli::{Cli, Command, play, tools, train};
 
 fn main() -> ExitCode {
-    flapai::model::malloc::keep_freed_memory();
+    flapai::platform::malloc::keep_freed_memory();
     let cli = Cli::parse();
-    if let Err(e) = flapai::model::simd::check() {
+    if let Err(e) = flapai::platform::simd::check() {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }

@@ -5,7 +5,8 @@
 use burn::module::Param;
 use burn::nn::conv::Conv2dConfig;
 use burn::prelude::*;
-use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, conv, device};
+use flapai::kernels::conv;
+use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, device};
 
 fn input<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
     let n: usize = shape.iter().product();
@@ -55,7 +56,7 @@ fn assert_close(got: &[f32], want: &[f32], what: &str) {
     }
 }
 
-/// The host convolution (`model::conv`), alone and with its fused ReLU, against Burn's own
+/// The host convolution (`kernels::conv`), alone and with its fused ReLU, against Burn's own
 /// `Conv2d` (and `relu`): the output and the gradients of the input, the weight and the bias, on
 /// the CNN's two layers and on odd shapes (the direct kernels where the CPU has AVX-512F, the
 /// gemm path for 4 filters).
@@ -315,7 +316,7 @@ fn the_host_convolutions_gradients_repeat_bit_for_bit() {
 /// above against Burn's own layers: this test binary runs them again in a process of each level.
 #[test]
 fn every_simd_level_passes_the_kernel_tests() {
-    use flapai::model::simd::{ENV, Level};
+    use flapai::platform::simd::{ENV, Level};
     if std::env::var_os(ENV).is_some() {
         return; // a child of this test: the kernel tests themselves are the check
     }

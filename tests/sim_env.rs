@@ -1,7 +1,7 @@
 //! The env contract: an env checker, same-seed rollouts, limits, and the vectorized env.
 
 use flapai::bench::random_actions;
-use flapai::model::simd::Level;
+use flapai::platform::simd::Level;
 use flapai::sim::{
     Action, CourseSpec, Env, EnvConfig, FRAME_LEN, Physics, Rewards, Step, render_frame,
 };

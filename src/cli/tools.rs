@@ -311,7 +311,7 @@ fn run_task(args: RunArgs) -> Result<()> {
     let resolve = |argv: &[String]| {
         super::train::resolve_flags(argv).map_err(|e| flapai::Error::invalid(format!("{e:#}")))
     };
-    flapai::train::install_time_limit_handler();
+    flapai::platform::signal::install_time_limit_handler();
     match flapai::experiment::run_task(&args.out, args.task, &resolve)? {
         TaskOutcome::Finished { result, report } => {
             let mean = result.protocol.as_ref().map_or(f64::NAN, |p| p.mean);
@@ -328,7 +328,7 @@ fn run_task(args: RunArgs) -> Result<()> {
                 "task {}: stopped at episode {episode}, its checkpoint saved",
                 args.task
             );
-            let time_up = flapai::train::TIME_UP.load(std::sync::atomic::Ordering::Relaxed);
+            let time_up = flapai::platform::signal::TIME_UP.load(std::sync::atomic::Ordering::Relaxed);
             if time_up && std::env::var_os("SLURM_JOB_ID").is_some() {
                 // Said first: Slurm ends this process as it requeues the job.
                 println!("task {}: requeued before its time limit", args.task);

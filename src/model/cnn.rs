@@ -5,7 +5,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
-use super::conv::cnn_q;
+use crate::kernels::conv::cnn_q;
 
 /// Both convolutions' stride (section 5.4.3).
 const STRIDE: usize = 2;

@@ -5,23 +5,12 @@
 //! output 0 = flap and 1 = idle (the paper's action encoding). No activation on the output: the
 //! paper's code put a ReLU there, which makes the negative values of dying impossible.
 //!
-//! All of the crate's unsafe code and CPU kernels live here: the fused CNN operation
-//! ([`conv`], `host`, `direct`, `im2col`), the allocator settings ([`malloc`]) and the spinning
-//! thread pool of the vectorized envs ([`pool`]) and the signal an experiment sends its runs
-//! ([`signal`]). [`simd`] says which SIMD level the kernels run at (`FLAPAI_SIMD` forces one).
+//! The CNN's forward and backward pass is one fused operation of [`crate::kernels`].
 
 pub mod backend;
 mod cnn;
-pub mod conv;
-mod direct;
-mod host;
-mod im2col;
-pub mod malloc;
 mod mlp;
-pub mod pool;
 mod qnet;
-pub mod signal;
-pub mod simd;
 
 pub use backend::{BackendKind, device};
 pub use cnn::{Cnn, CnnConfig, conv_out};

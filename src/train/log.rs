@@ -2,8 +2,6 @@
 //! evaluation files, the recent scores, when to evaluate and checkpoint, and the progress shown.
 
 use std::io::IsTerminal;
-use std::sync::Once;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -15,52 +13,6 @@ use crate::eval::EvalReport;
 use crate::metrics::{CsvLog, EpisodeRow, EvalRow, Recent, env_steps, read_rows};
 use crate::run::RunDir;
 use crate::tensorboard::{EventFile, row_scalars};
-
-/// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
-pub static STOP: AtomicBool = AtomicBool::new(false);
-
-/// Installs the Ctrl-C handler once per process. A second Ctrl-C exits at once (the last
-/// checkpoint on disk stays good: checkpoints are replaced atomically).
-pub fn install_stop_handler() {
-    static ONCE: Once = Once::new();
-    static HITS: AtomicU32 = AtomicU32::new(0);
-    ONCE.call_once(|| {
-        let _ = ctrlc::set_handler(|| {
-            if HITS.fetch_add(1, Ordering::SeqCst) > 0 {
-                std::process::exit(130);
-            }
-            STOP.store(true, Ordering::SeqCst);
-        });
-    });
-}
-
-/// Set by SIGUSR1, the signal a Slurm job asks for some minutes before its time limit
-/// (`sbatch --signal=B:USR1@SECONDS`): stop as on Ctrl-C, and the task then asks to be
-/// requeued.
-pub static TIME_UP: AtomicBool = AtomicBool::new(false);
-
-/// Makes SIGUSR1 stop the training loop as Ctrl-C does, and set [`TIME_UP`] (once per process;
-/// nothing where there are no signals).
-pub fn install_time_limit_handler() {
-    #[cfg(unix)]
-    {
-        static ONCE: Once = Once::new();
-        extern "C" fn on_usr1(_: libc::c_int) {
-            // Only atomic stores: async-signal-safe.
-            TIME_UP.store(true, Ordering::SeqCst);
-            STOP.store(true, Ordering::SeqCst);
-        }
-        ONCE.call_once(|| {
-            let handler = on_usr1 as extern "C" fn(libc::c_int);
-            // SAFETY: the handler only stores to atomics, which is async-signal-safe, and it
-            // lives for the whole program; `signal` with a valid signal number has no other
-            // precondition.
-            unsafe {
-                libc::signal(libc::SIGUSR1, handler as libc::sighandler_t);
-            }
-        });
-    }
-}
 
 /// Which checkpoint the training loop's `save` writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

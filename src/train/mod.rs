@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
-pub use log::{STOP, TIME_UP, TrainOutcome, install_stop_handler, install_time_limit_handler};
+pub use log::TrainOutcome;
+use crate::platform::signal::{STOP, install_stop_handler};
 
 use crate::agents::net::{NetAgent, Replay};
 use crate::agents::tabular::TabularAgent;

@@ -11,7 +11,7 @@
 //!
 //! The envs are split into one [`block`] per thread, each a fixed range of envs whose games are
 //! kept as structure-of-arrays lanes and stepped by the physics compiled for the SIMD level of
-//! the process ([`crate::model::simd`]: four games per AVX2 instruction, two per NEON one), on a
+//! the process ([`crate::platform::simd`]: four games per AVX2 instruction, two per NEON one), on a
 //! [`SpinPool`] of persistent threads; each block writes disjoint slices of every buffer.
 
 mod block;
@@ -21,8 +21,8 @@ use std::sync::Mutex;
 
 use block::{Block, Out};
 
-use crate::model::pool::SpinPool;
-use crate::model::simd::Level;
+use crate::platform::pool::SpinPool;
+use crate::platform::simd::Level;
 use crate::sim::{Action, EnvConfig, FRAME_LEN, Features, Game, GameState};
 
 /// Env steps per batch step (a frame counts as ~100 feature steps) below which the batch is
@@ -54,7 +54,7 @@ pub struct VecOptions {
     /// Threads that step the batch (the caller's included); `None`: every core when the batch
     /// is large enough to pay for it.
     pub threads: Option<usize>,
-    /// The SIMD level of the physics; `None`: the process's ([`crate::model::simd::level`],
+    /// The SIMD level of the physics; `None`: the process's ([`crate::platform::simd::level`],
     /// which `FLAPAI_SIMD` can force).
     pub simd: Option<Level>,
 }
@@ -168,7 +168,7 @@ impl VecEnv {
             final_frames: vec![0; frame_bytes],
         };
         let threads = threads.clamp(1, n);
-        let level = options.simd.unwrap_or_else(crate::model::simd::level);
+        let level = options.simd.unwrap_or_else(crate::platform::simd::level);
         assert!(
             level.available(),
             "VecEnv: this CPU has no {} level",

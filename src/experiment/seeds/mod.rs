@@ -32,7 +32,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::Preset;
 use crate::error::{Error, Result};
 use crate::run::FolderLock;
-use crate::train::{Length, STOP, install_stop_handler};
+use crate::platform::signal::{STOP, install_stop_handler};
+use crate::train::Length;
 pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
 use folder::{check_recipe, episodes_done, last_line, resume_point, stage, steps_done};
 pub(crate) use report::write as write_report;
@@ -231,7 +232,7 @@ pub(crate) fn run_units(
         if STOP.load(Ordering::Relaxed) {
             // Each run checkpoints and exits, as on Ctrl-C (which a terminal sends them too).
             for run in &running {
-                crate::model::signal::terminate(run.child.id());
+                crate::platform::signal::terminate(run.child.id());
             }
             for mut run in running {
                 let label = &run.unit.label;

@@ -34,7 +34,7 @@ use super::{Rerun, SeedsPlan, Unit};
 use crate::checkpoint::write_atomic;
 use crate::error::{Error, Result};
 use crate::run::FolderLock;
-use crate::train::{STOP, install_stop_handler};
+use crate::platform::signal::{STOP, install_stop_handler};
 use std::rc::Rc;
 
 /// The scheduler's options of a submission (the command's flags).

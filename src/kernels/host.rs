@@ -1,5 +1,5 @@
 //! The CNN's convolutions on host slices, whichever way this CPU runs them fastest: the direct
-//! kernels of [`super::direct`] where the SIMD level ([`super::simd`]) has them and the layer
+//! kernels of [`super::direct`] where the SIMD level ([`crate::platform::simd`]) has them and the layer
 //! suits them, else im2col + `gemm` ([`super::im2col`]). Every function here gives the same
 //! results either way, up to rounding (`the_direct_kernels_equal_the_gemm_convolution`).
 
@@ -8,7 +8,7 @@ use super::im2col::{Geometry, backward_gemm, forward_gemm};
 
 /// The direct kernels that run `g` here, if any.
 fn kernels_for(g: &Geometry) -> Option<Isa> {
-    Isa::of(super::simd::level()).filter(|isa| isa.supports(g))
+    Isa::of(crate::platform::simd::level()).filter(|isa| isa.supports(g))
 }
 
 /// The direct kernels that run both `g1` and `g2` here, if any.
@@ -200,7 +200,7 @@ pub fn cnn_backward(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::im2col::test_data::{close, values};
+    use crate::kernels::im2col::test_data::{close, values};
 
     /// The fused trunk (direct kernels at this CPU's SIMD level) against its two layers run
     /// one after the other through im2col + `gemm`: the output and all five gradients.

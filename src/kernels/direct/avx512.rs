@@ -11,7 +11,7 @@ use std::arch::x86_64::*;
 use super::Kernels;
 use super::portable::multiply_kernels;
 use super::portable::{split_by_rows, unsplit_by_rows};
-use crate::model::im2col::Geometry;
+use crate::kernels::im2col::Geometry;
 
 /// The AVX-512 kernels.
 pub struct Avx512;
@@ -263,7 +263,7 @@ fn interleave(even: &[f32], odd: &[f32], row: &mut [f32]) {
     }
 }
 
-/// [`crate::model::im2col::narrow`] in AVX-512, each output row as whole vectors and one masked one (the compiled
+/// [`crate::kernels::im2col::narrow`] in AVX-512, each output row as whole vectors and one masked one (the compiled
 /// `narrow` spent most of its time on the rows' scalar tails: 38 and 17 wide).
 ///
 /// # Safety

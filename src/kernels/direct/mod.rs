@@ -27,7 +27,7 @@
 //! each set's registers: AVX-512F (16 lanes, 32 registers: [`avx512`], which has layout code of
 //! its own: masks, gathers, shuffles), AVX2 + FMA (8 lanes, 16 registers), NEON (aarch64: 4
 //! lanes, 32 registers), and plain `f32` (one lane: what tests the portable code on any CPU;
-//! never chosen to run). Used where the SIMD level ([`super::simd`]) has kernels and a
+//! never chosen to run). Used where the SIMD level ([`crate::platform::simd`]) has kernels and a
 //! layer has 16 or 32 filters (the CNN's); elsewhere [`super::im2col`] runs its `gemm` path.
 //! `cargo run --release --example convprobe` times both.
 
@@ -39,7 +39,7 @@ use rayon::prelude::*;
 
 use super::host::{dense_row, transpose};
 use super::im2col::{GROUP, Geometry, add, each_sample, for_each_tap, parallel};
-use super::simd::Level;
+use crate::platform::simd::Level;
 
 /// The kernels of one instruction set, in the layouts [`Plan`] describes.
 ///
@@ -525,8 +525,8 @@ fn trunk_backward_with<K: Kernels>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::im2col::test_data::{close, values};
-    use crate::model::im2col::{backward_gemm, forward_gemm};
+    use crate::kernels::im2col::test_data::{close, values};
+    use crate::kernels::im2col::{backward_gemm, forward_gemm};
 
     /// The CNN's two layers (1 and 2 frames), odd sides, several groups and a batch of one.
     const CASES: [(usize, usize, usize, usize, usize, usize, usize); 6] = [

@@ -22,7 +22,7 @@
 //! the same set. The `f32` kernels are never chosen to run: they test this code on any CPU.
 
 use super::{Kernels, Plan};
-use crate::model::im2col::{Geometry, narrow, split_phases, unsplit_phases};
+use crate::kernels::im2col::{Geometry, narrow, split_phases, unsplit_phases};
 
 /// A vector of `f32` lanes.
 ///
@@ -147,7 +147,7 @@ macro_rules! multiply_kernels {
         forward: $f:literal x $p:literal, input_grad: $dx:literal x $dxp:literal,
         weight_grad: 16 => $t16:literal x $v16:literal, 32 => $t32:literal x $v32:literal
     ) => {
-        const TILE: usize = $p * <$v as $crate::model::direct::portable::Vector>::LANES;
+        const TILE: usize = $p * <$v as $crate::kernels::direct::portable::Vector>::LANES;
 
         unsafe fn forward_wide(
             planes: &[f32],
@@ -159,7 +159,7 @@ macro_rules! multiply_kernels {
         ) {
             $(#[$feature])?
             unsafe fn run(p: &[f32], at: &[usize], w: &[f32], f: usize, pw: usize, o: &mut [f32]) {
-                use $crate::model::direct::portable::forward_wide;
+                use $crate::kernels::direct::portable::forward_wide;
                 unsafe { forward_wide::<$v, $f, $p>(p, at, w, f, pw, o) }
             }
             unsafe { run(planes, at, weight, f, pw, wide) }
@@ -168,12 +168,12 @@ macro_rules! multiply_kernels {
         unsafe fn weight_grad(
             samples: &[f32],
             per: usize,
-            plan: &$crate::model::direct::Plan,
+            plan: &$crate::kernels::direct::Plan,
             dwt: &mut [f32],
         ) {
             $(#[$feature])?
-            unsafe fn run(s: &[f32], per: usize, plan: &$crate::model::direct::Plan, dwt: &mut [f32]) {
-                use $crate::model::direct::portable::weight_grad;
+            unsafe fn run(s: &[f32], per: usize, plan: &$crate::kernels::direct::Plan, dwt: &mut [f32]) {
+                use $crate::kernels::direct::portable::weight_grad;
                 unsafe {
                     match plan.g.f {
                         16 => weight_grad::<$v, $t16, $v16>(s, per, plan, dwt),
@@ -195,7 +195,7 @@ macro_rules! multiply_kernels {
         ) {
             $(#[$feature])?
             unsafe fn run(d: &[f32], w: &[f32], at: &[usize], f: usize, pw: usize, o: &mut [f32]) {
-                use $crate::model::direct::portable::input_grad_planes;
+                use $crate::kernels::direct::portable::input_grad_planes;
                 unsafe { input_grad_planes::<$v, $dx, $dxp>(d, w, at, f, pw, o) }
             }
             unsafe { run(dyw, weight, at, f, pw, dplanes) }

@@ -8,7 +8,7 @@
 //! Why per sample: one big `[n * pixels, taps]` patch matrix (15 MB for conv2 at batch 32)
 //! spends more time faulting in and copying its pages than multiplying, and per-sample patches
 //! stay in cache (`cargo run --release --example convprobe`; `docs/speed.md`). Where the CPU has
-//! AVX-512F, AVX2 + FMA or NEON ([`super::simd`]), [`super::direct`]'s kernels replace the
+//! AVX-512F, AVX2 + FMA or NEON ([`crate::platform::simd`]), [`super::direct`]'s kernels replace the
 //! patches and `gemm` calls.
 
 use rayon::prelude::*;
