@@ -23,6 +23,8 @@
 //!
 //! The command line (`src/cli/`) parses flags into a [`config::RunConfig`] and calls these.
 
+#![warn(clippy::undocumented_unsafe_blocks)]
+
 pub mod agents;
 pub mod bench;
 pub mod checkpoint;

@@ -241,7 +241,7 @@ fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, out: &mut [f32], accumulat
         last(a, m, k) < a.data.len() && last(b, k, n) < b.data.len(),
         "gemm: an operand is smaller than its shape"
     );
-    // Safety: the asserts above keep every element the strides reach inside its slice, and `out`
+    // SAFETY: the asserts above keep every element the strides reach inside its slice, and `out`
     // is exactly m x n, row-major, borrowed mutably.
     unsafe {
         gemm::gemm(

@@ -15,7 +15,7 @@ const TRIM_THRESHOLD: i32 = 512 << 20;
 /// Sets glibc's thresholds (elsewhere, nothing). Call once, first thing in `main`.
 pub fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // Safety: `mallopt` only changes the allocator's parameters; any value is valid for it.
+    // SAFETY: `mallopt` only changes the allocator's parameters; any value is valid for it.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD);
         libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD);

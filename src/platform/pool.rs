@@ -37,6 +37,8 @@ struct Shared {
 // only after seeing the new epoch (Acquire). The pointee outlives every use: `run` does not
 // return until every worker has finished with it.
 unsafe impl Sync for Shared {}
+// SAFETY: the raw job pointer is the only field that is not `Send`, and the reasons above for
+// sharing it hold for moving `Shared` (inside its `Arc`) to the workers.
 unsafe impl Send for Shared {}
 
 /// Persistent workers that run `f(part)` for parts 1..n while the caller runs part 0.
@@ -90,6 +92,7 @@ impl SpinPool {
         // SAFETY: see `Shared`; the lifetime is erased only for the duration of this call.
         let ptr: *const Job =
             unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), &'static Job>(f) };
+        // SAFETY: see `Shared`: workers read the job only after the epoch below is bumped.
         unsafe { *s.job.get() = Some(ptr) };
         s.pending.store(self.handles.len(), Ordering::Relaxed);
         s.epoch.fetch_add(1, Ordering::SeqCst);
@@ -146,7 +149,9 @@ fn worker(s: &Shared, w: usize) {
         }
         // SAFETY: see `Shared`.
         let job = unsafe { (*s.job.get()).expect("a published job") };
-        if catch_unwind(AssertUnwindSafe(|| unsafe { (*job)(w + 1) })).is_err() {
+        // SAFETY: the job outlives this call: `run` waits for every worker before it returns.
+        let part = || unsafe { (*job)(w + 1) };
+        if catch_unwind(AssertUnwindSafe(part)).is_err() {
             s.panicked.store(true, Ordering::SeqCst);
         }
         s.pending.fetch_sub(1, Ordering::Release);

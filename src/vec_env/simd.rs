@@ -31,6 +31,8 @@ macro_rules! lanes {
             type Output = $t;
             #[inline(always)]
             fn add(self, b: $t) -> $t {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $t(unsafe { $add(self.0, b.0) })
             }
         }
@@ -39,6 +41,8 @@ macro_rules! lanes {
             type Output = $t;
             #[inline(always)]
             fn sub(self, b: $t) -> $t {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $t(unsafe { $sub(self.0, b.0) })
             }
         }
@@ -47,6 +51,8 @@ macro_rules! lanes {
             type Output = $m;
             #[inline(always)]
             fn bitand(self, b: $m) -> $m {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $m(unsafe { $and(self.0, b.0) })
             }
         }
@@ -55,6 +61,8 @@ macro_rules! lanes {
             type Output = $m;
             #[inline(always)]
             fn bitor(self, b: $m) -> $m {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $m(unsafe { $or(self.0, b.0) })
             }
         }
@@ -64,74 +72,102 @@ macro_rules! lanes {
             #[inline(always)]
             fn not(self) -> $m {
                 let $x = self.0;
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $m(unsafe { $not })
             }
         }
 
-        // SAFETY (every method): the values exist only inside `step`, compiled for the set and
-        // called after the CPU was found to have it; `load` and `store` index their slices first.
+        // Every method's intrinsic is sound because the values exist only inside `step`, compiled
+        // for the set and called after the CPU was found to have it.
         impl Lanes for $t {
             type Mask = $m;
             const LANES: usize = $lanes;
 
             #[inline(always)]
             fn splat(x: f64) -> $t {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $t(unsafe { $splat(x) })
             }
             #[inline(always)]
             fn load(from: &[f64]) -> $t {
                 let from = &from[..$lanes];
+                // SAFETY: `from` was cut to `$lanes` values just above, so the unaligned load reads
+                // in bounds; the set is there (the module's doc).
                 $t(unsafe { $load(from.as_ptr()) })
             }
             #[inline(always)]
             fn store(self, to: &mut [f64]) {
                 let to = &mut to[..$lanes];
+                // SAFETY: `to` was cut to `$lanes` values just above, so the unaligned store writes
+                // in bounds; the set is there (the module's doc).
                 unsafe { $store(to.as_mut_ptr(), self.0) }
             }
             #[inline(always)]
             fn below(self, b: $t) -> $m {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $m(unsafe { $lt(self.0, b.0) })
             }
             #[inline(always)]
             fn at_most(self, b: $t) -> $m {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $m(unsafe { $le(self.0, b.0) })
             }
             #[inline(always)]
             fn min(self, b: $t) -> $t {
                 // Either operand where one is NaN; a game holds none.
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $t(unsafe { $min(self.0, b.0) })
             }
             #[inline(always)]
             fn trunc(self) -> $t {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $t(unsafe { $trunc(self.0) })
             }
             #[inline(always)]
             fn pick(mask: $m, yes: $t, no: $t) -> $t {
                 let ($mask, $yes, $no) = (mask.0, yes.0, no.0);
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $t(unsafe { $pick })
             }
             #[inline(always)]
             fn bits(mask: $m) -> u32 {
                 let $bm = mask.0;
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 unsafe { $bits }
             }
             #[inline(always)]
             fn none() -> $m {
+                // SAFETY: an intrinsic on registers only; a value of this type exists only where the CPU has
+                // the set (the module's doc), which is all the intrinsic needs.
                 $m(unsafe { $none })
             }
             #[inline(always)]
             fn store_f32(self, to: &mut [f32]) {
                 let ($sf_to, $sf_v) = (to[..$lanes].as_mut_ptr(), self.0);
+                // SAFETY: the pointer is to a slice cut to `$lanes` values just above, all the store
+                // writes; the set is there (the module's doc).
                 unsafe { $store_f32 }
             }
             #[inline(always)]
             fn store_u32(self, to: &mut [u32]) {
                 let ($su_to, $su_v) = (to[..$lanes].as_mut_ptr(), self.0);
+                // SAFETY: the pointer is to a slice cut to `$lanes` values just above, all the store
+                // writes; the set is there (the module's doc).
                 unsafe { $store_u32 }
             }
             #[inline(always)]
             fn store_rows_f32(a: $t, b: $t, c: $t, to: &mut [f32]) {
                 let ($sr_to, $sr_a, $sr_b, $sr_c) = (to[..3 * $lanes].as_mut_ptr(), a.0, b.0, c.0);
+                // SAFETY: the pointer is to a slice cut to `3 * $lanes` values just above, all the
+                // stores write; the set is there (the module's doc).
                 unsafe { $store_rows }
             }
         }

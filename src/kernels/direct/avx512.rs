@@ -27,6 +27,7 @@ impl Kernels for Avx512 {
     }
 
     unsafe fn split(x: &[f32], g: &Geometry, planes: &mut [f32]) {
+        // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
         unsafe { split(x, g, planes) }
     }
 
@@ -38,6 +39,7 @@ impl Kernels for Avx512 {
         bias: &[f32],
         relu: bool,
     ) {
+        // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
         unsafe { narrow_avx512(wide, row_len, g, y, bias, relu) }
     }
 
@@ -49,14 +51,17 @@ impl Kernels for Avx512 {
         dyw: &mut [f32],
         db: &mut [f32],
     ) {
+        // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
         unsafe { widen(dy, mask, g, pw, dyw, db) }
     }
 
     unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
+        // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
         unsafe { transpose_grad(dyw, g, pw, dyt) }
     }
 
     unsafe fn unsplit(planes: &[f32], g: &Geometry, x: &mut [f32]) {
+        // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
         unsafe { unsplit(planes, g, x) }
     }
 }
@@ -93,7 +98,7 @@ unsafe fn widen(
         row[oh * phw..].fill(0.0);
         for oy in 0..oh {
             let at = (fi * oh + oy) * ow;
-            // Safety: `ow` floats of `dy` (and of `mask`) from `at`, `phw` of `row` from
+            // SAFETY: `ow` floats of `dy` (and of `mask`) from `at`, `phw` of `row` from
             // `oy * phw`, all inside, as asserted above.
             unsafe {
                 let (src, dst) = (dy.as_ptr().add(at), row.as_mut_ptr().add(oy * phw));
@@ -143,7 +148,7 @@ unsafe fn transpose_grad(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) 
         for ox in 0..g.ow {
             let (p, q) = (oy * g.phase_w() + ox, (oy * g.ow + ox) * g.f);
             for v in 0..g.f / 16 {
-                // Safety: rows `16 v..16 v + 16` of `dyw` at column `p < pw`; `dyt[q + 16 v..]`
+                // SAFETY: rows `16 v..16 v + 16` of `dyw` at column `p < pw`; `dyt[q + 16 v..]`
                 // holds 16 floats, as asserted above.
                 unsafe {
                     let d = _mm512_i32gather_ps::<4>(rows, dyw.as_ptr().add(16 * v * pw + p));
@@ -172,7 +177,7 @@ fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
     let odds = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     let mut i = 0;
     while i + 16 <= pairs {
-        // Safety: 32 floats from `row[2 i]` and 16 into `even[i]`, `odd[i]`, all in bounds.
+        // SAFETY: 32 floats from `row[2 i]` and 16 into `even[i]`, `odd[i]`, all in bounds.
         unsafe {
             let a = _mm512_loadu_ps(row.as_ptr().add(2 * i));
             let b = _mm512_loadu_ps(row.as_ptr().add(2 * i + 16));
@@ -191,7 +196,7 @@ fn deinterleave(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
             first_lanes((2 * rest).min(16)),
             first_lanes((2 * rest).saturating_sub(16)),
         );
-        // Safety: the masks touch `row[2 i..2 pairs]`, `even[i..pairs]` and `odd[i..pairs]` (a
+        // SAFETY: the masks touch `row[2 i..2 pairs]`, `even[i..pairs]` and `odd[i..pairs]` (a
         // masked-off access touches nothing; its address may lie past `row`).
         unsafe {
             let a = _mm512_maskz_loadu_ps(lo, row.as_ptr().add(2 * i));
@@ -229,7 +234,7 @@ fn interleave(even: &[f32], odd: &[f32], row: &mut [f32]) {
     assert!(even.len() >= w.div_ceil(2) && odd.len() >= pairs);
     let mut i = 0;
     while i + 16 <= pairs {
-        // Safety: 16 floats from `even[i]`, `odd[i]` and 32 into `row[2 i]`, in bounds.
+        // SAFETY: 16 floats from `even[i]`, `odd[i]` and 32 into `row[2 i]`, in bounds.
         unsafe {
             let e = _mm512_loadu_ps(even.as_ptr().add(i));
             let o = _mm512_loadu_ps(odd.as_ptr().add(i));
@@ -243,7 +248,7 @@ fn interleave(even: &[f32], odd: &[f32], row: &mut [f32]) {
     if rest > 0 {
         let lo = first_lanes((2 * rest).min(16));
         let hi = first_lanes((2 * rest).saturating_sub(16));
-        // Safety: the masks touch `even[i..pairs]`, `odd[i..pairs]`, `row[2 i..2 pairs]` (a
+        // SAFETY: the masks touch `even[i..pairs]`, `odd[i..pairs]`, `row[2 i..2 pairs]` (a
         // masked-off access touches nothing; its address may lie past `row`).
         unsafe {
             let keep = first_lanes(rest);
@@ -286,7 +291,7 @@ unsafe fn narrow_avx512(
     for (fi, b) in bias.iter().enumerate() {
         let b = _mm512_set1_ps(*b);
         for oy in 0..g.oh {
-            // Safety: the row's `ow` floats lie inside `wide` and `y`, as asserted above.
+            // SAFETY: the row's `ow` floats lie inside `wide` and `y`, as asserted above.
             unsafe {
                 let src = wide.as_ptr().add(fi * row_len + oy * phw);
                 let dst = y.as_mut_ptr().add((fi * g.oh + oy) * ow);

@@ -252,7 +252,7 @@ impl<'a> Plan<'a> {
     fn sample_forward<K: Kernels>(&self, x: &[f32], bias: &[f32], relu: bool, y: &mut [f32]) {
         with_scratch(Slot::Layer, self.pl + self.g.f * self.pw, |buf| {
             let (planes, wide) = buf.split_at_mut(self.pl);
-            // Safety: `Plan::new` checked the instruction set; the kernels assert their bounds.
+            // SAFETY: `Plan::new` checked the instruction set; the kernels assert their bounds.
             unsafe {
                 K::split(x, &self.g, planes);
                 K::forward_wide(planes, &self.at, self.weight, self.g.f, self.pw, wide);
@@ -280,7 +280,7 @@ impl<'a> Plan<'a> {
             for (i, s) in samples.chunks_mut(per).enumerate() {
                 let (planes, rest) = s.split_at_mut(pl);
                 let (dyw, dyt) = rest.split_at_mut(g.f * pw);
-                // Safety: `Plan::new` checked the instruction set.
+                // SAFETY: `Plan::new` checked the instruction set.
                 unsafe {
                     K::split(xs[i], g, planes);
                     K::widen(dys[i], masks.map(|m| m[i]), g, pw, dyw, &mut db);
@@ -288,11 +288,12 @@ impl<'a> Plan<'a> {
                 }
             }
             let mut dwt = vec![0f32; g.taps() * g.f];
-            // Safety: as above; the kernels assert their bounds.
+            // SAFETY: as above; the kernels assert their bounds.
             unsafe { K::weight_grad(samples, per, self, &mut dwt) };
             let dyws: Vec<&[f32]> = samples.chunks(per).map(|s| &s[pl..][..g.f * pw]).collect();
             for (dyw, dx) in dyws.iter().zip(dxs.into_iter().flatten()) {
                 dplanes.fill(0.0);
+                // SAFETY: `Plan::new` checked the instruction set; the kernels assert their bounds.
                 unsafe {
                     K::input_grad_planes(dyw, self.weight, &self.at, g.f, pw, dplanes);
                     K::unsplit(dplanes, g, dx);

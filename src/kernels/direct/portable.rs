@@ -52,27 +52,39 @@ macro_rules! vector {
             const LANES: usize = $lanes;
             #[inline(always)]
             unsafe fn zero() -> Self {
+                // SAFETY: the caller holds the trait's contract: the CPU has the set, and `p` (where there
+                // is one) points at `LANES` floats it may read or write.
                 unsafe { $zero }
             }
             #[inline(always)]
             unsafe fn splat(x: f32) -> Self {
+                // SAFETY: the caller holds the trait's contract: the CPU has the set, and `p` (where there
+                // is one) points at `LANES` floats it may read or write.
                 unsafe { $splat(x) }
             }
             #[inline(always)]
             unsafe fn load(p: *const f32) -> Self {
+                // SAFETY: the caller holds the trait's contract: the CPU has the set, and `p` (where there
+                // is one) points at `LANES` floats it may read or write.
                 unsafe { $load(p) }
             }
             #[inline(always)]
             unsafe fn store(self, p: *mut f32) {
+                // SAFETY: the caller holds the trait's contract: the CPU has the set, and `p` (where there
+                // is one) points at `LANES` floats it may read or write.
                 unsafe { $store(p, self) }
             }
             #[inline(always)]
             unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
                 let ($a, $b, $acc) = (self, b, acc);
+                // SAFETY: the caller holds the trait's contract: the CPU has the set, and `p` (where there
+                // is one) points at `LANES` floats it may read or write.
                 unsafe { $fma }
             }
             #[inline(always)]
             unsafe fn add(self, b: Self) -> Self {
+                // SAFETY: the caller holds the trait's contract: the CPU has the set, and `p` (where there
+                // is one) points at `LANES` floats it may read or write.
                 unsafe { $add(self, b) }
             }
         }
@@ -123,9 +135,11 @@ impl Vector for f32 {
         x
     }
     unsafe fn load(p: *const f32) -> Self {
+        // SAFETY: the caller holds the trait's contract: `p` points at one float to read or write.
         unsafe { *p }
     }
     unsafe fn store(self, p: *mut f32) {
+        // SAFETY: the caller holds the trait's contract: `p` points at one float to read or write.
         unsafe { *p = self }
     }
     unsafe fn mul_add(self, b: Self, acc: Self) -> Self {
@@ -160,8 +174,10 @@ macro_rules! multiply_kernels {
             $(#[$feature])?
             unsafe fn run(p: &[f32], at: &[usize], w: &[f32], f: usize, pw: usize, o: &mut [f32]) {
                 use $crate::kernels::direct::portable::forward_wide;
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { forward_wide::<$v, $f, $p>(p, at, w, f, pw, o) }
             }
+            // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
             unsafe { run(planes, at, weight, f, pw, wide) }
         }
 
@@ -174,6 +190,7 @@ macro_rules! multiply_kernels {
             $(#[$feature])?
             unsafe fn run(s: &[f32], per: usize, plan: &$crate::kernels::direct::Plan, dwt: &mut [f32]) {
                 use $crate::kernels::direct::portable::weight_grad;
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe {
                     match plan.g.f {
                         16 => weight_grad::<$v, $t16, $v16>(s, per, plan, dwt),
@@ -182,6 +199,7 @@ macro_rules! multiply_kernels {
                     }
                 }
             }
+            // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
             unsafe { run(samples, per, plan, dwt) }
         }
 
@@ -196,8 +214,10 @@ macro_rules! multiply_kernels {
             $(#[$feature])?
             unsafe fn run(d: &[f32], w: &[f32], at: &[usize], f: usize, pw: usize, o: &mut [f32]) {
                 use $crate::kernels::direct::portable::input_grad_planes;
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { input_grad_planes::<$v, $dx, $dxp>(d, w, at, f, pw, o) }
             }
+            // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
             unsafe { run(dyw, weight, at, f, pw, dplanes) }
         }
     };
@@ -226,6 +246,7 @@ macro_rules! kernels {
                 unsafe fn run(x: &[f32], g: &Geometry, planes: &mut [f32]) {
                     split_by_rows(x, g, planes, deinterleave)
                 }
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { run(x, g, planes) }
             }
 
@@ -241,6 +262,7 @@ macro_rules! kernels {
                 unsafe fn run(w: &[f32], r: usize, g: &Geometry, y: &mut [f32], b: &[f32], relu: bool) {
                     narrow(w, r, g, y, b, relu)
                 }
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { run(wide, row_len, g, y, bias, relu) }
             }
 
@@ -256,6 +278,7 @@ macro_rules! kernels {
                 unsafe fn run(dy: &[f32], m: Option<&[f32]>, g: &Geometry, pw: usize, o: &mut [f32], db: &mut [f32]) {
                     widen(dy, m, g, pw, o, db)
                 }
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { run(dy, mask, g, pw, dyw, db) }
             }
 
@@ -264,6 +287,7 @@ macro_rules! kernels {
                 unsafe fn run(dyw: &[f32], g: &Geometry, pw: usize, dyt: &mut [f32]) {
                     transpose_grad(dyw, g, pw, dyt)
                 }
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { run(dyw, g, pw, dyt) }
             }
 
@@ -272,6 +296,7 @@ macro_rules! kernels {
                 unsafe fn run(planes: &[f32], g: &Geometry, x: &mut [f32]) {
                     unsplit_by_rows(planes, g, x, interleave)
                 }
+                // SAFETY: this function's contract (the CPU has the set; the bounds hold) is the callee's.
                 unsafe { run(planes, g, x) }
             }
         }
@@ -320,7 +345,7 @@ pub(super) unsafe fn forward_wide<V: Vector, const F: usize, const P: usize>(
     let (x, w, out) = (planes.as_ptr(), weight.as_ptr(), wide.as_mut_ptr());
     for p0 in (0..pw).step_by(tile) {
         for f0 in (0..f).step_by(F) {
-            // Safety (all pointer reads and writes here): bounded by the asserts above.
+            // SAFETY: every pointer read and write here is bounded by the asserts above.
             unsafe {
                 let mut acc = [[V::zero(); P]; F];
                 for (tap, &a) in at.iter().enumerate() {
@@ -360,7 +385,7 @@ pub(super) unsafe fn input_grad_planes<V: Vector, const T: usize, const P: usize
         let mut t0 = 0;
         while t0 < taps {
             let block = T.min(taps - t0);
-            // Safety: bounded by the asserts above. A whole tile is a call of its own, so that
+            // SAFETY: bounded by the asserts above. A whole tile is a call of its own, so that
             // its `block` is the constant `T` and its loops have no exits.
             unsafe {
                 if block == T {
@@ -387,7 +412,7 @@ unsafe fn input_grad_tile<V: Vector, const T: usize, const P: usize>(
 ) {
     let taps = at.len();
     let (d, w, out) = (dyw.as_ptr(), weight.as_ptr(), dplanes.as_mut_ptr());
-    // Safety: `input_grad_planes` asserted the bounds.
+    // SAFETY: `input_grad_planes` asserted the bounds.
     unsafe {
         let mut acc = [[V::zero(); P]; T];
         for fi in 0..f {
@@ -428,7 +453,7 @@ pub(super) unsafe fn weight_grad<V: Vector, const T: usize, const VF: usize>(
     for f0 in (0..g.f).step_by(VF * V::LANES) {
         let mut t0 = 0;
         while t0 < taps {
-            // Safety: the asserts above bound every access.
+            // SAFETY: the asserts above bound every access.
             t0 += unsafe {
                 if taps - t0 >= T {
                     weight_tile::<V, T, VF>(samples, per, plan, (t0, f0), dwt)
@@ -452,7 +477,7 @@ unsafe fn weight_tile<V: Vector, const T: usize, const VF: usize>(
     let (g, f) = (&plan.g, plan.g.f);
     let mut tap_at = [0usize; T];
     tap_at.copy_from_slice(&plan.at[t0..t0 + T]);
-    // Safety: `dyt` is each sample's last `pixels * f` floats; the reads of `x` at `at + p`,
+    // SAFETY: `dyt` is each sample's last `pixels * f` floats; the reads of `x` at `at + p`,
     // `p < wide`, stay inside its planes, and the filters `f0..` inside `f`, as `weight_grad`
     // asserted.
     unsafe {
