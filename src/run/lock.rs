@@ -177,7 +177,7 @@ pub fn gone(holder: &Holder, me: &Holder) -> Option<String> {
     if holder.host != me.host {
         return None;
     }
-    if !process_alive(holder.pid) {
+    if !crate::platform::signal::process_alive(holder.pid) {
         return Some(format!("its process {} has ended", holder.pid));
     }
     match (holder.started, process_start(holder.pid)) {
@@ -244,24 +244,6 @@ pub fn slurm_job() -> Option<String> {
     match (var("SLURM_ARRAY_JOB_ID"), var("SLURM_ARRAY_TASK_ID")) {
         (Some(array), Some(task)) => Some(format!("{array}_{task}")),
         _ => var("SLURM_JOB_ID"),
-    }
-}
-
-/// Whether process `pid` exists on this host (one of another user's counts).
-fn process_alive(pid: u32) -> bool {
-    #[cfg(unix)]
-    {
-        let Ok(pid) = libc::pid_t::try_from(pid) else {
-            return false;
-        };
-        // SAFETY: signal 0 sends nothing; `kill` only checks that the pid exists.
-        let alive = unsafe { libc::kill(pid, 0) } == 0;
-        alive || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = pid;
-        true
     }
 }
 
