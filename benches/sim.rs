@@ -4,6 +4,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use flapai::Named;
 use flapai::bench::random_actions;
 use flapai::sim::{Action, Env, EnvConfig, FRAME_LEN, Physics, render_frame};
 use flapai::vec_env::VecEnv;

@@ -11,6 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
+use crate::named::Named;
 use crate::sim::{Action, Env, EnvConfig, FRAME_LEN, render_frame};
 use crate::vec_env::VecEnv;
 

@@ -12,6 +12,7 @@ use serde::Serialize;
 
 use crate::agents::{Observer, Policy, epsilon_greedy};
 use crate::metrics::EvalRow;
+use crate::named::Named;
 use crate::sim::{Action, Env, EnvConfig, Game, Step};
 
 pub use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, VALIDATION_SEED_BASE};

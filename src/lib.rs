@@ -36,6 +36,7 @@ pub mod experiment;
 pub mod kernels;
 pub mod metrics;
 pub mod model;
+pub mod named;
 pub mod platform;
 pub mod plot;
 pub mod replay;
@@ -48,3 +49,4 @@ pub mod vec_env;
 pub mod watch;
 
 pub use error::{Error, Result};
+pub use named::Named;

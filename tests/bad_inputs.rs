@@ -446,21 +446,42 @@ fn a_new_users_mistakes_get_one_clear_line() {
     let frames = tmp.path().join("frames");
     std::fs::create_dir(&frames).unwrap();
     let watch = |out: &Path| {
-        let args = ["watch", run.to_str().unwrap(), "--gif", out.to_str().unwrap()];
-        flapai().args(args).args(["--max-score", "1"]).output().unwrap()
+        let args = [
+            "watch",
+            run.to_str().unwrap(),
+            "--gif",
+            out.to_str().unwrap(),
+        ];
+        flapai()
+            .args(args)
+            .args(["--max-score", "1"])
+            .output()
+            .unwrap()
     };
     let first = watch(&frames);
     assert!(first.status.success(), "{first:?}");
     let pngs = std::fs::read_dir(&frames).unwrap().count();
     assert!(pngs > 10, "{pngs} frames");
     std::fs::write(tmp.path().join("notes.txt"), "mine").unwrap();
-    for busy in [frames.clone(), tmp.path().join("notes.txt"), tmp.path().to_path_buf()] {
-        let args = ["watch", run.to_str().unwrap(), "--gif", busy.to_str().unwrap()];
+    for busy in [
+        frames.clone(),
+        tmp.path().join("notes.txt"),
+        tmp.path().to_path_buf(),
+    ] {
+        let args = [
+            "watch",
+            run.to_str().unwrap(),
+            "--gif",
+            busy.to_str().unwrap(),
+        ];
         let line = one_error_line(&fails(&args), busy.to_str().unwrap());
         assert!(line.contains("is not an empty folder"), "{line}");
     }
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), pngs);
-    assert_eq!(std::fs::read_to_string(tmp.path().join("notes.txt")).unwrap(), "mine");
+    assert_eq!(
+        std::fs::read_to_string(tmp.path().join("notes.txt")).unwrap(),
+        "mine"
+    );
     // A file that is no checkpoint of a run folder.
     for args in [
         vec!["eval", "/etc/passwd"],

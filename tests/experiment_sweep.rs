@@ -66,6 +66,12 @@ fn a_sweep_trains_each_variant_as_its_own_experiment_and_compares_it_with_the_ba
             let (_, config) =
                 flapai::run::RunDir::open(&out.join(name).join(format!("seed-{k}"))).unwrap();
             assert_eq!(config.seed, k);
+            // Named from the experiment's folder, not by this machine's path to it.
+            let checkpoint = own["results"][k as usize]["checkpoint"].as_str().unwrap();
+            assert!(
+                checkpoint.starts_with(&format!("seed-{k}/")),
+                "{checkpoint}"
+            );
             let t = config.tabular().unwrap();
             match name {
                 "lr-0.5" => assert_eq!(t.lr, 0.5),

@@ -5,6 +5,7 @@
 use burn::module::Param;
 use burn::nn::conv::Conv2dConfig;
 use burn::prelude::*;
+use flapai::Named;
 use flapai::kernels::conv;
 use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, device};
 
@@ -321,7 +322,7 @@ fn every_simd_level_passes_the_kernel_tests() {
         return; // a child of this test: the kernel tests themselves are the check
     }
     let me = std::env::current_exe().unwrap();
-    for level in Level::ALL.into_iter().filter(|l| l.available()) {
+    for level in Level::all().filter(|l| l.available()) {
         let out = std::process::Command::new(&me)
             .env(ENV, level.name())
             .args(["--test-threads", "1", "--exact"])

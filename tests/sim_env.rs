@@ -375,7 +375,7 @@ fn vec_env_lanes_equal_single_envs_at_every_simd_level() {
             ..EnvConfig::default()
         },
     ];
-    let levels: Vec<Level> = Level::ALL.into_iter().filter(|l| l.available()).collect();
+    let levels: Vec<Level> = Level::all().filter(|l| l.available()).collect();
     let noise = random_actions(21);
     let n = 37;
     for &level in &levels {

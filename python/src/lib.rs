@@ -26,6 +26,7 @@ use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
+use flapai::Named;
 use flapai::agents::{AnyPolicy, Input, Policy as _, View, epsilon_greedy};
 use flapai::eval::tie_generator;
 use flapai::replay::Element;
@@ -103,34 +104,22 @@ fn env_config(
     max_score: Option<u32>,
     max_steps: Option<u64>,
 ) -> PyResult<EnvConfig> {
-    let physics = match physics {
-        "ple" => Physics::Ple,
-        "classic" => Physics::Classic,
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "physics must be \"ple\" (PyGame-Learning-Environment) or \"classic\" \
-                 (flappy-bird-gymnasium), not {other:?}"
-            )));
-        }
-    };
+    let physics = Physics::parse(physics).map_err(|e| {
+        PyValueError::new_err(format!(
+            "physics must be ple (PyGame-Learning-Environment) or classic \
+             (flappy-bird-gymnasium): {e}"
+        ))
+    })?;
     let (alive, pipe, death) = rewards;
-    if ![alive, pipe, death].iter().all(|r| r.is_finite()) {
-        return Err(PyValueError::new_err(format!(
-            "rewards must be finite numbers, not {rewards:?}"
-        )));
-    }
-    if max_score == Some(0) || max_steps == Some(0) {
-        return Err(PyValueError::new_err(
-            "max_score and max_steps must be positive (or None for no limit)",
-        ));
-    }
-    Ok(EnvConfig {
+    let config = EnvConfig {
         physics,
         rewards: Rewards { alive, pipe, death },
         course: CourseSpec::Random,
         max_steps,
         max_score,
-    })
+    };
+    config.check().map_err(to_py_err)?;
+    Ok(config)
 }
 
 /// A Python action (an int, numpy integer or 0-d array): 0 = idle, 1 = flap.
@@ -144,13 +133,7 @@ fn action_of(action: &Bound<'_, PyAny>) -> PyResult<Action> {
                 .map_or("?".into(), |n| n.to_string())
         ))
     })?;
-    match a {
-        0 => Ok(Action::Idle),
-        1 => Ok(Action::Flap),
-        _ => Err(PyValueError::new_err(format!(
-            "an action must be 0 (idle) or 1 (flap), not {a}"
-        ))),
-    }
+    Action::from_gym(a).map_err(to_py_err)
 }
 
 fn gymnasium_action(a: Action) -> i64 {
@@ -477,9 +460,7 @@ impl VecSim {
         // action cost a quarter of a 4096-env step).
         if given.iter().fold(false, |bad, &a| bad | (a as u64 > 1)) {
             let a = given.iter().find(|&&a| a as u64 > 1).unwrap_or(&-1);
-            return Err(PyValueError::new_err(format!(
-                "an action must be 0 (idle) or 1 (flap), not {a}"
-            )));
+            return Err(to_py_err(Action::from_gym(*a).unwrap_err()));
         }
         for (slot, &a) in self.actions.iter_mut().zip(given) {
             *slot = if a == 1 { Action::Flap } else { Action::Idle };
@@ -607,9 +588,7 @@ impl Policy {
                 let px = frames.as_slice()?;
                 Ok((px.iter().map(|&p| p.to_input()).collect(), n))
             }
-            View::Net(Input::Features | Input::GapFeatures | Input::ClippedFeatures)
-            | View::Cells(_)
-            | View::Features => {
+            View::Net(Input::Features(_)) | View::Cells(_) | View::Features => {
                 let needs_gaps = matches!(view, View::Cells(c) if c.needs_gaps());
                 let (n, width) = match shape.as_slice() {
                     [n, w] => (*n, *w),

@@ -44,18 +44,9 @@ pub enum AgentKind {
     Cnn,
 }
 
-impl AgentKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            AgentKind::Random => "random",
-            AgentKind::Sarsa => "sarsa",
-            AgentKind::Qlearning => "qlearning",
-            AgentKind::Linear => "linear",
-            AgentKind::Ffnn => "ffnn",
-            AgentKind::Cnn => "cnn",
-        }
-    }
+impl crate::named::Named for AgentKind {}
 
+impl AgentKind {
     /// A Q-network agent (Burn), not a tabular one.
     pub fn is_network(self) -> bool {
         matches!(self, AgentKind::Linear | AgentKind::Ffnn | AgentKind::Cnn)

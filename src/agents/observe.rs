@@ -42,41 +42,72 @@ pub enum FeatureScale {
     Clipped,
 }
 
-/// A network's input (stored in network checkpoints: the variants keep their order).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Input {
-    /// The paper's three features over the screen's size ([`FEATURE_SCALE`]).
-    Features,
-    /// The `k` most recent frames, oldest first, pixels in [0, 1].
-    Frames(usize),
-    /// The paper's three features over the pipe gap ([`GAP_FEATURE_SCALE`]).
-    GapFeatures,
-    /// The paper's three features over the screen's size, x_diff clipped at [`X_HORIZON`].
-    ClippedFeatures,
-}
+impl crate::named::Named for FeatureScale {}
 
-impl Input {
-    /// The features of this scale.
-    pub fn features(scale: FeatureScale) -> Input {
-        match scale {
-            FeatureScale::Screen => Input::Features,
-            FeatureScale::Gap => Input::GapFeatures,
-            FeatureScale::Clipped => Input::ClippedFeatures,
-        }
-    }
-
-    /// The network input of one observation of the features, `None` for frames.
-    pub fn scaled_features(self, f: Features) -> Option<[f32; 3]> {
+impl FeatureScale {
+    /// The network input of one observation of the features.
+    pub fn scale(self, f: Features) -> [f32; 3] {
         match self {
-            Input::Features => Some(scale_features(f, FEATURE_SCALE)),
-            Input::GapFeatures => Some(scale_features(f, GAP_FEATURE_SCALE)),
-            Input::ClippedFeatures => {
+            FeatureScale::Screen => scale_features(f, FEATURE_SCALE),
+            FeatureScale::Gap => scale_features(f, GAP_FEATURE_SCALE),
+            FeatureScale::Clipped => {
                 let clipped = Features {
                     x_diff: f.x_diff.min(X_HORIZON),
                     ..f
                 };
-                Some(scale_features(clipped, FEATURE_SCALE))
+                scale_features(clipped, FEATURE_SCALE)
             }
+        }
+    }
+}
+
+/// A network's input. Network checkpoints store it as [`StoredInput`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "StoredInput", into = "StoredInput")]
+pub enum Input {
+    /// The paper's three features, in these units.
+    Features(FeatureScale),
+    /// The `k` most recent frames, oldest first, pixels in [0, 1].
+    Frames(usize),
+}
+
+/// [`Input`] as network checkpoints write it: one variant per feature scale, in the order they
+/// were added (postcard writes a variant's index: the order is the file format).
+#[derive(Debug, Serialize, Deserialize)]
+pub(crate) enum StoredInput {
+    Features,
+    Frames(usize),
+    GapFeatures,
+    ClippedFeatures,
+}
+
+impl From<StoredInput> for Input {
+    fn from(s: StoredInput) -> Input {
+        match s {
+            StoredInput::Features => Input::Features(FeatureScale::Screen),
+            StoredInput::GapFeatures => Input::Features(FeatureScale::Gap),
+            StoredInput::ClippedFeatures => Input::Features(FeatureScale::Clipped),
+            StoredInput::Frames(k) => Input::Frames(k),
+        }
+    }
+}
+
+impl From<Input> for StoredInput {
+    fn from(input: Input) -> StoredInput {
+        match input {
+            Input::Features(FeatureScale::Screen) => StoredInput::Features,
+            Input::Features(FeatureScale::Gap) => StoredInput::GapFeatures,
+            Input::Features(FeatureScale::Clipped) => StoredInput::ClippedFeatures,
+            Input::Frames(k) => StoredInput::Frames(k),
+        }
+    }
+}
+
+impl Input {
+    /// The network input of one observation of the features, `None` for frames.
+    pub fn scaled_features(self, f: Features) -> Option<[f32; 3]> {
+        match self {
+            Input::Features(scale) => Some(scale.scale(f)),
             Input::Frames(_) => None,
         }
     }
@@ -84,7 +115,7 @@ impl Input {
     /// Values of one observation.
     pub fn obs_len(self) -> usize {
         match self {
-            Input::Features | Input::GapFeatures | Input::ClippedFeatures => 3,
+            Input::Features(_) => 3,
             Input::Frames(_) => FRAME_LEN,
         }
     }
@@ -92,7 +123,7 @@ impl Input {
     /// Observations per input.
     pub fn stack(self) -> usize {
         match self {
-            Input::Features | Input::GapFeatures | Input::ClippedFeatures => 1,
+            Input::Features(_) => 1,
             Input::Frames(k) => k,
         }
     }
@@ -140,7 +171,7 @@ impl View {
     /// The game's current observation, written into `out` (`obs_len` values).
     pub fn observe(self, game: &Game, out: &mut [f32]) {
         match self {
-            View::Net(input @ (Input::Features | Input::GapFeatures | Input::ClippedFeatures)) => {
+            View::Net(input @ Input::Features(_)) => {
                 out.copy_from_slice(&input.scaled_features(game.features()).expect("features"))
             }
             View::Net(Input::Frames(_)) => {
@@ -217,8 +248,8 @@ mod tests {
         let game = Game::new(Physics::Ple, [180, 120, 200]);
         let f = game.features().to_array();
         let (mut screen, mut gap) = ([0.0; 3], [0.0; 3]);
-        View::Net(Input::Features).observe(&game, &mut screen);
-        View::Net(Input::GapFeatures).observe(&game, &mut gap);
+        View::Net(Input::Features(FeatureScale::Screen)).observe(&game, &mut screen);
+        View::Net(Input::Features(FeatureScale::Gap)).observe(&game, &mut gap);
         for k in 0..3 {
             assert_eq!(screen[k], f[k] * FEATURE_SCALE[k]);
             assert_eq!(gap[k], f[k] * GAP_FEATURE_SCALE[k]);
@@ -229,16 +260,18 @@ mod tests {
         );
         assert_eq!(gap[2], screen[2]);
 
-        let mut memory = Replay::new(Input::GapFeatures, 10);
+        let mut memory = Replay::new(Input::Features(FeatureScale::Gap), 10);
         let id = memory.begin(&game);
         memory.push(id, &game, (Action::Idle, 0.1), true, true);
         let mut row = Vec::new();
         memory.write_input(0, 0, &mut row);
         assert_eq!(row, gap);
-        assert_eq!(memory.input(), Input::GapFeatures);
-        assert_eq!(memory.emptied().input(), Input::GapFeatures);
-        assert!(memory.check(Input::GapFeatures).is_ok());
-        let err = memory.check(Input::Features).unwrap_err();
+        assert_eq!(memory.input(), Input::Features(FeatureScale::Gap));
+        assert_eq!(memory.emptied().input(), Input::Features(FeatureScale::Gap));
+        assert!(memory.check(Input::Features(FeatureScale::Gap)).is_ok());
+        let err = memory
+            .check(Input::Features(FeatureScale::Screen))
+            .unwrap_err();
         assert!(err.contains("GapFeatures"), "{err}");
     }
 
@@ -254,28 +287,31 @@ mod tests {
         for game in [&start, &near] {
             let f = game.features().to_array();
             let (mut screen, mut clipped) = ([0.0; 3], [0.0; 3]);
-            View::Net(Input::Features).observe(game, &mut screen);
-            View::Net(Input::ClippedFeatures).observe(game, &mut clipped);
+            View::Net(Input::Features(FeatureScale::Screen)).observe(game, &mut screen);
+            View::Net(Input::Features(FeatureScale::Clipped)).observe(game, &mut clipped);
             assert_eq!(clipped[0], f[0].min(X_HORIZON) * FEATURE_SCALE[0]);
             assert_eq!(clipped[1..], screen[1..]);
         }
         let mut c = [0.0; 3];
-        View::Net(Input::ClippedFeatures).observe(&start, &mut c);
+        View::Net(Input::Features(FeatureScale::Clipped)).observe(&start, &mut c);
         assert!(start.features().x_diff > X_HORIZON);
         assert_eq!(c[0], X_HORIZON * FEATURE_SCALE[0]);
-        View::Net(Input::ClippedFeatures).observe(&near, &mut c);
+        View::Net(Input::Features(FeatureScale::Clipped)).observe(&near, &mut c);
         assert!(near.features().x_diff < X_HORIZON);
         assert_eq!(c[0], near.features().x_diff * FEATURE_SCALE[0]);
 
-        let mut memory = Replay::new(Input::ClippedFeatures, 10);
+        let mut memory = Replay::new(Input::Features(FeatureScale::Clipped), 10);
         let id = memory.begin(&start);
         memory.push(id, &near, (Action::Idle, 0.1), true, true);
         let mut row = Vec::new();
         memory.write_input(0, 0, &mut row);
-        View::Net(Input::ClippedFeatures).observe(&start, &mut c);
+        View::Net(Input::Features(FeatureScale::Clipped)).observe(&start, &mut c);
         assert_eq!(row, c);
-        assert_eq!(memory.emptied().input(), Input::ClippedFeatures);
-        assert!(memory.check(Input::ClippedFeatures).is_ok());
-        assert!(memory.check(Input::Features).is_err());
+        assert_eq!(
+            memory.emptied().input(),
+            Input::Features(FeatureScale::Clipped)
+        );
+        assert!(memory.check(Input::Features(FeatureScale::Clipped)).is_ok());
+        assert!(memory.check(Input::Features(FeatureScale::Screen)).is_err());
     }
 }

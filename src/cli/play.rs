@@ -8,6 +8,7 @@ use clap::Args;
 
 use flapai::agents::net::PolicyNet;
 use flapai::eval::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE};
+use flapai::named::Named;
 use flapai::sim::{EnvConfig, Physics};
 
 #[derive(Args, Debug)]

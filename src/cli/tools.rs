@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 
 use flapai::config::{Preset, RunConfig};
+use flapai::named::Named;
 use flapai::sim::{EnvConfig, Physics};
 
 #[derive(Args, Debug)]
@@ -328,7 +329,8 @@ fn run_task(args: RunArgs) -> Result<()> {
                 "task {}: stopped at episode {episode}, its checkpoint saved",
                 args.task
             );
-            let time_up = flapai::platform::signal::TIME_UP.load(std::sync::atomic::Ordering::Relaxed);
+            let time_up =
+                flapai::platform::signal::TIME_UP.load(std::sync::atomic::Ordering::Relaxed);
             if time_up && std::env::var_os("SLURM_JOB_ID").is_some() {
                 // Said first: Slurm ends this process as it requeues the job.
                 println!("task {}: requeued before its time limit", args.task);

@@ -156,4 +156,3 @@ impl From<LegacyConfig> for RunConfig {
         }
     }
 }
-

@@ -10,8 +10,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::agents::net::{NetConfig, PolicyNet};
 use crate::agents::tabular::{TabularConfig, TabularFeatures};
-use crate::agents::{AgentKind, Input};
+use crate::agents::{AgentKind, FeatureScale, Input};
 use crate::error::{Error, Result};
+use crate::named::Named;
 use crate::sim::{CourseSpec, EnvConfig, Physics, Rewards};
 
 /// Evaluation course k is seeded with `EVAL_SEED_BASE + k`. Training courses use the run's
@@ -354,9 +355,8 @@ impl RunConfig {
             AgentConfig::Network(n) => {
                 let input = match n.input(self.agent) {
                     Input::Frames(k) => format!(" frames={k}"),
-                    Input::Features => String::new(),
-                    Input::GapFeatures => " feature-scale=gap".into(),
-                    Input::ClippedFeatures => " feature-scale=clipped".into(),
+                    Input::Features(FeatureScale::Screen) => String::new(),
+                    Input::Features(scale) => format!(" feature-scale={}", scale.name()),
                 };
                 format!(
                     "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={physics}{}",
@@ -402,6 +402,34 @@ mod tests {
     use super::*;
     use crate::agents::tabular::Discretization;
     use crate::replay::Order;
+
+    /// A choice has one name: the command line's (clap's derive) is the one `config.json`
+    /// writes (serde's), and it reads back as the same value.
+    #[test]
+    fn every_choice_has_one_name() {
+        use crate::agents::net::LearnMode;
+        use crate::model::BackendKind;
+        use crate::named::Named;
+        use crate::sim::Physics;
+        fn same<T: Named + Serialize + PartialEq + std::fmt::Debug>() {
+            for v in T::value_variants() {
+                let json = serde_json::to_value(v).unwrap();
+                assert_eq!(json.as_str(), Some(v.name()), "{v:?}");
+                assert_eq!(&T::parse(v.name()).unwrap(), v);
+            }
+            let err = T::parse("no-such-name").unwrap_err();
+            assert!(err.contains(T::value_variants()[0].name()), "{err}");
+        }
+        same::<AgentKind>();
+        same::<Preset>();
+        same::<Physics>();
+        same::<Order>();
+        same::<BackendKind>();
+        same::<FeatureScale>();
+        same::<LearnMode>();
+        same::<PolicyNet>();
+        same::<TabularFeatures>();
+    }
 
     #[test]
     fn defaults_are_the_papers_best_row_and_valid() {

@@ -28,17 +28,9 @@ pub enum Preset {
     Cnn,
 }
 
-impl Preset {
-    /// The name the command line gives it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Paper => "paper",
-            Preset::Solved => "solved",
-            Preset::Ffnn => "ffnn",
-            Preset::Cnn => "cnn",
-        }
-    }
+impl crate::named::Named for Preset {}
 
+impl Preset {
     pub fn config(self) -> RunConfig {
         let mut c = RunConfig::default();
         // The networks' recipes scale the rewards: the paper's -1000 dwarfs everything else a
@@ -132,4 +124,3 @@ impl Preset {
         c
     }
 }
-

@@ -14,6 +14,7 @@ use crate::config::{AgentConfig, RunConfig};
 use crate::error::{Error, Result};
 use crate::eval::EvalReport;
 use crate::metrics::{EpisodeRow, read_rows};
+use crate::named::Named;
 use crate::plot::{comparison_plot, training_plot};
 use crate::replay::Order;
 use crate::run::{RunDir, is_empty_dir};

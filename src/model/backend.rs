@@ -6,6 +6,7 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::named::Named;
 
 /// A Burn backend this build may have.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
@@ -19,15 +20,9 @@ pub enum BackendKind {
     Wgpu,
 }
 
-impl BackendKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            BackendKind::Ndarray => "ndarray",
-            BackendKind::Flex => "flex",
-            BackendKind::Wgpu => "wgpu",
-        }
-    }
+impl crate::named::Named for BackendKind {}
 
+impl BackendKind {
     /// The backends compiled into this build.
     pub fn compiled() -> Vec<BackendKind> {
         let mut v = vec![BackendKind::Ndarray];

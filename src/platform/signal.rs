@@ -52,7 +52,6 @@ pub fn install_time_limit_handler() {
     }
 }
 
-
 /// Sends SIGTERM to process `pid`; false if it is gone (or this platform has no signals).
 pub fn terminate(pid: u32) -> bool {
     #[cfg(unix)]

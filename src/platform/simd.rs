@@ -8,10 +8,13 @@
 
 use std::sync::OnceLock;
 
-use crate::error::{Error, Result};
+use clap::ValueEnum;
 
-/// A SIMD level.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+use crate::error::{Error, Result};
+use crate::named::Named;
+
+/// A SIMD level, best first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Level {
     Avx512,
     Avx2,
@@ -19,22 +22,15 @@ pub enum Level {
     Scalar,
 }
 
+impl Named for Level {}
+
 /// The environment variable that forces a level.
 pub const ENV: &str = "FLAPAI_SIMD";
 
-const LEVELS: &str = "the levels are avx512, avx2, neon and scalar";
-
 impl Level {
     /// Every level, best first.
-    pub const ALL: [Level; 4] = [Level::Avx512, Level::Avx2, Level::Neon, Level::Scalar];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Level::Avx512 => "avx512",
-            Level::Avx2 => "avx2",
-            Level::Neon => "neon",
-            Level::Scalar => "scalar",
-        }
+    pub fn all() -> impl Iterator<Item = Level> {
+        Level::value_variants().iter().copied()
     }
 
     /// Whether this CPU has the level.
@@ -57,18 +53,20 @@ impl Level {
 
     /// The best level this CPU has.
     pub fn detected() -> Level {
-        Level::ALL
-            .into_iter()
+        Level::all()
             .find(|l| l.available())
             .unwrap_or(Level::Scalar)
     }
 
     /// The level `value` (of `FLAPAI_SIMD`) names, if this CPU has it.
-    pub fn parse(value: &str) -> Result<Level> {
+    pub fn forced(value: &str) -> Result<Level> {
         let wanted = value.trim().to_ascii_lowercase();
-        let Some(level) = Level::ALL.into_iter().find(|l| l.name() == wanted) else {
-            return Err(Error::invalid(format!("{ENV}={value:?}: {LEVELS}")));
-        };
+        let level = <Level as Named>::parse(&wanted).map_err(|_| {
+            Error::invalid(format!(
+                "{ENV}={value:?}: the levels are {}",
+                Level::names()
+            ))
+        })?;
         if !level.available() {
             return Err(Error::invalid(format!(
                 "{ENV}={value}: this CPU does not have it (its best level is {})",
@@ -97,11 +95,12 @@ pub fn level() -> Level {
 /// be had: what the command line checks before it starts.
 pub fn check() -> Result<Level> {
     match std::env::var(ENV) {
-        Ok(v) => Level::parse(&v),
+        Ok(v) => Level::forced(&v),
         Err(std::env::VarError::NotPresent) => Ok(Level::detected()),
-        Err(std::env::VarError::NotUnicode(v)) => {
-            Err(Error::invalid(format!("{ENV}={v:?}: {LEVELS}")))
-        }
+        Err(std::env::VarError::NotUnicode(v)) => Err(Error::invalid(format!(
+            "{ENV}={v:?}: the levels are {}",
+            Level::names()
+        ))),
     }
 }
 
@@ -111,12 +110,12 @@ mod tests {
 
     #[test]
     fn levels_parse_and_a_level_above_the_cpus_is_refused() {
-        assert_eq!(Level::parse("scalar").unwrap(), Level::Scalar);
-        assert_eq!(Level::parse(" AVX2 ").is_ok(), Level::Avx2.available());
-        let err = Level::parse("sse9").unwrap_err().to_string();
+        assert_eq!(Level::forced("scalar").unwrap(), Level::Scalar);
+        assert_eq!(Level::forced(" AVX2 ").is_ok(), Level::Avx2.available());
+        let err = Level::forced("sse9").unwrap_err().to_string();
         assert!(err.contains("avx512, avx2, neon and scalar"), "{err}");
-        for missing in Level::ALL.into_iter().filter(|l| !l.available()) {
-            let err = Level::parse(missing.name()).unwrap_err().to_string();
+        for missing in Level::all().filter(|l| !l.available()) {
+            let err = Level::forced(missing.name()).unwrap_err().to_string();
             assert!(err.contains("this CPU does not have it"), "{err}");
         }
     }

@@ -17,14 +17,7 @@ pub enum Order {
     Backward,
 }
 
-impl Order {
-    pub fn name(self) -> &'static str {
-        match self {
-            Order::Forward => "forward",
-            Order::Backward => "backward",
-        }
-    }
-}
+impl crate::named::Named for Order {}
 
 /// One step of play: `(s, a, r, s', a')` and whether `s'` ended the episode by death. The next
 /// action is the one the policy chose in `s'` (SARSA's target; unused by Q-learning); when

@@ -11,6 +11,7 @@ use crate::checkpoint;
 use crate::config::EVAL_SEED_BASE;
 use crate::config::{AgentConfig, RunConfig};
 use crate::error::{Error, Result};
+use crate::named::Named as _;
 
 /// A policy loaded from a run folder.
 pub struct Loaded {

@@ -30,6 +30,17 @@ impl Action {
     pub fn from_index(i: usize) -> Action {
         if i == 0 { Action::Flap } else { Action::Idle }
     }
+
+    /// The action of Gymnasium's encoding (flappy-bird-gymnasium's): 0 = idle, 1 = flap.
+    pub fn from_gym(a: i64) -> crate::Result<Action> {
+        match a {
+            0 => Ok(Action::Idle),
+            1 => Ok(Action::Flap),
+            _ => Err(crate::Error::invalid(format!(
+                "an action must be 0 (idle) or 1 (flap), not {a}"
+            ))),
+        }
+    }
 }
 
 /// Reward shaping. The defaults are the paper's (section 5.2): +0.5 for each frame survived,
@@ -77,6 +88,26 @@ impl Default for EnvConfig {
             max_steps: None,
             max_score: None,
         }
+    }
+}
+
+impl EnvConfig {
+    /// Checks what a caller may give wrong: rewards that are numbers, limits that can be
+    /// reached.
+    pub fn check(&self) -> crate::Result<()> {
+        let r = self.rewards;
+        if ![r.alive, r.pipe, r.death].iter().all(|x| x.is_finite()) {
+            return Err(crate::Error::invalid(format!(
+                "rewards must be finite numbers, not (alive {}, pipe {}, death {})",
+                r.alive, r.pipe, r.death
+            )));
+        }
+        if self.max_score == Some(0) || self.max_steps == Some(0) {
+            return Err(crate::Error::invalid(
+                "max_score and max_steps must be positive (or none for no limit)",
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -52,15 +52,9 @@ pub enum Physics {
     Classic,
 }
 
-impl Physics {
-    /// The preset's name as the command line spells it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Physics::Ple => "ple",
-            Physics::Classic => "classic",
-        }
-    }
+impl crate::named::Named for Physics {}
 
+impl Physics {
     /// Number of distinct gap tops and the function from an index to a gap top.
     /// PLE: `random_integers(25, 192)`; classic: `{100, 110, ..., 170}`.
     pub(crate) fn gap_choices(self) -> u32 {

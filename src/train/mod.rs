@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
-pub use log::TrainOutcome;
 use crate::platform::signal::{STOP, install_stop_handler};
+pub use log::TrainOutcome;
 
 use crate::agents::net::{NetAgent, Replay};
 use crate::agents::tabular::TabularAgent;

@@ -21,6 +21,7 @@ use std::sync::Mutex;
 
 use block::{Block, Out};
 
+use crate::named::Named;
 use crate::platform::pool::SpinPool;
 use crate::platform::simd::Level;
 use crate::sim::{Action, EnvConfig, FRAME_LEN, Features, Game, GameState};

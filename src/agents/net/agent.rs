@@ -17,6 +17,7 @@ use crate::agents::{Agent, AgentKind, AnyPolicy, Counters, Ended, Input, epsilon
 use crate::checkpoint::Kind;
 use crate::error::{Error, Result};
 use crate::metrics::EpisodeRow;
+use crate::named::Named;
 use crate::replay::Order;
 use crate::sim::{Course, Env, EnvConfig};
 

@@ -12,7 +12,7 @@ use super::agent::Player;
 use super::ebu::EbuCursor;
 use super::learner::LearnerRecord;
 use super::replay::Replay;
-use crate::agents::{AgentKind, Ended, Input};
+use crate::agents::{AgentKind, Ended, FeatureScale, Input};
 use crate::checkpoint::{self, Kind};
 use crate::error::{Error, Result};
 use crate::replay::Transition;
@@ -117,8 +117,8 @@ impl ReplayV1 {
         if self.capacity == 0 || lengths != self.transitions.len() {
             return Err(postcard::Error::DeserializeBadEncoding);
         }
-        let mut replay = Replay::new(Input::Features, self.capacity);
-        let Replay::Features(m) = &mut replay else {
+        let mut replay = Replay::new(Input::Features(FeatureScale::Screen), self.capacity);
+        let Replay::Features(_, m) = &mut replay else {
             unreachable!("a features memory")
         };
         let mut rest = self.transitions.iter();
@@ -187,7 +187,7 @@ fn decode(path: &Path) -> Result<NetCheckpoint> {
             NetCheckpointV2 {
                 agent: v1.agent,
                 mode: v1.mode,
-                input: Input::Features,
+                input: Input::Features(FeatureScale::Screen),
                 episode: v1.episode,
                 total_steps: v1.total_steps,
                 updates: v1.updates,

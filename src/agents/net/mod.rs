@@ -22,6 +22,7 @@ pub use replay::Replay;
 use super::{AgentKind, FeatureScale, Input, Policy, View};
 use crate::error::{Error, Result};
 use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn, LinearQ, QNetwork};
+use crate::named::Named;
 use crate::replay::Order;
 use crate::sim::FRAME_SIDE;
 
@@ -37,6 +38,8 @@ pub enum LearnMode {
     Ebu,
 }
 
+impl crate::named::Named for LearnMode {}
+
 /// Which of a learner's networks is its policy: what plays evaluations, `best.ckpt`'s choice,
 /// exports, `eval` and `watch`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
@@ -49,6 +52,8 @@ pub enum PolicyNet {
     /// networks (measured: it plays better and varies less from one update to the next).
     Target,
 }
+
+impl crate::named::Named for PolicyNet {}
 
 /// The backend of the default build: flex where it is compiled in.
 pub fn default_backend() -> BackendKind {
@@ -216,7 +221,7 @@ impl NetConfig {
         if agent.sees_frames() {
             Input::Frames(self.frames)
         } else {
-            Input::features(self.feature_scale)
+            Input::Features(self.feature_scale)
         }
     }
 
@@ -247,25 +252,22 @@ impl NetConfig {
             grad_clip: (self.grad_clip > 0.0).then_some(self.grad_clip),
             double: self.double_dqn,
         };
-        if !agent.is_network() {
-            return Err(Error::invalid(format!(
-                "{} is not a network agent",
-                agent.name()
-            )));
-        }
         let frames = self.frames;
-        let init = move |d: &Device| match agent {
-            AgentKind::Linear => QNetwork::Linear(LinearQ::new(d)),
-            AgentKind::Cnn => QNetwork::Cnn(Cnn::new(
-                CnnConfig {
-                    frames,
-                    side: FRAME_SIDE,
-                },
-                d,
-            )),
-            // The FFNN: the check above leaves only the networks.
-            _ => QNetwork::Ffnn(Ffnn::new(d)),
+        let init: fn(&Device, usize) -> QNetwork = match agent {
+            AgentKind::Linear => |d, _| QNetwork::Linear(LinearQ::new(d)),
+            AgentKind::Ffnn => |d, _| QNetwork::Ffnn(Ffnn::new(d)),
+            AgentKind::Cnn => |d, frames| {
+                let side = FRAME_SIDE;
+                QNetwork::Cnn(Cnn::new(CnnConfig { frames, side }, d))
+            },
+            AgentKind::Random | AgentKind::Sarsa | AgentKind::Qlearning => {
+                return Err(Error::invalid(format!(
+                    "{} is not a network agent",
+                    agent.name()
+                )));
+            }
         };
+        let init = move |d: &Device| init(d, frames);
         let len = self.input(agent).input_len();
         Learner::new(init, len, self.backend, lc, seed ^ 0x0e7_5eed)
     }

@@ -4,25 +4,55 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::agents::observe::Input;
+use crate::agents::observe::{FeatureScale, Input, StoredInput};
 use crate::replay::{EpisodeReplay, Slot};
 use crate::sim::{Action, FRAME_LEN, Game, render_frame};
 
-/// The replay memory of a network agent: features as `f32`, frames as `u8` (each stored once).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The replay memory of a network agent: features as `f32` in the network's units, frames as
+/// `u8` (each stored once). Checkpoints store it as [`StoredReplay`].
+#[derive(Clone, Debug, PartialEq)]
 pub enum Replay {
-    Features(EpisodeReplay<f32>),
+    Features(FeatureScale, EpisodeReplay<f32>),
     Frames(EpisodeReplay<u8>),
-    /// Features over the pipe gap (a variant of its own: the memory knows what it stores).
-    GapFeatures(EpisodeReplay<f32>),
-    /// Features with x_diff clipped (likewise).
-    ClippedFeatures(EpisodeReplay<f32>),
+}
+
+/// [`Replay`] as checkpoints write it: the variants of [`crate::agents::observe::StoredInput`]
+/// (a variant per feature scale, in the order they were added), each with its memory.
+#[derive(Serialize, Deserialize)]
+enum StoredReplay<F, U> {
+    Features(F),
+    Frames(U),
+    GapFeatures(F),
+    ClippedFeatures(F),
+}
+
+impl Serialize for Replay {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let stored: StoredReplay<&EpisodeReplay<f32>, &EpisodeReplay<u8>> = match self {
+            Replay::Features(FeatureScale::Screen, m) => StoredReplay::Features(m),
+            Replay::Features(FeatureScale::Gap, m) => StoredReplay::GapFeatures(m),
+            Replay::Features(FeatureScale::Clipped, m) => StoredReplay::ClippedFeatures(m),
+            Replay::Frames(m) => StoredReplay::Frames(m),
+        };
+        stored.serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Replay {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Replay, D::Error> {
+        Ok(match StoredReplay::deserialize(d)? {
+            StoredReplay::Features(m) => Replay::Features(FeatureScale::Screen, m),
+            StoredReplay::GapFeatures(m) => Replay::Features(FeatureScale::Gap, m),
+            StoredReplay::ClippedFeatures(m) => Replay::Features(FeatureScale::Clipped, m),
+            StoredReplay::Frames(m) => Replay::Frames(m),
+        })
+    }
 }
 
 macro_rules! each {
     ($self:expr, $m:ident => $e:expr) => {
         match $self {
-            Replay::Features($m) | Replay::GapFeatures($m) | Replay::ClippedFeatures($m) => $e,
+            Replay::Features(_, $m) => $e,
             Replay::Frames($m) => $e,
         }
     };
@@ -31,9 +61,7 @@ macro_rules! each {
 impl Replay {
     pub fn new(input: Input, capacity: usize) -> Replay {
         match input {
-            Input::Features => Replay::Features(EpisodeReplay::new(capacity, 3, 1)),
-            Input::GapFeatures => Replay::GapFeatures(EpisodeReplay::new(capacity, 3, 1)),
-            Input::ClippedFeatures => Replay::ClippedFeatures(EpisodeReplay::new(capacity, 3, 1)),
+            Input::Features(scale) => Replay::Features(scale, EpisodeReplay::new(capacity, 3, 1)),
             Input::Frames(k) => Replay::Frames(EpisodeReplay::new(capacity, FRAME_LEN, k)),
         }
     }
@@ -42,7 +70,7 @@ impl Replay {
     /// and rewards; episode bookkeeping aside).
     pub fn bytes_when_full(input: Input, capacity: usize) -> u64 {
         let obs = match input {
-            Input::Features | Input::GapFeatures | Input::ClippedFeatures => 3 * 4,
+            Input::Features(_) => 3 * 4,
             Input::Frames(_) => FRAME_LEN,
         };
         capacity as u64 * (obs as u64 + 1 + 4)
@@ -56,9 +84,7 @@ impl Replay {
     /// The input this memory stores.
     pub fn input(&self) -> Input {
         match self {
-            Replay::Features(_) => Input::Features,
-            Replay::GapFeatures(_) => Input::GapFeatures,
-            Replay::ClippedFeatures(_) => Input::ClippedFeatures,
+            Replay::Features(scale, _) => Input::Features(*scale),
             Replay::Frames(m) => Input::Frames(m.stack()),
         }
     }
@@ -69,9 +95,11 @@ impl Replay {
         let obs_len = each!(self, m => m.obs_len());
         let expected = input.obs_len();
         if self.input() != input || obs_len != expected {
+            // Named as checkpoints name them.
+            let (stores, reads) = (StoredInput::from(self.input()), StoredInput::from(input));
             return Err(format!(
-                "the replay memory stores {:?} of {obs_len} elements, but the network reads {input:?}",
-                self.input()
+                "the replay memory stores {stores:?} of {obs_len} elements, but the network reads \
+                 {reads:?}"
             ));
         }
         each!(self, m => m.check(Action::ALL.len() as u8))
@@ -79,11 +107,8 @@ impl Replay {
 
     /// Starts an episode at the game's observation; the id of the episode.
     pub fn begin(&mut self, game: &Game) -> u64 {
-        let input = self.input();
         match self {
-            Replay::Features(m) | Replay::GapFeatures(m) | Replay::ClippedFeatures(m) => {
-                m.begin(&input.scaled_features(game.features()).expect("features"))
-            }
+            Replay::Features(scale, m) => m.begin(&scale.scale(game.features())),
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];
                 render_frame(game, &mut px);
@@ -95,11 +120,9 @@ impl Replay {
     /// Records a step of episode `id` that led to the game's current observation.
     pub fn push(&mut self, id: u64, game: &Game, step: (Action, f32), terminal: bool, end: bool) {
         let (a, reward) = (step.0.index() as u8, step.1);
-        let input = self.input();
         match self {
-            Replay::Features(m) | Replay::GapFeatures(m) | Replay::ClippedFeatures(m) => {
-                let obs = input.scaled_features(game.features()).expect("features");
-                m.push(id, a, reward, &obs, terminal, end)
+            Replay::Features(scale, m) => {
+                m.push(id, a, reward, &scale.scale(game.features()), terminal, end)
             }
             Replay::Frames(m) => {
                 let mut px = [0u8; FRAME_LEN];

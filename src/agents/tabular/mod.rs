@@ -20,6 +20,7 @@ use super::{Agent, AgentKind, AnyPolicy, Counters, Ended, Policy, View, epsilon_
 use crate::checkpoint::{self, Kind};
 use crate::error::{Error, Result};
 use crate::metrics::EpisodeRow;
+use crate::named::Named;
 use crate::replay::{EpisodeMemory, Order, Transition};
 use crate::sim::{Course, Env, EnvConfig};
 

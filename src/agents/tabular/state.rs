@@ -60,6 +60,8 @@ pub enum TabularFeatures {
     Lookahead,
 }
 
+impl crate::named::Named for TabularFeatures {}
+
 /// The lookahead feature is on while the next pipe is this close (px from the bird to its right
 /// edge; PLE's death zone ends at 0 and starts at 68.5).
 const LOOKAHEAD_X_DIFF: f32 = 70.0;

@@ -14,6 +14,7 @@ use flapai::agents::tabular::{Discretization, TabularConfig, TabularFeatures};
 use flapai::agents::{AgentKind, FeatureScale};
 use flapai::config::{AgentConfig, EVAL_MAX_SCORE, Finalists, Preset, RunConfig};
 use flapai::model::BackendKind;
+use flapai::named::Named;
 use flapai::replay::Order;
 use flapai::sim::Physics;
 
@@ -301,7 +302,11 @@ impl TrainArgs {
     /// `--resume` takes only the length flags: the rest of the config is the run's own.
     pub fn check_resume(&self) -> Result<()> {
         let given = &self.given;
-        let other = given.common.iter().chain(&given.tabular).chain(&given.network);
+        let other = given
+            .common
+            .iter()
+            .chain(&given.tabular)
+            .chain(&given.network);
         if let Some(flag) = other.into_iter().next() {
             bail!(
                 "--resume continues a run with its saved config; only --episodes and \
@@ -410,8 +415,8 @@ impl CommonFlags {
         }
         let finalists = &mut c.evaluation.finalists;
         if let Some(count) = self.finalists {
-            let (max_score, episodes) = finalists
-                .map_or((EVAL_MAX_SCORE, None), |f| (f.max_score, f.episodes));
+            let (max_score, episodes) =
+                finalists.map_or((EVAL_MAX_SCORE, None), |f| (f.max_score, f.episodes));
             *finalists = (count > 0).then_some(Finalists {
                 count,
                 max_score,

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use flapai::config::RunConfig;
+use flapai::named::Named;
 
 pub use flags::TrainArgs;
 

@@ -11,6 +11,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_SEED_BASE, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::metrics::{EpisodeRow, env_steps, read_rows};
+use crate::named::Named;
 use crate::run::{RunDir, is_empty_dir};
 
 #[derive(Serialize, Deserialize)]

@@ -31,8 +31,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Preset;
 use crate::error::{Error, Result};
-use crate::run::FolderLock;
+use crate::named::Named;
 use crate::platform::signal::{STOP, install_stop_handler};
+use crate::run::FolderLock;
 use crate::train::Length;
 pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
 use folder::{check_recipe, episodes_done, last_line, resume_point, stage, steps_done};

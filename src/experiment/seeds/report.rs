@@ -17,6 +17,7 @@ use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
 use crate::experiment::stats::{Aggregate, Estimate, aggregate};
 use crate::metrics::{EpisodeRow, env_steps, read_rows};
+use crate::named::Named;
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
 
@@ -98,7 +99,13 @@ pub(crate) fn evaluated(out: &Path, seed: u64) -> bool {
 pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
     let dir = seed_dir(out, seed);
     let loaded = load_chosen(&dir, None)?;
-    let checkpoint = loaded.checkpoint.display().to_string();
+    // Named from the experiment's folder: a report says nothing of the machine that wrote it.
+    let checkpoint = loaded
+        .checkpoint
+        .strip_prefix(out)
+        .unwrap_or(&loaded.checkpoint)
+        .display()
+        .to_string();
     let cache = dir.join(PROTOCOL_FILE);
     let cached: Option<Cached> = fs::read_to_string(&cache)
         .ok()
@@ -109,8 +116,8 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
                 && c.episode == loaded.episode
         });
     let fresh = cached.is_none();
-    let score = match cached {
-        Some(c) => c.score,
+    let evaluated = match cached {
+        Some(c) => c,
         None => {
             eprintln!("seed {seed}: evaluating its chosen model on the protocol's courses");
             let env = loaded.config.train_env();
@@ -121,25 +128,37 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
                 EVAL_EPISODES,
                 EVAL_MAX_SCORE,
             );
-            let c = Cached {
+            Cached {
                 checkpoint: checkpoint.clone(),
                 episode: loaded.episode,
                 score: ProtocolScore::from(&report),
-            };
-            let json = serde_json::to_vec_pretty(&c).expect("a score always serializes");
-            write_atomic(&cache, &json)?;
-            c.score
+            }
         }
     };
-    // The chosen model alone (the policy, no replay memory): small enough to commit.
-    // Exported again whenever the chosen model changed (a resumed run chose another).
+    // The chosen model alone (the policy, no replay memory): small enough to commit. Exported
+    // again whenever the chosen model changed (a resumed run chose another). Exported before
+    // the score is written: a run is "evaluated" for the other tasks only once both are there,
+    // so the task that writes the report never exports a model its own task is exporting.
     let model = out.join(MODELS_DIR).join(format!("seed-{seed}"));
     if fresh && model.exists() {
         fs::remove_dir_all(&model).map_err(|e| Error::io(&model, e))?;
     }
     if !model.exists() {
-        crate::run::export(&dir, &model, None)?;
+        // Whole or not at all: into a temporary folder, then renamed.
+        let tmp = out
+            .join(MODELS_DIR)
+            .join(format!(".seed-{seed}.{}.tmp", std::process::id()));
+        if tmp.exists() {
+            fs::remove_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        }
+        crate::run::export(&dir, &tmp, None)?;
+        fs::rename(&tmp, &model).map_err(|e| Error::io(&model, e))?;
     }
+    if fresh {
+        let json = serde_json::to_vec_pretty(&evaluated).expect("a score always serializes");
+        write_atomic(&cache, &json)?;
+    }
+    let score = evaluated.score;
     let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
     // The chosen model's row (rows are in episode order): its time, and the env steps up to it.
     let chosen = rows.iter().position(|r| r.episode == loaded.episode);

@@ -33,8 +33,8 @@ use super::report::{self, SeedsReport};
 use super::{Rerun, SeedsPlan, Unit};
 use crate::checkpoint::write_atomic;
 use crate::error::{Error, Result};
-use crate::run::FolderLock;
 use crate::platform::signal::{STOP, install_stop_handler};
+use crate::run::FolderLock;
 use std::rc::Rc;
 
 /// The scheduler's options of a submission (the command's flags).

@@ -15,6 +15,7 @@ use crate::error::Result;
 use crate::experiment::seeds::{SeedResult, SeedsReport, threshold};
 use crate::experiment::stats::{Aggregate, Estimate, bootstrap, mean};
 use crate::metrics::{EpisodeRow, read_rows};
+use crate::named::Named;
 use crate::plot::{comparison_plot, interval_plot};
 
 /// A variant's difference from the baseline, over the seeds both finished: the mean of the
