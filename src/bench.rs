@@ -194,9 +194,9 @@ pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
     let out = out?;
     Ok(TabularBench {
         episodes: out.episodes,
-        frames: out.total_steps,
+        frames: out.env_steps,
         train_seconds: out.wall_s,
-        frames_per_s: out.total_steps as f64 / out.wall_s,
+        frames_per_s: out.env_steps as f64 / out.wall_s,
         eval_mean: out.eval.map_or(0.0, |e| e.mean),
     })
 }

@@ -138,8 +138,9 @@ pub fn epsilon_greedy(q: [f64; 2], epsilon: f64, flap_prob: f64, rng: &mut impl 
 pub struct Counters {
     /// Training episodes recorded.
     pub episode: u64,
-    /// Env steps played, in every env (episodes in progress included).
-    pub total_steps: u64,
+    /// Env steps played, in every env, episodes in progress included (what the schedules of
+    /// epsilon and the learning rate count; `--total-steps` counts finished episodes' steps).
+    pub env_steps: u64,
     /// Gradient updates made (0 for the tabular family).
     pub updates: u64,
     /// Training seconds, resumes included.
@@ -168,9 +169,26 @@ pub trait Agent {
     /// The agent's part of the progress line (table size, epsilon, loss).
     fn status(&self, counters: &Counters) -> String;
 
-    /// Writes the checkpoint of this moment to `path`: with `best`, the policy only (no replay
-    /// memory). `pending` are rows of episodes that ended past the run's target.
-    fn save(&self, path: &Path, counters: &Counters, pending: &[Ended], best: bool) -> Result<()>;
+    /// Writes the checkpoint of this moment to `path`, holding `contents`. `pending` are rows
+    /// of episodes that ended past the run's target.
+    fn save(
+        &self,
+        path: &Path,
+        counters: &Counters,
+        pending: &[Ended],
+        contents: Contents,
+    ) -> Result<()>;
+}
+
+/// What a checkpoint holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Contents {
+    /// Everything to resume from: a network's replay memory too (unless the run leaves it out,
+    /// `--no-checkpoint-replay`).
+    Resumable,
+    /// What plays: a network's replay memory left out (`best.ckpt`, the finalists). The tabular
+    /// family's checkpoint is its table either way.
+    Policy,
 }
 
 #[cfg(test)]

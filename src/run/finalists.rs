@@ -12,6 +12,14 @@ use crate::error::Result;
 use crate::eval::evaluate;
 use crate::metrics::{CsvLog, EvalRow, read_rows};
 
+/// The episodes of the `count` best validations (episode, mean): the higher mean first, and of equal means
+/// the earlier (as `best.ckpt` keeps the first of equal bests).
+pub fn ranked(validations: &[(u64, f64)], count: u32) -> Vec<u64> {
+    let mut ranked = validations.to_vec();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    ranked.iter().take(count as usize).map(|v| v.0).collect()
+}
+
 /// The rows of `finalists.csv` that are this run's second validation (its courses and cap).
 fn second_validations(run: &RunDir, config: &RunConfig, f: Finalists) -> Result<Vec<EvalRow>> {
     let e = &config.evaluation;

@@ -23,7 +23,7 @@ pub use crate::metrics::{EVAL_FILE, METRICS_FILE};
 mod finalists;
 mod load;
 mod lock;
-pub use finalists::{chosen_finalist, validate_finalists};
+pub use finalists::{chosen_finalist, ranked, validate_finalists};
 pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
 pub use lock::{FolderLock, Holder, LOCK_FILE, read_holder};
 

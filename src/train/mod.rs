@@ -3,7 +3,7 @@
 //! due, show progress; on Ctrl-C, checkpoint and stop. Starting a run ([`train_new`]) and
 //! continuing one ([`train_resume`]) differ only in where the agent and its counters come from.
 
-mod log;
+mod episode_log;
 
 use std::fs;
 use std::io::IsTerminal;
@@ -15,17 +15,17 @@ use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
 use crate::platform::signal::{STOP, install_stop_handler};
-pub use log::TrainOutcome;
+pub use episode_log::TrainOutcome;
 
 use crate::agents::net::{NetAgent, Replay};
 use crate::agents::tabular::TabularAgent;
-use crate::agents::{Agent, Counters, Ended};
+use crate::agents::{Agent, Contents, Counters, Ended};
 use crate::config::{AgentConfig, RunConfig, Schedule};
 use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
 use crate::run::{FolderLock, RunDir, validate_finalists};
-use log::{EpisodeLog, Saved, progress_bar};
+use episode_log::{EpisodeLog, Saved, progress_bar};
 
 /// Starts a new run in `dir` (refused if it exists and is not empty).
 pub fn train_new(config: &RunConfig, dir: &Path, show_progress: bool) -> Result<TrainOutcome> {
@@ -235,11 +235,14 @@ fn save(
 ) -> Result<()> {
     run.ensure_checkpoint_dir()?;
     match saved {
-        Saved::Best => return agent.save(&run.best_checkpoint_path(), counters, pending, true),
+        Saved::Best => {
+            let path = run.best_checkpoint_path();
+            return agent.save(&path, counters, pending, Contents::Policy);
+        }
         Saved::Finalist => {
             run.ensure_finalist_dir()?;
             let path = run.finalist_path(counters.episode);
-            return agent.save(&path, counters, pending, true);
+            return agent.save(&path, counters, pending, Contents::Policy);
         }
         Saved::Latest => {}
     }
@@ -247,7 +250,7 @@ fn save(
         &run.checkpoint_path(counters.episode),
         counters,
         pending,
-        false,
+        Contents::Resumable,
     )?;
     run.prune_checkpoints()
 }
@@ -351,7 +354,7 @@ impl Progress {
             plain: show && !std::io::stderr().is_terminal(),
             last: Instant::now(),
             last_line: Instant::now(),
-            at_last: (counters.total_steps, counters.updates),
+            at_last: (counters.env_steps, counters.updates),
         }
     }
 
@@ -362,7 +365,7 @@ impl Progress {
         if secs < 0.25 && !done {
             return;
         }
-        let (steps, updates) = (c.total_steps - self.at_last.0, c.updates - self.at_last.1);
+        let (steps, updates) = (c.env_steps - self.at_last.0, c.updates - self.at_last.1);
         let updates = if c.updates > 0 {
             format!(" | {:.0} updates/s", updates as f64 / secs)
         } else {
@@ -391,6 +394,6 @@ impl Progress {
             eprintln!("episode {of}: {msg}");
             self.last_line = Instant::now();
         }
-        (self.last, self.at_last) = (Instant::now(), (c.total_steps, c.updates));
+        (self.last, self.at_last) = (Instant::now(), (c.env_steps, c.updates));
     }
 }

@@ -9,7 +9,7 @@
 //! [`crate::sim::Env`] does them, so a lane's game is the single env's to the bit
 //! (`tests/sim_env.rs` checks it at every level).
 
-use super::{Autoreset, CUT, DIED, EpisodeEnd, GOES_ON};
+use super::{Autoreset, TRUNCATED, DIED, EpisodeEnd, GOES_ON};
 use crate::sim::lanes::Lanes;
 use crate::sim::observe::features_of;
 use crate::sim::physics::{Flight, Frame, Game, Physics, classic_frame, ple_frame};
@@ -348,7 +348,7 @@ impl Block {
                     if bit(died) {
                         ends[i + j] = DIED;
                     } else if bit(cut) {
-                        ends[i + j] = CUT;
+                        ends[i + j] = TRUNCATED;
                     }
                     events.push(Event {
                         lane: i + j,
@@ -376,7 +376,7 @@ impl Block {
                 let k = if e.moved_on { 1 } else { 2 };
                 self.gap[k][lane] = f64::from(self.cold[lane].course.next_gap());
                 if self.cold[lane].course.exhausted() && out.ends[lane] == GOES_ON {
-                    out.ends[lane] = CUT;
+                    out.ends[lane] = TRUNCATED;
                 }
             }
             if out.ends[lane] == GOES_ON {

@@ -88,7 +88,7 @@ struct Outputs {
 
 const GOES_ON: u8 = 0;
 const DIED: u8 = 1;
-const CUT: u8 = 2;
+const TRUNCATED: u8 = 2;
 
 /// A batch of envs with shared output buffers.
 pub struct VecEnv {
@@ -372,7 +372,7 @@ impl VecEnv {
             .zip(&self.out.ends)
         {
             *d = e == DIED;
-            *c = e == CUT;
+            *c = e == TRUNCATED;
         }
     }
 
@@ -404,7 +404,7 @@ impl VecEnv {
 
     /// Was env `i`'s episode truncated in the last step?
     pub fn truncated(&self, i: usize) -> bool {
-        self.out.ends[i] == CUT
+        self.out.ends[i] == TRUNCATED
     }
 
     /// The features that ended env `i`'s last episode (valid when it just ended).

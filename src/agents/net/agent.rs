@@ -13,7 +13,9 @@ use super::ebu::{EbuCursor, Sweep, batch_of};
 use super::learner::Learner;
 use super::replay::Replay;
 use super::{LearnMode, NetConfig, NetPolicy};
-use crate::agents::{Agent, AgentKind, AnyPolicy, Counters, Ended, Input, epsilon_greedy};
+use crate::agents::{
+    Agent, AgentKind, AnyPolicy, Contents, Counters, Ended, Input, epsilon_greedy,
+};
 use crate::checkpoint::Kind;
 use crate::error::{Error, Result};
 use crate::metrics::EpisodeRow;
@@ -179,7 +181,7 @@ impl NetAgent {
         }
         let counters = Counters {
             episode: ck.episode,
-            total_steps: ck.total_steps,
+            env_steps: ck.total_steps,
             updates: ck.updates,
             wall_s: ck.wall_s,
         };
@@ -207,12 +209,12 @@ impl NetAgent {
     /// One gradient step of the learning mode, when one is due after this env step; its loss.
     fn learn_step(&mut self, counters: &mut Counters) -> Option<f32> {
         let c = &self.config;
-        let due = counters.total_steps >= c.learning_starts
-            && counters.total_steps.is_multiple_of(c.train_every);
+        let due = counters.env_steps >= c.learning_starts
+            && counters.env_steps.is_multiple_of(c.train_every);
         if !due {
             return None;
         }
-        self.learner.set_lr(c.lr_at(counters.total_steps));
+        self.learner.set_lr(c.lr_at(counters.env_steps));
         let loss = match c.mode {
             LearnMode::Paper => None,
             LearnMode::Dqn => {
@@ -251,7 +253,7 @@ impl NetAgent {
         let Some(ep) = self.replay.index_of(id) else {
             return Vec::new();
         };
-        self.learner.set_lr(self.config.lr_at(counters.total_steps));
+        self.learner.set_lr(self.config.lr_at(counters.env_steps));
         let steps: Vec<usize> = match self.config.order {
             Order::Forward => (0..self.replay.steps(ep)).collect(),
             Order::Backward => (0..self.replay.steps(ep)).rev().collect(),
@@ -278,7 +280,7 @@ impl Agent for NetAgent {
         let q = self.learner.q_values(&self.inputs, self.players.len());
         let mut ended = Vec::new();
         for i in 0..self.players.len() {
-            let epsilon = self.config.epsilon_at(counters.total_steps);
+            let epsilon = self.config.epsilon_at(counters.env_steps);
             let qi = [q[2 * i] as f64, q[2 * i + 1] as f64];
             let a = epsilon_greedy(qi, epsilon, self.flap_prob, &mut self.rng);
             let p = &mut self.players[i];
@@ -292,7 +294,7 @@ impl Agent for NetAgent {
                 end,
             );
             (p.steps, p.ret, p.epsilon) = (p.steps + 1, p.ret + step.reward as f64, epsilon);
-            counters.total_steps += 1;
+            counters.env_steps += 1;
             if let Some(l) = self.learn_step(counters) {
                 let p = &mut self.players[i];
                 (p.loss_sum, p.loss_n) = (p.loss_sum + l as f64, p.loss_n + 1);
@@ -301,7 +303,7 @@ impl Agent for NetAgent {
                 continue;
             }
             if self.config.mode == LearnMode::Paper
-                && counters.total_steps >= self.config.learning_starts
+                && counters.env_steps >= self.config.learning_starts
             {
                 let id = self.players[i].episode;
                 for l in self.learn_paper(counters, id) {
@@ -324,7 +326,7 @@ impl Agent for NetAgent {
                 score: step.score,
                 ret: p.ret,
                 epsilon: p.epsilon,
-                lr: self.config.lr_at(counters.total_steps),
+                lr: self.config.lr_at(counters.env_steps),
                 table_states: 0,
                 truncated: step.truncated,
                 loss: mean_loss,
@@ -355,15 +357,22 @@ impl Agent for NetAgent {
     fn status(&self, counters: &Counters) -> String {
         format!(
             "eps {:.3} | loss {}",
-            self.config.epsilon_at(counters.total_steps),
+            self.config.epsilon_at(counters.env_steps),
             self.last_loss.map_or("-".into(), |l| format!("{l:.4}"))
         )
     }
 
-    /// With `best` (or without `checkpoint_replay`) the replay memory is left out.
-    fn save(&self, path: &Path, counters: &Counters, pending: &[Ended], best: bool) -> Result<()> {
+    /// The replay memory is left out of a policy's checkpoint, and of every one without
+    /// `checkpoint_replay`.
+    fn save(
+        &self,
+        path: &Path,
+        counters: &Counters,
+        pending: &[Ended],
+        contents: Contents,
+    ) -> Result<()> {
         let (empty, no_cursor);
-        let (replay, ebu) = if !self.config.checkpoint_replay || best {
+        let (replay, ebu) = if !self.config.checkpoint_replay || contents == Contents::Policy {
             (empty, no_cursor) = (self.replay.emptied(), EbuCursor::default());
             (&empty, &no_cursor)
         } else {
@@ -374,7 +383,7 @@ impl Agent for NetAgent {
             mode: self.config.mode,
             input: self.input,
             episode: counters.episode,
-            total_steps: counters.total_steps,
+            total_steps: counters.env_steps,
             updates: counters.updates,
             wall_s: counters.wall_s,
             learner: self.learner.to_record()?,

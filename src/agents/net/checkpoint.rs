@@ -270,7 +270,14 @@ mod tests {
             ..NetConfig::default()
         };
         let agent = NetAgent::new(AgentKind::Ffnn, &config, &EnvConfig::default(), 3, 0.1).unwrap();
-        agent.save(&path, &Counters::default(), &[], false).unwrap();
+        agent
+            .save(
+                &path,
+                &Counters::default(),
+                &[],
+                crate::agents::Contents::Resumable,
+            )
+            .unwrap();
         assert_eq!(load(&path).unwrap().check(), Ok(()));
         let refused = |f: fn(&mut NetCheckpoint)| {
             let mut ck = load(&path).unwrap();

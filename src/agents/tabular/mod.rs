@@ -16,7 +16,7 @@ pub use learn::{Algorithm, TableLearner};
 pub use qtable::QTable;
 pub use state::{Discretization, StateCoder, TabularFeatures};
 
-use super::{Agent, AgentKind, AnyPolicy, Counters, Ended, Policy, View, epsilon_greedy};
+use super::{Agent, AgentKind, AnyPolicy, Contents, Counters, Ended, Policy, View, epsilon_greedy};
 use crate::checkpoint::{self, Kind};
 use crate::error::{Error, Result};
 use crate::metrics::EpisodeRow;
@@ -219,7 +219,7 @@ impl TabularAgent {
         let table = QTable::from_entries(ck.table.iter().copied());
         let counters = Counters {
             episode: ck.episode,
-            total_steps: ck.total_steps,
+            env_steps: ck.total_steps,
             updates: 0,
             wall_s: ck.wall_s,
         };
@@ -279,7 +279,7 @@ impl Agent for TabularAgent {
             l.learn(&self.memory, self.config.order, lr, self.config.gamma);
         }
         let steps = self.memory.len() as u64;
-        counters.total_steps += steps;
+        counters.env_steps += steps;
         let row = EpisodeRow {
             episode: 0,
             steps,
@@ -311,7 +311,7 @@ impl Agent for TabularAgent {
         format!("states {}", self.table().map_or(0, QTable::len))
     }
 
-    fn save(&self, path: &Path, counters: &Counters, pending: &[Ended], _best: bool) -> Result<()> {
+    fn save(&self, path: &Path, counters: &Counters, pending: &[Ended], _: Contents) -> Result<()> {
         debug_assert!(
             pending.is_empty(),
             "a tabular agent plays one episode at a time"
@@ -332,7 +332,7 @@ impl Agent for TabularAgent {
             agent: self.agent,
             coder: self.config.coder(),
             episode: counters.episode,
-            total_steps: counters.total_steps,
+            total_steps: counters.env_steps,
             wall_s: counters.wall_s,
             table,
             rng: self.rng.clone(),

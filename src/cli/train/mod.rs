@@ -51,7 +51,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     } else if let Some(report) = outcome.eval {
         println!(
             "trained {} episodes ({} env steps) in {:.1} s",
-            outcome.episodes, outcome.total_steps, outcome.wall_s
+            outcome.episodes, outcome.env_steps, outcome.wall_s
         );
         println!("{}", report.table());
     }

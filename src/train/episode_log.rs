@@ -1,5 +1,7 @@
-//! What the training loop does around its episodes: the stop flag of Ctrl-C, the metrics and
-//! evaluation files, the recent scores, when to evaluate and checkpoint, and the progress shown.
+//! The record the training loop keeps around its episodes ([`EpisodeLog`]): the metrics and
+//! evaluation files and their TensorBoard scalars, the recent scores, when to evaluate and
+//! checkpoint, and the progress shown. (The stop requests it heeds are `platform::signal`'s;
+//! the finalists' ranking is `run::ranked`.)
 
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
@@ -25,14 +27,6 @@ pub(super) enum Saved {
     Finalist,
 }
 
-/// The episodes of the `count` best validations: the higher mean first, and of equal means
-/// the earlier (as `best.ckpt` keeps the first of equal bests).
-fn top(validations: &[(u64, f64)], count: u32) -> Vec<u64> {
-    let mut ranked = validations.to_vec();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    ranked.iter().take(count as usize).map(|v| v.0).collect()
-}
-
 /// How often the metrics' rows are pushed to the file between checkpoints.
 const FLUSH_EVERY: Duration = Duration::from_secs(2);
 
@@ -47,8 +41,8 @@ pub struct TrainOutcome {
     pub eval: Option<EvalReport>,
     /// Training seconds in total.
     pub wall_s: f64,
-    /// Frames played in all training episodes.
-    pub total_steps: u64,
+    /// Env steps played in all, in every env ([`Counters::env_steps`]).
+    pub env_steps: u64,
 }
 
 /// The metrics and evaluation files of a run, the recent scores, and when to evaluate and
@@ -83,7 +77,7 @@ impl EpisodeLog {
         // A resumed run's finalists are those of the evaluations it kept (the later ones'
         // models are trained again).
         if let Some(f) = config.evaluation.finalists {
-            run.prune_finalists(&top(&validations, f.count))?;
+            run.prune_finalists(&crate::run::ranked(&validations, f.count))?;
         }
         // A resumed run's recent figures go on from the episodes already recorded.
         let mut recent = Recent::new(100);
@@ -150,7 +144,7 @@ impl EpisodeLog {
             if let Some(f) = config.evaluation.finalists {
                 // Saved before the others are pruned, and before the checkpoint of this
                 // episode: a resume from it finds every finalist of the rows it keeps.
-                let kept = top(&self.validations, f.count);
+                let kept = crate::run::ranked(&self.validations, f.count);
                 if kept.contains(&to) {
                     self.metrics.sync()?;
                     save(Saved::Finalist)?;
@@ -197,7 +191,7 @@ impl EpisodeLog {
         let Counters {
             episode: episodes,
             wall_s,
-            total_steps,
+            env_steps,
             ..
         } = *counters;
         self.metrics.sync()?;
@@ -222,7 +216,7 @@ impl EpisodeLog {
             interrupted,
             eval,
             wall_s,
-            total_steps,
+            env_steps,
         })
     }
 }
