@@ -14,6 +14,7 @@ use crate::agents::{Observer, Policy, epsilon_greedy};
 use crate::metrics::EvalRow;
 use crate::named::Named;
 use crate::sim::{Action, Env, EnvConfig, Game, Step};
+use crate::stats;
 
 pub use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, VALIDATION_SEED_BASE};
 
@@ -42,26 +43,14 @@ impl EvalReport {
         first_course: u64,
     ) -> EvalReport {
         let n = scores.len() as f64;
-        let mean = scores.iter().map(|&s| s as f64).sum::<f64>() / n;
-        let var = scores
-            .iter()
-            .map(|&s| (s as f64 - mean).powi(2))
-            .sum::<f64>()
-            / n;
-        let mut sorted = scores.clone();
-        sorted.sort_unstable();
-        let m = sorted.len();
-        let median = if m % 2 == 1 {
-            sorted[m / 2] as f64
-        } else {
-            (sorted[m / 2 - 1] as f64 + sorted[m / 2] as f64) / 2.0
-        };
+        let values: Vec<f64> = scores.iter().map(|&s| f64::from(s)).collect();
+        let m = scores.len();
         EvalReport {
             episodes: m as u32,
-            mean,
-            std: var.sqrt(),
-            median,
-            max: sorted[m - 1],
+            mean: stats::mean(&values),
+            std: stats::std(&values),
+            median: stats::median(&values),
+            max: scores.iter().copied().max().expect("at least one course"),
             capped: scores.iter().filter(|&&s| s >= max_score).count() as f64 / n,
             max_score,
             physics,

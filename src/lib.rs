@@ -5,7 +5,8 @@
 //! those before it (`docs/design.md`):
 //!
 //! 1. [`platform`]: the SIMD level, the thread pool, the allocator's settings, signals;
-//! 2. [`error`], [`checkpoint`], [`metrics`]: the error type, checkpoint files, metric rows;
+//! 2. [`error`], [`named`], [`checkpoint`], [`metrics`], [`stats`]: the error type, the names
+//!    of choices, checkpoint files, metric rows, statistics of scores and across runs;
 //! 3. [`sim`]: the headless game (PLE and flappy-bird-gymnasium physics), its observations
 //!    (the paper's features, 80 x 80 frames) and pictures;
 //! 4. [`replay`]: the episode memory and the replay memory of whole episodes;
@@ -42,6 +43,7 @@ pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod stats;
 pub mod tensorboard;
 pub mod trace;
 pub mod train;

@@ -1,12 +1,11 @@
 //! Experiments that train many runs and report on them together: the paper's Table 1
 //! ([`paper`]: every row, in parallel threads), one preset over many seeds ([`seeds`]: each run
 //! a task, `flapai experiment run OUT --task K`, run by a local pool, a Slurm job array or any
-//! engine; resumable, with statistics across runs from [`stats`]), and variants of a preset
+//! engine; resumable, with statistics across runs from [`crate::stats`]), and variants of a preset
 //! over the same seeds compared with it ([`sweep`]).
 
 pub mod paper;
 pub mod seeds;
-pub mod stats;
 pub mod sweep;
 
 use std::path::Path;

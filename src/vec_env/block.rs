@@ -9,7 +9,7 @@
 //! [`crate::sim::Env`] does them, so a lane's game is the single env's to the bit
 //! (`tests/sim_env.rs` checks it at every level).
 
-use super::{Autoreset, TRUNCATED, DIED, EpisodeEnd, GOES_ON};
+use super::{Autoreset, DIED, EpisodeEnd, GOES_ON, TRUNCATED};
 use crate::sim::lanes::Lanes;
 use crate::sim::observe::features_of;
 use crate::sim::physics::{Flight, Frame, Game, Physics, classic_frame, ple_frame};

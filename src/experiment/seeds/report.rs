@@ -15,11 +15,11 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
-use crate::experiment::stats::{Aggregate, Estimate, aggregate};
 use crate::metrics::{EpisodeRow, env_steps, read_rows};
 use crate::named::Named;
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
+use crate::stats::{Aggregate, Estimate, aggregate};
 
 /// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
 #[derive(Clone, Debug, Serialize, Deserialize)]

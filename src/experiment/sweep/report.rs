@@ -13,10 +13,10 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, Preset};
 use crate::error::Result;
 use crate::experiment::seeds::{SeedResult, SeedsReport, threshold};
-use crate::experiment::stats::{Aggregate, Estimate, bootstrap, mean};
 use crate::metrics::{EpisodeRow, read_rows};
 use crate::named::Named;
 use crate::plot::{comparison_plot, interval_plot};
+use crate::stats::{Aggregate, Estimate, bootstrap, mean};
 
 /// A variant's difference from the baseline, over the seeds both finished: the mean of the
 /// per-seed differences of their protocol means, with its 95% bootstrap interval.

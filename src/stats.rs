@@ -1,4 +1,5 @@
-//! Statistics across independent runs, after Agarwal et al. 2021 ("Deep RL at the Edge of the
+//! The crate's statistics: of one evaluation's scores (mean, standard deviation, median), and
+//! across independent runs, after Agarwal et al. 2021 ("Deep RL at the Edge of the
 //! Statistical Precipice", `rliable`): the mean, the median and the interquartile mean (IQM), each
 //! with a 95% percentile-bootstrap confidence interval over runs (with one task, the stratified
 //! bootstrap resamples the runs with replacement), and the share of runs past a threshold.
@@ -33,6 +34,12 @@ pub struct Aggregate {
 
 pub fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// The population standard deviation (over `n`, as numpy's `std`).
+pub fn std(x: &[f64]) -> f64 {
+    let m = mean(x);
+    (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
 }
 
 pub fn median(x: &[f64]) -> f64 {
