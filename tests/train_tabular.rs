@@ -54,7 +54,7 @@ fn a_half_written_metrics_line_is_cut_off_on_resume() {
     }
     train_resume(&split, Length::episodes(300), false).unwrap();
     assert_eq!(deterministic(&whole), deterministic(&split));
-    // eval.csv: the end-of-run evaluations of both sessions (150 and 300), every line whole.
+    // eval.csv: the end-of-run evaluations of both commands (150 and 300), every line whole.
     let evals = read_rows::<flapai::metrics::EvalRow>(&split.join("eval.csv")).unwrap();
     let episodes: Vec<u64> = evals.iter().map(|r| r.episode).collect();
     assert_eq!(episodes, [150, 300]);

@@ -152,7 +152,7 @@ fn validation_block() -> u64 {
 /// `checkpoints/finalists/`. At the run's end each plays the same validation courses again,
 /// capped at `max_score` rather than the periodic evaluations' cap, and the best of them is
 /// the run's chosen model: a low cap that most courses reach ranks a good network's
-/// checkpoints by chance (`docs/results.md`, "The validation cap compresses the choice").
+/// checkpoints by chance (`docs/history.md`, "The validation cap compresses the choice").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Finalists {
@@ -162,7 +162,7 @@ pub struct Finalists {
     pub max_score: u32,
     /// Courses of their second validation, the first of the periodic evaluations' block (none:
     /// as many as the periodic evaluations play): a CNN's scores spread about as widely as their
-    /// mean, so 20 courses tell close finalists apart by chance (`docs/results.md`, "More
+    /// mean, so 20 courses tell close finalists apart by chance (`docs/history.md`, "More
     /// courses for the finalists").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episodes: Option<u32>,

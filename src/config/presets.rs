@@ -42,7 +42,7 @@ impl Preset {
             ..EnvSettings::default()
         };
         // The networks' choice: the 5 best periodic validations, played again at the
-        // protocol's cap when the run ends (`docs/results.md`, "Choosing among finalists").
+        // protocol's cap when the run ends (`docs/history.md`, "Choosing among finalists").
         let finalists = Some(Finalists {
             count: 5,
             max_score: EVAL_MAX_SCORE,
@@ -64,7 +64,7 @@ impl Preset {
             }
             // Truncating training episodes at 30 pipes keeps episode starts (the first pipe's
             // far x distances, which no later frame shows) in the memory: with long episodes
-            // the network forgets them and collapses (`docs/results.md`, "The FFNN over seeds"). 16,000
+            // the network forgets them and collapses (`docs/history.md`, "The FFNN over seeds"). 16,000
             // episodes, not 8000: the runs that had not learned by 8000 were the short ones
             // (birds that die early play few steps), and the longer runs catch up (`docs/results.md`).
             Preset::Ffnn => {
@@ -90,7 +90,7 @@ impl Preset {
             // Training episodes truncated at 30 pipes, as the FFNN's: at 1000, a good bird's
             // episodes grow to thousands of env steps, so the memory holds few of them (few
             // starts) and a run validates rarely per env step; at 30 every seed of three at the
-            // AVX2 level passed 200 where 1000 passed it on two (`docs/results.md`, "CNN
+            // AVX2 level passed 200 where 1000 passed it on two (`docs/history.md`, "CNN
             // variants over seeds").
             Preset::Cnn => {
                 c = RunConfig::new(AgentKind::Cnn);
@@ -101,7 +101,7 @@ impl Preset {
                 // A length in env steps, not episodes: 1500 episodes were 2.0 M env steps for
                 // seed 0 and 0.5-0.8 M for the seeds that learned slower (their birds die
                 // sooner), which then stopped with a quarter of the experience
-                // (`docs/results.md`, "`--preset cnn` in env steps"). Seed 0's 1500 episodes end at 2.0 M.
+                // (`docs/history.md`, "`--preset cnn` in env steps"). Seed 0's 1500 episodes end at 2.0 M.
                 (c.schedule.episodes, c.schedule.total_steps) = (1_000_000, Some(2_000_000));
                 // Most good checkpoints cap the validations at 200: the finalists tell them
                 // apart.

@@ -59,7 +59,7 @@ pub(super) struct EpisodeLog {
     /// `checkpoints/best.ckpt`, the best few's the finalists.
     validations: Vec<(u64, f64)>,
     run: RunDir,
-    /// When the last checkpoint of this session was written (for `--checkpoint-minutes`).
+    /// When this process last wrote a checkpoint (for `--checkpoint-minutes`).
     last_save: Instant,
     /// When the metrics' buffered rows were last pushed to the file.
     last_flush: Instant,
@@ -179,7 +179,7 @@ impl EpisodeLog {
         self.events.flush()
     }
 
-    /// Ends a session: on an interrupt, checkpoints; otherwise evaluates and records the final
+    /// Ends this process's training: on an interrupt, checkpoints; otherwise evaluates and records the final
     /// evaluation (once: a resume of a finished run evaluates again without a second row).
     pub fn finish(
         mut self,

@@ -295,7 +295,7 @@ pub(crate) fn run_units(
                 eprintln!("{label}: stopped at episode {done}, its checkpoint saved");
                 STOP.store(true, Ordering::Relaxed);
             } else if status.success() {
-                eprintln!("{label}: finished ({minutes:.1} min in this session)");
+                eprintln!("{label}: finished ({minutes:.1} min in this command)");
             } else {
                 let why = last_line(&unit.log());
                 eprintln!("{label}: FAILED ({status}): {why}");
