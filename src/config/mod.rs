@@ -29,10 +29,10 @@ pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
 /// without choosing on the protocol's courses: a run's periodic evaluations play it.
 pub const VALIDATION_SEED_BASE: u64 = 2_000_000_000;
 
-/// `flapai eval`'s default number of courses (DESIGN.md's protocol).
+/// `flapai eval`'s default number of courses (the evaluation protocol, `docs/usage.md`).
 pub const EVAL_EPISODES: u32 = 100;
 
-/// `flapai eval`'s default score cap (DESIGN.md's protocol).
+/// `flapai eval`'s default score cap (the evaluation protocol, `docs/usage.md`).
 pub const EVAL_MAX_SCORE: u32 = 10_000;
 
 /// The game a run trains on.
