@@ -115,12 +115,14 @@ pub fn vec_steps_per_s(
 /// What `flapai bench` prints.
 #[derive(Clone, Debug, Serialize)]
 pub struct SimBench {
+    /// The physics measured.
     pub physics: &'static str,
     /// Threads of the vectorized cases (the machine's cores).
     pub threads: usize,
     /// The SIMD level the batches' physics ran at ([`crate::platform::simd`]; one env is plain
     /// `f64` at every level).
     pub simd: &'static str,
+    /// Seconds of work per case.
     pub seconds_per_case: f64,
     /// One env on one thread: feature steps per second (each step waits for the last).
     pub feature_steps_per_s: f64,
@@ -130,6 +132,7 @@ pub struct SimBench {
     pub batch_feature_steps_per_s: f64,
     /// The same batch on all threads.
     pub vec_feature_steps_per_s: f64,
+    /// Envs of the batched feature cases.
     pub feature_envs: usize,
     /// vec_feature_steps_per_s / batch_feature_steps_per_s.
     pub vec_feature_speedup: f64,
@@ -137,6 +140,7 @@ pub struct SimBench {
     pub batch_frame_steps_per_s: f64,
     /// The same batch on all threads.
     pub vec_frame_steps_per_s: f64,
+    /// Envs of the batched frame cases.
     pub frame_envs: usize,
     /// vec_frame_steps_per_s / batch_frame_steps_per_s.
     pub vec_frame_speedup: f64,
@@ -174,10 +178,15 @@ pub fn run(config: &EnvConfig, seconds: f64) -> SimBench {
 /// env steps, features, episode memory and the backward updates).
 #[derive(Clone, Debug, Serialize)]
 pub struct TabularBench {
+    /// Training episodes played.
     pub episodes: u64,
+    /// Env steps (frames) played in training.
     pub frames: u64,
+    /// Seconds of training.
     pub train_seconds: f64,
+    /// Training frames per second.
     pub frames_per_s: f64,
+    /// The trained agent's mean score on the protocol's courses.
     pub eval_mean: f64,
 }
 
@@ -204,10 +213,13 @@ pub fn tabular(episodes: u64) -> crate::Result<TabularBench> {
 /// One case of `flapai bench --nets`.
 #[derive(Clone, Debug, Serialize)]
 pub struct NetBench {
+    /// The Burn backend measured.
     pub backend: &'static str,
     /// The SIMD level of the CNN's CPU kernels ([`crate::platform::simd`]).
     pub simd: &'static str,
+    /// The case: network, what is done, batch size.
     pub case: &'static str,
+    /// Cases (or rows) per second.
     pub per_s: f64,
 }
 

@@ -25,7 +25,9 @@ const HEADER: usize = 8 + 4 + 4 + 8 + 4;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum Kind {
+    /// A tabular agent's table and counters.
     Tabular = 1,
+    /// A network agent's networks, optimizer, memory and counters.
     Network = 2,
 }
 

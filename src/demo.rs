@@ -22,6 +22,7 @@ pub fn heuristic(f: Features, margin: f32) -> Action {
 
 /// [`heuristic`] as a policy: its action valued 1, the other 0 (never a tie).
 pub struct Heuristic {
+    /// Flap when the bird would sink to within this many px of the lower pipe's top.
     pub margin: f32,
 }
 
@@ -58,9 +59,13 @@ impl Policy for Heuristic {
 
 /// One episode of the heuristic: its score, steps, and (if `record`) every picture.
 pub struct DemoRun {
+    /// Pipes passed.
     pub score: u32,
+    /// Frames played.
     pub steps: u64,
+    /// Whether the bird died (else the score limit ended the game).
     pub terminated: bool,
+    /// Every frame's picture, when asked for.
     pub pictures: Vec<RgbImage>,
 }
 

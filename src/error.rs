@@ -7,14 +7,20 @@ use std::path::{Path, PathBuf};
 pub enum Error {
     // The cause is part of the message, not a `source()`: a report that prints the chain
     // (anyhow's `{:#}`) would print it twice.
+    /// A file or folder could not be read or written.
     #[error("{}: {error}", path.display())]
     Io {
+        /// The path.
         path: PathBuf,
+        /// Why.
         error: std::io::Error,
     },
+    /// A picture could not be encoded or written.
     #[error("{}: {error}", path.display())]
     Image {
+        /// The path.
         path: PathBuf,
+        /// Why.
         error: image::ImageError,
     },
     /// Input that could not be understood (a list, a number, a file's contents).
@@ -26,6 +32,7 @@ pub enum Error {
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
+    /// The error of `source` on `path`.
     pub fn io(path: &Path, source: std::io::Error) -> Error {
         Error::Io {
             path: path.to_owned(),
@@ -33,6 +40,7 @@ impl Error {
         }
     }
 
+    /// The error of `source` on `path`.
     pub fn image(path: &Path, source: image::ImageError) -> Error {
         Error::Image {
             path: path.to_owned(),
@@ -40,6 +48,7 @@ impl Error {
         }
     }
 
+    /// Bad input, with the message that names it.
     pub fn invalid(msg: impl Into<String>) -> Error {
         Error::Invalid(msg.into())
     }

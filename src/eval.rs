@@ -21,17 +21,27 @@ pub use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, VALIDATIO
 /// What `flapai eval --json` prints.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EvalReport {
+    /// Courses played.
     pub episodes: u32,
+    /// The mean score.
     pub mean: f64,
+    /// The scores' standard deviation (over n).
     pub std: f64,
+    /// The median score.
     pub median: f64,
+    /// The best score.
     pub max: u32,
     /// Share of episodes that reached `max_score`.
     pub capped: f64,
+    /// Each course's score cap.
     pub max_score: u32,
+    /// The physics played.
     pub physics: &'static str,
+    /// The first course's seed.
     pub seed_first: u64,
+    /// The last course's seed.
     pub seed_last: u64,
+    /// Every course's score, in course order.
     pub scores: Vec<u32>,
 }
 
@@ -97,7 +107,9 @@ impl EvalReport {
 /// How one course of a rollout ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Outcome {
+    /// Pipes passed.
     pub score: u32,
+    /// Frames played.
     pub steps: u64,
     /// Ended by a death (otherwise by the score cap or the course's end).
     pub terminated: bool,

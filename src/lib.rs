@@ -25,6 +25,7 @@
 //! The command line (`src/cli/`) parses flags into a [`config::RunConfig`] and calls these.
 
 #![warn(clippy::undocumented_unsafe_blocks)]
+#![warn(missing_docs)]
 
 pub mod agents;
 pub mod bench;

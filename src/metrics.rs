@@ -96,19 +96,25 @@ impl EpisodeRow {
 pub struct EvalRow {
     /// Training episodes done when it ran.
     pub episode: u64,
+    /// Courses played.
     #[serde(rename = "eval/episodes")]
     pub episodes: u32,
+    /// The mean score.
     #[serde(rename = "eval/mean_score")]
     pub mean: f64,
+    /// The standard deviation (over n).
     #[serde(rename = "eval/std_score")]
     pub std: f64,
+    /// The median score.
     #[serde(rename = "eval/median_score")]
     pub median: f64,
+    /// The best score.
     #[serde(rename = "eval/max_score")]
     pub max: u32,
     /// Share of episodes that reached the cap.
     #[serde(rename = "eval/capped")]
     pub capped: f64,
+    /// Each course's score cap.
     #[serde(rename = "eval/cap")]
     pub cap: u32,
     /// Seed of the first course (empty in files of older versions: the protocol's courses).
@@ -143,6 +149,7 @@ impl CsvLog {
         })
     }
 
+    /// Writes one row.
     pub fn write<T: Serialize>(&mut self, row: &T) -> Result<()> {
         self.writer
             .serialize(row)
@@ -234,6 +241,7 @@ pub struct Recent {
 }
 
 impl Recent {
+    /// A window of the last `n` scores.
     pub fn new(n: usize) -> Self {
         Recent {
             n,
@@ -242,6 +250,7 @@ impl Recent {
         }
     }
 
+    /// Adds a score, dropping the oldest beyond `n`.
     pub fn push(&mut self, score: u32) {
         if self.scores.len() == self.n {
             self.sum -= self.scores.pop_front().unwrap() as u64;
@@ -250,6 +259,7 @@ impl Recent {
         self.sum += score as u64;
     }
 
+    /// The mean of the window (0 when empty).
     pub fn mean(&self) -> f64 {
         if self.scores.is_empty() {
             0.0
@@ -258,6 +268,7 @@ impl Recent {
         }
     }
 
+    /// The best score of the window (0 when empty).
     pub fn max(&self) -> u32 {
         self.scores.iter().copied().max().unwrap_or(0)
     }

@@ -15,23 +15,32 @@ pub const RESAMPLES: usize = 10_000;
 /// A point estimate and its 95% confidence interval.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Estimate {
+    /// The estimate.
     pub value: f64,
+    /// The interval's low end.
     pub low: f64,
+    /// The interval's high end.
     pub high: f64,
 }
 
 /// The aggregate figures of a set of runs' scores.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Aggregate {
+    /// Runs counted.
     pub runs: usize,
+    /// Their mean, with its interval.
     pub mean: Estimate,
+    /// Their median, with its interval.
     pub median: Estimate,
+    /// Their interquartile mean, with its interval.
     pub iqm: Estimate,
     /// Runs whose score is at least `threshold`, as a share of all runs.
     pub share_past: f64,
+    /// The score a run should pass.
     pub threshold: f64,
 }
 
+/// The mean.
 pub fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
@@ -42,6 +51,7 @@ pub fn std(x: &[f64]) -> f64 {
     (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
 }
 
+/// The median (of an even count, the mean of the middle two).
 pub fn median(x: &[f64]) -> f64 {
     let s = sorted(x);
     let n = s.len();

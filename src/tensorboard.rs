@@ -141,7 +141,9 @@ fn scalars(wall_time: f64, step: u64, values: &[(String, f32)]) -> Vec<u8> {
 /// A hyperparameter's value (`google.protobuf.Value`).
 #[derive(Clone, Debug, PartialEq)]
 pub enum HParam {
+    /// A number (a float hyperparameter).
     Number(f64),
+    /// Text (a choice, or a flag's value as given).
     Text(String),
 }
 

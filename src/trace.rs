@@ -16,14 +16,23 @@ pub const MAX_GAP: u32 = BASE_ROW - PIPE_GAP as u32;
 /// classic: top edge), after the step; `x_diff` and `y_diff` are the paper's features.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TraceLine {
+    /// The step's number, from 1.
     pub t: u64,
+    /// The action: 1 = flap, 0 = idle.
     pub action: u8,
+    /// The bird's height after the step, px.
     pub y: f64,
+    /// Its vertical velocity, px per frame.
     pub vel: f64,
+    /// Pipes passed.
     pub score: u32,
+    /// Whether the bird died.
     pub terminated: bool,
+    /// The feature x_diff.
     pub x_diff: f64,
+    /// The feature y_diff.
     pub y_diff: f64,
+    /// The step's reward.
     pub reward: f32,
 }
 

@@ -79,7 +79,9 @@ pub trait Policy: Sync {
 
 /// The policy of either family, as a run folder or an export loads it.
 pub enum AnyPolicy {
+    /// A table's greedy policy.
     Tabular(tabular::TabularPolicy),
+    /// A Q-network's greedy policy.
     Net(Box<net::NetPolicy>),
 }
 
@@ -150,6 +152,7 @@ pub struct Counters {
 /// A finished episode's row, numbered and timed by the training loop when it is recorded.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Ended {
+    /// The episode's metrics row.
     pub row: EpisodeRow,
     /// Training seconds when the episode began.
     pub wall_start: f64,

@@ -199,6 +199,7 @@ pub struct Observer {
 }
 
 impl Observer {
+    /// An observer of `n` games, each row as `view` reads it.
     pub fn new(view: View, n: usize) -> Observer {
         Observer {
             view,

@@ -23,6 +23,7 @@ mod presets;
 pub use legacy::LegacyConfig;
 pub use presets::Preset;
 
+/// Evaluation course k is seeded with `EVAL_SEED_BASE + k`.
 pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
 
 /// A second block of courses, for choosing among checkpoints (`flapai eval --first-course`)
@@ -64,6 +65,7 @@ impl Default for EnvSettings {
 }
 
 impl EnvSettings {
+    /// The rewards of the game.
     pub fn rewards(&self) -> Rewards {
         Rewards {
             alive: self.reward_alive,
@@ -96,7 +98,9 @@ impl EnvSettings {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AgentConfig {
+    /// Random, SARSA or Q-learning.
     Tabular(TabularConfig),
+    /// A Q-network: linear, FFNN or CNN.
     Network(NetConfig),
 }
 
@@ -194,12 +198,16 @@ pub struct RunConfig {
     pub seed: u64,
     /// Probability of flapping for random actions and for breaking exact ties.
     pub flap_prob: f64,
+    /// The game and its rewards.
     pub env: EnvSettings,
     /// The family's hyperparameters (`"tabular"` or `"network"` in `config.json`).
     #[serde(flatten)]
     pub family: AgentConfig,
+    /// How long the run trains.
     pub schedule: Schedule,
+    /// The evaluations during training and at its end.
     pub evaluation: Evaluation,
+    /// When checkpoints are written.
     pub checkpoints: Checkpoints,
 }
 

@@ -31,6 +31,7 @@ pub enum Preset {
 impl crate::named::Named for Preset {}
 
 impl Preset {
+    /// The whole run config of the recipe.
     pub fn config(self) -> RunConfig {
         let mut c = RunConfig::default();
         // The networks' recipes scale the rewards: the paper's -1000 dwarfs everything else a

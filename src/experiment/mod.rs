@@ -104,6 +104,8 @@ pub fn report_now(out: &Path) -> Result<Report> {
 
 /// A report of either kind of experiment.
 pub enum Report {
+    /// A seeds experiment's report.
     Seeds(seeds::SeedsReport),
+    /// A sweep's report.
     Sweep(sweep::SweepReport),
 }

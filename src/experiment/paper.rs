@@ -23,8 +23,11 @@ use crate::train::train_new;
 /// One row of the paper's Table 1 and its reported result.
 #[derive(Clone, Debug)]
 pub struct PaperRow {
+    /// The row as the paper's Table 1 names it.
     pub label: String,
+    /// The row's folder name.
     pub slug: String,
+    /// The run config of the row.
     pub config: RunConfig,
     /// The paper's mean, standard deviation and max score.
     pub paper: (f64, f64, u32),
@@ -90,20 +93,35 @@ pub fn paper_rows(base: &RunConfig) -> Vec<PaperRow> {
 /// A row's result.
 #[derive(Clone, Debug, Serialize)]
 pub struct RowResult {
+    /// The row as Table 1 names it.
     pub row: String,
+    /// The agent.
     pub agent: &'static str,
+    /// The discretization r, or `none`.
     pub discretization: String,
+    /// Forward or backward updates.
     pub order: &'static str,
+    /// The exploration rate.
     pub epsilon: f64,
+    /// Training episodes.
     pub train_episodes: u64,
+    /// Seconds of training.
     pub train_seconds: f64,
+    /// flapai's mean score on the protocol's courses.
     pub mean: f64,
+    /// flapai's standard deviation.
     pub std: f64,
+    /// flapai's median score.
     pub median: f64,
+    /// flapai's best score.
     pub max: u32,
+    /// The share of courses capped.
     pub capped: f64,
+    /// The paper's mean.
     pub paper_mean: f64,
+    /// The paper's standard deviation.
     pub paper_std: f64,
+    /// The paper's best score.
     pub paper_max: u32,
 }
 

@@ -19,7 +19,9 @@ pub const fn conv_out(side: usize, kernel: usize, stride: usize) -> usize {
 /// network see the velocity).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CnnConfig {
+    /// Frames per input (input channels).
     pub frames: usize,
+    /// A frame's side, px.
     pub side: usize,
 }
 
@@ -31,6 +33,7 @@ impl CnnConfig {
     }
 }
 
+/// The paper's CNN.
 #[derive(Module, Debug)]
 pub struct Cnn {
     conv1: Conv2d,
@@ -39,6 +42,7 @@ pub struct Cnn {
 }
 
 impl Cnn {
+    /// A CNN initialized on `device` (from its seed).
     pub fn new(config: CnnConfig, device: &Device) -> Self {
         Cnn {
             conv1: Conv2dConfig::new([config.frames, 16], [5, 5])

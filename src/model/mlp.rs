@@ -12,6 +12,7 @@ pub struct LinearQ {
 }
 
 impl LinearQ {
+    /// A network initialized on `device` (from its seed).
     pub fn new(device: &Device) -> Self {
         LinearQ {
             out: LinearConfig::new(3, 2).init(device),
@@ -34,6 +35,7 @@ pub struct Ffnn {
 }
 
 impl Ffnn {
+    /// A network initialized on `device` (from its seed).
     pub fn new(device: &Device) -> Self {
         Ffnn {
             l1: LinearConfig::new(3, 50).init(device),

@@ -16,9 +16,13 @@ use crate::named::Named;
 /// A SIMD level, best first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Level {
+    /// x86_64 with AVX-512F.
     Avx512,
+    /// x86_64 with AVX2 and FMA.
     Avx2,
+    /// aarch64's NEON.
     Neon,
+    /// No SIMD kernels of flapai's own: im2col + `gemm`.
     Scalar,
 }
 

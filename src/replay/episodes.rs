@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 /// An element of an observation, read as a network input.
 pub trait Element: Copy + Default + PartialEq + std::fmt::Debug {
+    /// The value as a network reads it.
     fn to_input(self) -> f32;
 }
 
@@ -119,6 +120,7 @@ impl<E: Element> EpisodeReplay<E> {
         self.transitions
     }
 
+    /// Whether it holds no transition.
     pub fn is_empty(&self) -> bool {
         self.transitions == 0
     }

@@ -24,11 +24,17 @@ impl crate::named::Named for Order {}
 /// `terminal` is true, `s'` has no future value and is never bootstrapped from.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Transition<S> {
+    /// The state `s`.
     pub state: S,
+    /// The action taken in `s`.
     pub action: u8,
+    /// The reward of the step.
     pub reward: f32,
+    /// The state `s'` it led to.
     pub next_state: S,
+    /// The action chosen in `s'`.
     pub next_action: u8,
+    /// Whether `s'` ended the episode by death.
     pub terminal: bool,
 }
 
@@ -39,24 +45,29 @@ pub struct EpisodeMemory<S> {
 }
 
 impl<S> EpisodeMemory<S> {
+    /// An empty memory.
     pub fn new() -> Self {
         EpisodeMemory {
             transitions: Vec::new(),
         }
     }
 
+    /// Forgets every transition (after an episode's updates).
     pub fn clear(&mut self) {
         self.transitions.clear();
     }
 
+    /// Records a step.
     pub fn push(&mut self, t: Transition<S>) {
         self.transitions.push(t);
     }
 
+    /// Transitions held.
     pub fn len(&self) -> usize {
         self.transitions.len()
     }
 
+    /// Whether it holds no transition.
     pub fn is_empty(&self) -> bool {
         self.transitions.is_empty()
     }

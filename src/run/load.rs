@@ -15,6 +15,7 @@ use crate::named::Named as _;
 
 /// A policy loaded from a run folder.
 pub struct Loaded {
+    /// Its greedy policy.
     pub policy: AnyPolicy,
     /// The run's config (its `policy_net` says which network plays).
     pub config: RunConfig,
@@ -33,12 +34,18 @@ pub enum Choice {
     Given,
     /// `best.ckpt`, the best periodic evaluation's policy, chosen on the courses from
     /// `first_course`.
-    Best { first_course: u64 },
+    Best {
+        /// The first validation course.
+        first_course: u64,
+    },
     /// The finalist with the best second validation, on the courses from `first_course` at
     /// cap `max_score`, among `of` finalists.
     Finalist {
+        /// The first course of the second validation.
         first_course: u64,
+        /// Its score cap.
         max_score: u32,
+        /// The finalists it chose among.
         of: usize,
     },
     /// The newest checkpoint (the run has no `best.ckpt`).

@@ -24,7 +24,9 @@ pub const LOCK_FILE: &str = "lock.json";
 /// Who holds a lock.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Holder {
+    /// The host the holder runs on.
     pub host: String,
+    /// Its process id there.
     pub pid: u32,
     /// The process's start time (clock ticks since boot, `/proc/PID/stat`): a pid reused by a
     /// later process is not the holder.
@@ -125,6 +127,7 @@ impl FolderLock {
             .filter(|h| gone(h, &me).is_none()))
     }
 
+    /// Who holds the folder: this process.
     pub fn holder(&self) -> &Holder {
         &self.holder
     }

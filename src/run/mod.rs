@@ -27,10 +27,13 @@ pub use finalists::{chosen_finalist, ranked, validate_finalists};
 pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
 pub use lock::{FolderLock, Holder, LOCK_FILE, read_holder};
 
+/// The resolved config, written before the first episode.
 pub const CONFIG_FILE: &str = "config.json";
+/// The checkpoints' folder.
 pub const CHECKPOINT_DIR: &str = "checkpoints";
 /// The finalists' policies, in the checkpoint folder.
 const FINALIST_DIR: &str = "finalists";
+/// The finalists' second validation.
 pub const FINALISTS_FILE: &str = "finalists.csv";
 /// Checkpoints kept besides the newest.
 const KEEP_OLD_CHECKPOINTS: usize = 2;
@@ -162,22 +165,27 @@ impl RunDir {
         Ok((run, config))
     }
 
+    /// The folder.
     pub fn path(&self) -> &Path {
         &self.path
     }
 
+    /// Its `config.json`.
     pub fn config_path(&self) -> PathBuf {
         self.path.join(CONFIG_FILE)
     }
 
+    /// Its `metrics.csv`.
     pub fn metrics_path(&self) -> PathBuf {
         self.path.join(METRICS_FILE)
     }
 
+    /// Its `eval.csv`.
     pub fn eval_path(&self) -> PathBuf {
         self.path.join(EVAL_FILE)
     }
 
+    /// The checkpoint of episode `episode`.
     pub fn checkpoint_path(&self, episode: u64) -> PathBuf {
         self.path
             .join(CHECKPOINT_DIR)

@@ -9,7 +9,9 @@ use super::physics::{Game, Physics};
 /// What the agent does in a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Action {
+    /// Flap (the paper's action 0).
     Flap,
+    /// Do nothing (the paper's action 1).
     Idle,
 }
 
@@ -70,8 +72,11 @@ impl Default for Rewards {
 /// Everything that defines an environment except its seed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EnvConfig {
+    /// Which game's physics.
     pub physics: Physics,
+    /// The rewards.
     pub rewards: Rewards,
+    /// The gaps: random from the seed, or given.
     pub course: CourseSpec,
     /// Truncate an episode after this many steps (a time limit, not a death).
     pub max_steps: Option<u64>,
@@ -114,7 +119,9 @@ impl EnvConfig {
 /// The result of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Step {
+    /// The paper's features after the step.
     pub observation: Features,
+    /// The step's reward.
     pub reward: f32,
     /// The bird died: the episode is over and its last state has no future value.
     pub terminated: bool,
@@ -220,6 +227,7 @@ impl Env {
         &self.game
     }
 
+    /// The env's config.
     pub fn config(&self) -> &EnvConfig {
         &self.config
     }

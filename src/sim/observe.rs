@@ -14,11 +14,17 @@ pub struct GameState {
     pub player_y: f64,
     /// Vertical velocity, px per frame, down positive.
     pub player_vel: f64,
+    /// Horizontal distance from the bird to the next pipe's right edge, px.
     pub next_pipe_dist_to_player: f64,
+    /// The next gap's top, px.
     pub next_pipe_top_y: f64,
+    /// The next gap's bottom, px.
     pub next_pipe_bottom_y: f64,
+    /// Horizontal distance from the bird to the pipe after it, px.
     pub next_next_pipe_dist_to_player: f64,
+    /// The gap after it: its top, px.
     pub next_next_pipe_top_y: f64,
+    /// The gap after it: its bottom, px.
     pub next_next_pipe_bottom_y: f64,
 }
 
@@ -26,8 +32,11 @@ pub struct GameState {
 /// `next_pipe_bottom_y - player_y`, `y_vel` = `player_vel`. Raw pixels, not normalised.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Features {
+    /// Horizontal distance from the bird to the next pipe's right edge, px.
     pub x_diff: f32,
+    /// The next gap's bottom minus the bird's y, px (positive: the bird is above it).
     pub y_diff: f32,
+    /// The bird's vertical velocity, px per frame (down is positive).
     pub y_vel: f32,
 }
 

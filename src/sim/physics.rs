@@ -227,7 +227,9 @@ pub(crate) fn classic_frame<L: Lanes>(f: &mut Flight<L>, gap: L, flap: L::Mask) 
 /// One pipe pair: its x (PLE: centre; classic: left edge) and the y of its gap's top edge.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pipe {
+    /// Its x, px (PLE: its centre; classic: its left edge).
     pub x: f64,
+    /// Its gap's top, px.
     pub gap: f64,
 }
 
@@ -243,6 +245,7 @@ pub struct FrameOutcome {
 /// The whole state of one game.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Game {
+    /// Which game's physics.
     pub physics: Physics,
     /// Bird y in the preset's own convention (PLE: centre; classic: top edge), px, down positive.
     pub y: f64,

@@ -9,15 +9,25 @@ use image::{Rgb, RgbImage};
 use super::physics::{BASE_ROW, BIRD_X, Game, SCREEN_HEIGHT, SCREEN_WIDTH};
 use super::sprites::{BIRD_H, BIRD_W, PIPE_BODY_COLS, PIPE_CAP_ROWS, bird_opaque};
 
+/// The sky.
 pub const SKY: Rgb<u8> = Rgb([112, 197, 206]);
+/// A pipe's lit side.
 pub const PIPE_LIGHT: Rgb<u8> = Rgb([115, 191, 46]);
+/// A pipe's shaded side.
 pub const PIPE_DARK: Rgb<u8> = Rgb([84, 128, 41]);
+/// The ground.
 pub const GROUND: Rgb<u8> = Rgb([222, 216, 149]);
+/// The ground's stripes.
 pub const GROUND_STRIPE: Rgb<u8> = Rgb([208, 196, 128]);
+/// The grass on the ground.
 pub const GRASS: Rgb<u8> = Rgb([93, 178, 56]);
+/// The bird's body.
 pub const BIRD_BODY: Rgb<u8> = Rgb([250, 200, 40]);
+/// The bird's eye.
 pub const BIRD_EYE: Rgb<u8> = Rgb([255, 255, 255]);
+/// The bird's pupil.
 pub const BIRD_PUPIL: Rgb<u8> = Rgb([20, 20, 20]);
+/// The bird's beak.
 pub const BIRD_BEAK: Rgb<u8> = Rgb([240, 100, 40]);
 const SCORE_FILL: Rgb<u8> = Rgb([255, 255, 255]);
 const SCORE_EDGE: Rgb<u8> = Rgb([30, 30, 30]);

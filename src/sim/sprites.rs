@@ -2,6 +2,7 @@
 
 /// Bird sprite width and height, px.
 pub const BIRD_W: usize = 34;
+/// The bird sprite's height, px.
 pub const BIRD_H: usize = 24;
 
 /// One row of a bird mask: bit `j` set = column `j` opaque.

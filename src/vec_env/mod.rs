@@ -51,6 +51,7 @@ pub enum Autoreset {
 pub struct VecOptions {
     /// Frames kept per env (each step renders the newest), 0 for none.
     pub frames: usize,
+    /// What happens at an episode's end.
     pub autoreset: Autoreset,
     /// Threads that step the batch (the caller's included); `None`: every core when the batch
     /// is large enough to pay for it.
@@ -65,7 +66,9 @@ pub struct VecOptions {
 pub struct EpisodeEnd {
     /// Which env it was.
     pub env: usize,
+    /// Pipes passed.
     pub score: u32,
+    /// Frames played.
     pub steps: u64,
     /// Sum of rewards.
     pub ret: f64,

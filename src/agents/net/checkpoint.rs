@@ -21,19 +21,31 @@ use crate::sim::Course;
 /// Everything a network run needs to continue exactly where it stopped (format 3).
 #[derive(Debug, Deserialize)]
 pub struct NetCheckpoint {
+    /// Which network agent wrote it.
     pub agent: AgentKind,
+    /// How the networks learn.
     pub mode: LearnMode,
+    /// What the networks read of a game.
     pub input: Input,
+    /// Training episodes recorded.
     pub episode: u64,
+    /// Env steps played in every env ([`crate::agents::Counters::env_steps`]).
     pub total_steps: u64,
+    /// Gradient updates made.
     pub updates: u64,
+    /// Training seconds, resumes included.
     pub wall_s: f64,
+    /// The online and target networks and Adam's state.
     pub learner: LearnerRecord,
+    /// The exploration and sampling generator.
     pub rng: Pcg64Mcg,
+    /// The replay memory (emptied in a policy's checkpoint).
     pub replay: Replay,
+    /// Where the episode being replayed backward stands.
     pub ebu: EbuCursor,
     /// The games in progress (empty in older formats).
     pub players: Vec<Player>,
+    /// Rows of episodes that ended past the run's target.
     pub pending: Vec<Ended>,
     /// Older formats: the one env's course, before its next episode.
     #[serde(skip)]
@@ -61,18 +73,31 @@ struct NetCheckpointV2 {
 /// same fields in the same order.
 #[derive(Serialize)]
 pub struct NetCheckpointRef<'a> {
+    /// Which network agent writes it.
     pub agent: AgentKind,
+    /// How the networks learn.
     pub mode: LearnMode,
+    /// What the networks read of a game.
     pub input: Input,
+    /// Training episodes recorded.
     pub episode: u64,
+    /// Env steps played in every env.
     pub total_steps: u64,
+    /// Gradient updates made.
     pub updates: u64,
+    /// Training seconds, resumes included.
     pub wall_s: f64,
+    /// The online and target networks and Adam's state.
     pub learner: LearnerRecord,
+    /// The exploration and sampling generator.
     pub rng: &'a Pcg64Mcg,
+    /// The replay memory.
     pub replay: &'a Replay,
+    /// Where the episode being replayed backward stands.
     pub ebu: &'a EbuCursor,
+    /// The games in progress, one per env.
     pub players: &'a [Player],
+    /// Rows of episodes that ended past the run's target.
     pub pending: &'a [Ended],
 }
 

@@ -94,6 +94,7 @@ pub struct EbuCursor {
 pub struct Sweep {
     /// Transitions per minibatch.
     pub batch_size: usize,
+    /// The discount factor.
     pub gamma: f32,
     /// EBU's diffusion factor.
     pub beta: f32,
@@ -103,8 +104,11 @@ pub struct Sweep {
 
 /// One minibatch of an episode's backward targets.
 pub struct TargetBatch {
+    /// The inputs, `[n, input_len]` flat.
     pub obs: Vec<f32>,
+    /// The action taken at each input.
     pub actions: Vec<i64>,
+    /// The target of each input's taken action.
     pub targets: Vec<f32>,
 }
 

@@ -50,6 +50,7 @@ pub struct Batch {
     pub obs: Vec<f32>,
     /// Actions taken (0 = flap, 1 = idle).
     pub actions: Vec<i64>,
+    /// The reward of each transition.
     pub rewards: Vec<f32>,
     /// `[n, input_len]` inputs of s'.
     pub next_obs: Vec<f32>,
@@ -58,10 +59,12 @@ pub struct Batch {
 }
 
 impl Batch {
+    /// Transitions in the batch.
     pub fn len(&self) -> usize {
         self.actions.len()
     }
 
+    /// Whether the batch holds no transition.
     pub fn is_empty(&self) -> bool {
         self.actions.is_empty()
     }
@@ -128,6 +131,7 @@ impl Learner {
         adam.init()
     }
 
+    /// The hyperparameters it learns with.
     pub fn config(&self) -> &LearnerConfig {
         &self.config
     }
@@ -321,8 +325,11 @@ impl ModuleMapper for Blend {
 /// A learner's state, for checkpoints. An exported policy leaves `target` and `optim` empty.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LearnerRecord {
+    /// The online network's record bytes.
     pub online: Vec<u8>,
+    /// The target network's record bytes.
     pub target: Vec<u8>,
+    /// Adam's state, as record bytes.
     pub optim: Vec<u8>,
 }
 

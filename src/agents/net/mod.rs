@@ -277,9 +277,13 @@ impl NetConfig {
 /// on, and what it sees.
 #[derive(Clone, Debug)]
 pub struct NetPolicy {
+    /// The network that plays (without autodiff).
     pub model: QNetwork,
+    /// The device it runs on.
     pub device: Device,
+    /// What it reads of a game.
     pub input: Input,
+    /// Probability of flapping when the two action values tie exactly.
     pub flap_prob: f64,
 }
 

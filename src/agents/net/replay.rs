@@ -12,7 +12,9 @@ use crate::sim::{Action, FRAME_LEN, Game, render_frame};
 /// `u8` (each stored once). Checkpoints store it as [`StoredReplay`].
 #[derive(Clone, Debug, PartialEq)]
 pub enum Replay {
+    /// The three features in these units, as `f32`.
     Features(FeatureScale, EpisodeReplay<f32>),
+    /// 80 x 80 frames, a byte a pixel.
     Frames(EpisodeReplay<u8>),
 }
 
@@ -59,6 +61,7 @@ macro_rules! each {
 }
 
 impl Replay {
+    /// An empty memory of `capacity` transitions of `input`'s observations.
     pub fn new(input: Input, capacity: usize) -> Replay {
         match input {
             Input::Features(scale) => Replay::Features(scale, EpisodeReplay::new(capacity, 3, 1)),
@@ -132,58 +135,72 @@ impl Replay {
         }
     }
 
+    /// Transitions held.
     pub fn len(&self) -> usize {
         each!(self, m => m.len())
     }
 
+    /// Whether it holds no transition.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
+    /// Transitions it holds when full.
     pub fn capacity(&self) -> usize {
         each!(self, m => m.capacity())
     }
 
+    /// Bytes of the observations held.
     pub fn observation_bytes(&self) -> usize {
         each!(self, m => m.observation_bytes())
     }
 
+    /// `n` transitions drawn uniformly ([`EpisodeReplay::sample`]).
     pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Vec<Slot> {
         each!(self, m => m.sample(n, rng))
     }
 
+    /// An episode drawn for a backward update ([`EpisodeReplay::sample_episode`]).
     pub fn sample_episode(&self, rng: &mut impl Rng) -> Option<usize> {
         each!(self, m => m.sample_episode(rng))
     }
 
+    /// Steps of episode `ep`.
     pub fn steps(&self, ep: usize) -> usize {
         each!(self, m => m.steps(ep))
     }
 
+    /// The action, reward and whether it ended in death, of a transition.
     pub fn transition(&self, slot: Slot) -> (u8, f32, bool) {
         each!(self, m => m.transition(slot))
     }
 
+    /// Appends the network input at step `t` of episode `ep` to `out`.
     pub fn write_input(&self, ep: usize, t: usize, out: &mut Vec<f32>) {
         each!(self, m => m.write_input(ep, t, out))
     }
 
+    /// Appends the network input of episode `id`'s newest observation to `out`.
     pub fn write_latest_input(&self, id: u64, out: &mut Vec<f32>) {
         each!(self, m => m.write_latest_input(id, out))
     }
 
+    /// Whether episode `ep` is still being played.
     pub fn is_open(&self, ep: usize) -> bool {
         each!(self, m => m.is_open(ep))
     }
 
+    /// The index of the episode with id `id`, if it is held.
     pub fn index_of(&self, id: u64) -> Option<usize> {
         each!(self, m => m.index_of(id))
     }
 
+    /// The id of the episode at index `ep`.
     pub fn episode_id(&self, ep: usize) -> u64 {
         each!(self, m => m.episode_id(ep))
     }
 
+    /// The index of the episode with id `id`, searched from the newest.
     pub fn find_episode(&self, id: u64) -> Option<usize> {
         each!(self, m => m.find_episode(id))
     }

@@ -17,11 +17,14 @@ pub enum Algorithm {
 /// A Q-table and the update that learns it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TableLearner {
+    /// SARSA or Q-learning.
     pub algorithm: Algorithm,
+    /// The Q-values learned.
     pub table: QTable,
 }
 
 impl TableLearner {
+    /// A learner with an empty table.
     pub fn new(algorithm: Algorithm) -> Self {
         TableLearner {
             algorithm,

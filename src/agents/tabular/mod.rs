@@ -82,6 +82,7 @@ impl TabularConfig {
         Ok(())
     }
 
+    /// How the agent turns a game into a table's state.
     pub fn coder(&self) -> StateCoder {
         StateCoder {
             features: self.features,
@@ -112,8 +113,11 @@ impl TabularConfig {
 /// every action is drawn with the flap probability).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TabularPolicy {
+    /// How a game becomes a state.
     pub coder: StateCoder,
+    /// The Q-values of the states seen.
     pub table: QTable,
+    /// Probability of flapping when the two action values tie exactly.
     pub flap_prob: f64,
 }
 
@@ -345,7 +349,9 @@ impl Agent for TabularAgent {
 /// Everything a tabular run needs to continue exactly where it stopped.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TabularCheckpoint {
+    /// Which tabular agent wrote it.
     pub agent: AgentKind,
+    /// How a game becomes a state.
     pub coder: StateCoder,
     /// Training episodes completed.
     pub episode: u64,

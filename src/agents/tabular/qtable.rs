@@ -9,6 +9,7 @@ pub struct QTable {
 }
 
 impl QTable {
+    /// An empty table.
     pub fn new() -> Self {
         Self::default()
     }
@@ -30,6 +31,7 @@ impl QTable {
         self.values.len()
     }
 
+    /// Whether no state has a value yet.
     pub fn is_empty(&self) -> bool {
         self.values.is_empty()
     }
@@ -41,6 +43,7 @@ impl QTable {
         v
     }
 
+    /// A table of these states and their two action values.
     pub fn from_entries(entries: impl IntoIterator<Item = (u64, [f64; 2])>) -> Self {
         QTable {
             values: entries.into_iter().collect(),

@@ -71,7 +71,9 @@ const LOOKAHEAD_JUMP: f64 = 100.0;
 /// Turns a game into a table key.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct StateCoder {
+    /// Which numbers make up the state.
     pub features: TabularFeatures,
+    /// The grid x_diff and y_diff are discretized on.
     pub discretization: Discretization,
 }
 

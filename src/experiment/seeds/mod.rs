@@ -46,7 +46,9 @@ pub use task::{TaskOutcome, run_task};
 /// What a seeds experiment trains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SeedsPlan {
+    /// The recipe every run trains.
     pub preset: Preset,
+    /// One run per seed, in task order.
     pub seeds: Vec<u64>,
     /// Each run's length (none given: the preset's).
     #[serde(flatten)]
@@ -96,6 +98,7 @@ impl SeedsPlan {
 
 /// How a call to [`run_seeds`] ended.
 pub enum SeedsOutcome {
+    /// Every run ended (finished or failed): the report.
     Done(SeedsReport),
     /// Stopped (Ctrl-C or SIGTERM): the runs checkpointed; the same command resumes them.
     Interrupted,

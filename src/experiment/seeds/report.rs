@@ -24,31 +24,40 @@ use crate::stats::{Aggregate, Estimate, aggregate};
 /// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SeedResult {
+    /// The run's seed.
     pub seed: u64,
     /// "finished", or why not.
     pub status: String,
     /// The chosen checkpoint and why it was chosen.
     pub checkpoint: Option<String>,
+    /// How its model was chosen.
     pub choice: Option<String>,
     /// Training episodes of the chosen model.
     pub episode: Option<u64>,
     /// Training minutes to the chosen model, and of the whole run (`time/wall_s`: inflated
     /// where the run shared its cores).
     pub minutes_to_chosen: Option<f64>,
+    /// Minutes of training in all.
     pub minutes_total: Option<f64>,
     /// Env steps to the chosen model: its training's length on any machine, shared or not.
     #[serde(default)]
     pub env_steps_to_chosen: Option<u64>,
+    /// Its chosen model on the protocol's courses.
     pub protocol: Option<ProtocolScore>,
 }
 
 /// The protocol's figures of one model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProtocolScore {
+    /// The mean score.
     pub mean: f64,
+    /// The standard deviation (over n).
     pub std: f64,
+    /// The median score.
     pub median: f64,
+    /// The best score.
     pub max: u32,
+    /// The share of courses capped.
     pub capped: f64,
 }
 
@@ -69,12 +78,17 @@ impl From<&EvalReport> for ProtocolScore {
 pub struct SeedsReport {
     /// The command that runs (or resumes) the experiment.
     pub command: String,
+    /// The recipe.
     pub preset: Preset,
     /// The flags beside the preset (a variant).
     pub flags: Vec<String>,
+    /// Runs planned.
     pub seeds: usize,
+    /// Courses of the protocol's evaluation.
     pub protocol_courses: u32,
+    /// The protocol's score cap.
     pub protocol_cap: u32,
+    /// Every run's result, in seed order.
     pub results: Vec<SeedResult>,
     /// Across the finished runs (none if no run finished).
     pub aggregate: Option<Aggregate>,

@@ -35,17 +35,23 @@ pub enum RunState {
 /// One run's line of the status.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunStatus {
+    /// The run's task number (`flapai experiment run OUT --task K`).
     pub task: usize,
     /// "seed K", or in a sweep "VARIANT seed K".
     pub run: String,
+    /// The run's seed.
     pub seed: u64,
+    /// Where it stands.
     pub state: RunState,
+    /// Episodes in its metrics.
     pub episode: usize,
+    /// Env steps of those episodes, where its metrics have them.
     pub env_steps: Option<u64>,
     /// The mean of its newest periodic validation.
     pub last_validation: Option<f64>,
     /// The Slurm job of its queued or running task (`ARRAY_TASK`), or the holder of its folder.
     pub held_by: Option<String>,
+    /// Why it failed, if it did.
     pub error: Option<String>,
 }
 

@@ -24,11 +24,16 @@ pub enum TaskOutcome {
     /// The run is finished and its chosen model evaluated; `report`: the report it wrote, when
     /// it was the experiment's last run.
     Finished {
+        /// The run's result.
         result: Box<SeedResult>,
+        /// The report this task wrote, when it was the experiment's last run.
         report: Option<PathBuf>,
     },
     /// Stopped (a signal) after its checkpoint: the same task again resumes it.
-    Stopped { episode: u64 },
+    Stopped {
+        /// The episode of that checkpoint.
+        episode: u64,
+    },
 }
 
 /// Runs task `task` of the experiment in `out`. `resolve` turns `flapai train` arguments into

@@ -39,7 +39,9 @@ pub const BASELINE: &str = "baseline";
 /// A named set of `flapai train` flags over the preset.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Variant {
+    /// Its name: its folder in the sweep.
     pub name: String,
+    /// The `flapai train` flags it adds to the preset.
     pub flags: Vec<String>,
 }
 
@@ -144,10 +146,14 @@ impl Variant {
 /// What a sweep trains: every variant (the baseline first) on every seed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepPlan {
+    /// The recipe every variant changes.
     pub preset: Preset,
+    /// The seeds of every variant.
     pub seeds: Vec<u64>,
+    /// Every run's length.
     #[serde(flatten)]
     pub length: Length,
+    /// The baseline first, then the variants.
     pub variants: Vec<Variant>,
 }
 

@@ -22,19 +22,26 @@ use crate::stats::{Aggregate, Estimate, bootstrap, mean};
 /// per-seed differences of their protocol means, with its 95% bootstrap interval.
 #[derive(Clone, Debug, Serialize)]
 pub struct Paired {
+    /// Seeds paired.
     pub seeds: usize,
+    /// The mean difference of the per-seed means, with its interval.
     pub difference: Estimate,
 }
 
 /// One variant's line of the report.
 #[derive(Clone, Debug, Serialize)]
 pub struct VariantResult {
+    /// The variant's name.
     pub name: String,
+    /// Its flags.
     pub flags: Vec<String>,
+    /// Every run's result, in seed order.
     pub results: Vec<SeedResult>,
+    /// The figures across its finished runs.
     pub aggregate: Option<Aggregate>,
     /// Means over its finished runs.
     pub env_steps_to_chosen: Option<f64>,
+    /// The median minutes of training to the chosen models.
     pub minutes_to_chosen: Option<f64>,
     /// Against the baseline (none for the baseline itself, or with no seed finished by both).
     pub paired: Option<Paired>,
@@ -43,12 +50,19 @@ pub struct VariantResult {
 /// What the sweep's `report.json` holds.
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepReport {
+    /// The command that runs the sweep.
     pub command: String,
+    /// The recipe.
     pub preset: Preset,
+    /// The seeds of every variant.
     pub seeds: Vec<u64>,
+    /// The score a run should pass.
     pub threshold: f64,
+    /// Courses of the protocol's evaluation.
     pub protocol_courses: u32,
+    /// The protocol's score cap.
     pub protocol_cap: u32,
+    /// The baseline first, then the variants.
     pub variants: Vec<VariantResult>,
 }
 
