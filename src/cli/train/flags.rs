@@ -258,8 +258,10 @@ struct Given {
 impl Given {
     fn of(matches: &ArgMatches) -> Given {
         let command = TrainFlags::augment_args(clap::Command::new("train"));
-        let group = |id: &str| -> Vec<String> {
-            let Ok(Some(ids)) = matches.try_get_many::<clap::Id>(id) else {
+        // The flags of a group, by the id clap derives for it (its `#[group(id)]`).
+        let group = |id: Option<clap::Id>| -> Vec<String> {
+            let id = id.expect("a flag group has an id");
+            let Ok(Some(ids)) = matches.try_get_many::<clap::Id>(id.as_str()) else {
                 return Vec::new();
             };
             ids.filter_map(|id| command.get_arguments().find(|a| a.get_id() == id))
@@ -267,9 +269,9 @@ impl Given {
                 .collect()
         };
         Given {
-            common: group("common"),
-            tabular: group("tabular"),
-            network: group("network"),
+            common: group(CommonFlags::group_id()),
+            tabular: group(TabularFlags::group_id()),
+            network: group(NetworkFlags::group_id()),
         }
     }
 }
