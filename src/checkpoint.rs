@@ -6,7 +6,7 @@
 //! the old one, so a crash at any instant leaves either the old or the new file, never a mix.
 
 use std::fs::{self, File};
-use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::io::{BufWriter, Cursor, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use serde::Serialize;
@@ -45,38 +45,54 @@ impl Kind {
 /// to the file (a replay memory of frames is hundreds of MB: it is never copied in memory).
 pub fn save<T: Serialize>(path: &Path, kind: Kind, value: &T) -> Result<()> {
     let tmp = path.with_extension("tmp");
-    let result = (|| -> std::io::Result<()> {
-        let mut f = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
-        f.write_all(MAGIC)?;
-        f.write_all(&FORMAT_VERSION.to_le_bytes())?;
-        f.write_all(&(kind as u32).to_le_bytes())?;
-        f.write_all(&[0; 12])?; // length and checksum, filled in below
-        let mut body = Checksummed {
-            inner: f,
-            crc: crc32fast::Hasher::new(),
-            len: 0,
-            error: None,
-        };
-        if let Err(e) = postcard::to_io(value, &mut body) {
-            // postcard reports any write failure as a full buffer: give the real one.
-            return Err(body
-                .error
-                .take()
-                .unwrap_or_else(|| std::io::Error::other(e)));
-        }
-        let (len, crc) = (body.len, body.crc.finalize());
-        let mut f = body.inner.into_inner().map_err(|e| e.into_error())?;
-        f.seek(SeekFrom::Start(16))?;
-        f.write_all(&len.to_le_bytes())?;
-        f.write_all(&crc.to_le_bytes())?;
-        f.sync_all()
-    })();
+    let result = File::create(&tmp).and_then(|f| {
+        let f = write_to(BufWriter::with_capacity(1 << 20, f), kind, value)?;
+        f.into_inner().map_err(|e| e.into_error())?.sync_all()
+    });
     result
         .map_err(|e| {
             let _ = fs::remove_file(&tmp);
             Error::io(path, e)
         })
         .and_then(|()| commit(&tmp, path))
+}
+
+/// The bytes of a checkpoint of `kind` holding `value`: what [`save`] writes to a file (where
+/// there are no files, as in a web page).
+pub fn encode<T: Serialize>(kind: Kind, value: &T) -> Result<Vec<u8>> {
+    write_to(Cursor::new(Vec::new()), kind, value)
+        .map(Cursor::into_inner)
+        .map_err(|e| Error::invalid(format!("cannot encode the checkpoint: {e}")))
+}
+
+/// Writes the header and `value`'s payload to `f`, then the payload's length and checksum into
+/// the header.
+fn write_to<W: Write + Seek, T: Serialize>(mut f: W, kind: Kind, value: &T) -> std::io::Result<W> {
+    f.write_all(MAGIC)?;
+    f.write_all(&FORMAT_VERSION.to_le_bytes())?;
+    f.write_all(&(kind as u32).to_le_bytes())?;
+    f.write_all(&[0; 12])?; // length and checksum, filled in below
+    let mut body = Checksummed {
+        inner: f,
+        crc: crc32fast::Hasher::new(),
+        len: 0,
+        error: None,
+    };
+    if let Err(e) = postcard::to_io(value, &mut body) {
+        // postcard reports any write failure as a full buffer: give the real one.
+        return Err(body
+            .error
+            .take()
+            .unwrap_or_else(|| std::io::Error::other(e)));
+    }
+    let (len, crc) = (body.len, body.crc.finalize());
+    let mut f = body.inner;
+    f.flush()?;
+    f.seek(SeekFrom::Start(16))?;
+    f.write_all(&len.to_le_bytes())?;
+    f.write_all(&crc.to_le_bytes())?;
+    f.flush()?;
+    Ok(f)
 }
 
 /// A writer that counts and checksums what passes through it.
@@ -122,6 +138,17 @@ pub fn load_with<T>(
     decode: impl FnOnce(u32, &[u8]) -> postcard::Result<T>,
 ) -> Result<T> {
     let bytes = fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_with(&bytes, path, kind, decode)
+}
+
+/// Decodes the checkpoint `bytes` of `kind` with `decode(format version, payload)`, as
+/// [`load_with`] does a file's; `path` names them in errors.
+pub fn decode_with<T>(
+    bytes: &[u8],
+    path: &Path,
+    kind: Kind,
+    decode: impl FnOnce(u32, &[u8]) -> postcard::Result<T>,
+) -> Result<T> {
     let bad = |what: String| Error::invalid(format!("{}: {what}", path.display()));
     if bytes.len() < HEADER {
         return Err(bad(format!(

@@ -121,25 +121,73 @@ pub fn tie_generator(course: u64) -> Pcg64Mcg {
     Pcg64Mcg::seed_from_u64(course ^ 0x5eed_7135)
 }
 
-/// Plays the greedy `policy` on the courses seeded `courses` (one game each, all at once: one
-/// batched decision per step over the games still running) until each ends, calling
+/// One course of greedy play, a step at a time: what [`rollout`] plays on each of its courses,
+/// and what a caller that shows every step (the web page) plays. Exact ties are broken with the
+/// course's own generator ([`tie_generator`]), so a course plays to the same score alone, in any
+/// batch, or here.
+pub struct GreedyGame {
+    env: Env,
+    rng: Pcg64Mcg,
+    observer: Observer,
+    q: [f64; 2],
+}
+
+impl GreedyGame {
+    /// The course seeded `course` at its start, observed as `policy` sees it.
+    pub fn new(policy: &dyn Policy, env: &EnvConfig, course: u64) -> GreedyGame {
+        let env = Env::new(env.clone(), course);
+        let mut observer = Observer::new(policy.view(), 1);
+        observer.reset(0, env.game());
+        GreedyGame {
+            env,
+            rng: tie_generator(course),
+            observer,
+            q: [0.0; 2],
+        }
+    }
+
+    /// What the policy reads now: the game's observation row.
+    pub fn row(&self) -> &[f32] {
+        self.observer.row(0)
+    }
+
+    /// Plays the greedy action of `q` (the policy's Q-values of [`GreedyGame::row`]).
+    pub fn play(&mut self, q: [f64; 2], flap_prob: f64) -> (Action, Step) {
+        self.q = q;
+        let action = epsilon_greedy(q, 0.0, flap_prob, &mut self.rng);
+        let step = self.env.step(action);
+        self.observer.push(0, self.env.game());
+        (action, step)
+    }
+
+    /// Asks `policy` and plays its greedy action.
+    pub fn step(&mut self, policy: &dyn Policy) -> (Action, Step) {
+        let q = policy.q_values(self.row(), 1)[0];
+        self.play(q, policy.flap_prob())
+    }
+
+    /// The Q-values of the last decision (zeros before the first).
+    pub fn q_values(&self) -> [f64; 2] {
+        self.q
+    }
+
+    /// The game.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+}
+
+/// Plays the greedy `policy` on the courses seeded `courses` (one [`GreedyGame`] each, all at
+/// once: one batched decision per step over the games still running) until each ends, calling
 /// `on_step(k, action, step, game)` after every step of course `k` (its index in `courses`).
-/// Exact ties are broken with a generator of each course's own, so a course plays the same
-/// alone or in any batch.
 pub fn rollout(
     policy: &dyn Policy,
     env: &EnvConfig,
     courses: std::ops::Range<u64>,
     mut on_step: impl FnMut(usize, Action, &Step, &Game),
 ) -> Vec<Outcome> {
-    let seeds: Vec<u64> = courses.collect();
-    let n = seeds.len();
-    let mut envs: Vec<Env> = seeds.iter().map(|&s| Env::new(env.clone(), s)).collect();
-    let mut rngs: Vec<Pcg64Mcg> = seeds.iter().map(|&s| tie_generator(s)).collect();
-    let mut observer = Observer::new(policy.view(), n);
-    for (i, e) in envs.iter().enumerate() {
-        observer.reset(i, e.game());
-    }
+    let mut games: Vec<GreedyGame> = courses.map(|c| GreedyGame::new(policy, env, c)).collect();
+    let n = games.len();
     let mut outcomes = vec![
         Outcome {
             score: 0,
@@ -153,19 +201,18 @@ pub fn rollout(
     while !live.is_empty() {
         rows.clear();
         for &i in &live {
-            rows.extend_from_slice(observer.row(i));
+            rows.extend_from_slice(games[i].row());
         }
         let q = policy.q_values(&rows, live.len());
         let mut k = 0;
         live.retain(|&i| {
-            let a = epsilon_greedy(q[k], 0.0, policy.flap_prob(), &mut rngs[i]);
+            let (a, s) = games[i].play(q[k], policy.flap_prob());
             k += 1;
-            let s = envs[i].step(a);
-            observer.push(i, envs[i].game());
-            on_step(i, a, &s, envs[i].game());
+            let env = games[i].env();
+            on_step(i, a, &s, env.game());
             outcomes[i] = Outcome {
                 score: s.score,
-                steps: envs[i].steps(),
+                steps: env.steps(),
                 terminated: s.terminated,
             };
             !(s.terminated || s.truncated)
@@ -212,6 +259,34 @@ pub fn evaluate(
 mod tests {
     use super::*;
     use crate::agents::tabular::{QTable, TabularConfig, TabularPolicy};
+
+    #[test]
+    fn a_course_played_step_by_step_scores_as_in_a_batch() {
+        // The empty table ties everywhere: every decision is the tie generator's.
+        let random = TabularPolicy {
+            coder: TabularConfig::default().coder(),
+            table: QTable::new(),
+            flap_prob: 0.1,
+        };
+        let env = crate::config::RunConfig::default().env.eval_env(10);
+        let batch = rollout(&random, &env, 40..48, |_, _, _, _| ());
+        let mut flaps = 0;
+        for (k, course) in (40..48).enumerate() {
+            let mut game = GreedyGame::new(&random, &env, course);
+            let step = loop {
+                let (a, s) = game.step(&random);
+                flaps += usize::from(a == Action::Flap);
+                if s.terminated || s.truncated {
+                    break s;
+                }
+            };
+            assert_eq!(
+                (step.score, game.env().steps()),
+                (batch[k].score, batch[k].steps)
+            );
+        }
+        assert!(flaps > 0, "the ties were never broken to a flap");
+    }
 
     #[test]
     fn a_block_of_courses_is_played_and_named_by_its_seeds() {

@@ -26,6 +26,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => play::demo(a),
         Command::Trace(a) => tools::trace(a),
         Command::Bench(a) => tools::bench(a),
+        Command::Serve(a) => tools::serve(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

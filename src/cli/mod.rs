@@ -36,4 +36,6 @@ pub enum Command {
     Trace(tools::TraceArgs),
     /// Measure the simulator's throughput on this machine and print one JSON object.
     Bench(tools::BenchArgs),
+    /// Serve the web page (built by web/build.sh) on this machine: play, watch the agents, train.
+    Serve(tools::ServeArgs),
 }

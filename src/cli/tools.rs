@@ -635,6 +635,29 @@ pub fn trace(args: TraceArgs) -> Result<()> {
 }
 
 #[derive(Args, Debug)]
+pub struct ServeArgs {
+    /// The page's folder, as web/build.sh writes it.
+    #[arg(default_value = "web/dist")]
+    dir: PathBuf,
+    /// Address and port to listen on (port 0: any free one). Only this machine can reach the
+    /// default; 0.0.0.0:PORT opens the page to the network.
+    #[arg(long, default_value = "127.0.0.1:8000")]
+    addr: String,
+}
+
+pub fn serve(args: ServeArgs) -> Result<()> {
+    flapai::serve::serve(&args.dir, &args.addr, |addr| {
+        // One line, flushed: a script (or a test) reads the address from it.
+        println!(
+            "serving {} on http://{addr}/ (Ctrl-C stops)",
+            args.dir.display()
+        );
+        let _ = std::io::Write::flush(&mut std::io::stdout());
+    })?;
+    Ok(())
+}
+
+#[derive(Args, Debug)]
 pub struct BenchArgs {
     /// Physics preset to measure.
     #[arg(long, value_enum, default_value_t = Physics::Ple)]

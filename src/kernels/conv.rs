@@ -22,9 +22,7 @@ use burn::backend::autodiff::{
     grads::Gradients,
     ops::{Backward, Ops, OpsKind},
 };
-use burn::backend::{
-    Backend, Dispatch, NdArray, TensorMetadata, backend_extension, tensor::FloatTensor,
-};
+use burn::backend::{Backend, Dispatch, TensorMetadata, backend_extension, tensor::FloatTensor};
 use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
@@ -33,9 +31,11 @@ use super::im2col::Geometry;
 
 #[cfg(feature = "flex")]
 use burn::backend::Flex;
+#[cfg(feature = "ndarray")]
+use burn::backend::NdArray;
 
 /// The convolution as a backend operation, with a handwritten backward on `Autodiff`.
-#[backend_extension(NdArray, Flex: cfg(feature = "flex"), Autodiff)]
+#[backend_extension(NdArray: cfg(feature = "ndarray"), Flex: cfg(feature = "flex"), Autodiff)]
 pub trait HostConv: burn::backend::Backend {
     /// `x [n, c, h, w]`, `weight [f, c, k, k]`, `bias [f]` -> `[n, f, o, o]`,
     /// `o = (h - k) / stride + 1`, through a ReLU when `relu` (fused: no separate pass over the
@@ -149,6 +149,7 @@ fn bias_or_zeros(
 pub fn runs_on(device: &Device) -> bool {
     use burn::backend::DispatchDevice;
     match device.clone().inner().as_dispatch() {
+        #[cfg(feature = "ndarray")]
         DispatchDevice::NdArray(_) => true,
         #[cfg(feature = "flex")]
         DispatchDevice::Flex(_) => true,
@@ -182,6 +183,7 @@ fn host_copy<B: Backend>(t: FloatTensor<B>) -> (Vec<f32>, Vec<usize>) {
     (values, shape)
 }
 
+#[cfg(feature = "ndarray")]
 impl HostValues for NdArray {
     type Values = Vec<f32>;
     fn host_values(t: FloatTensor<Self>) -> (Vec<f32>, Vec<usize>) {
@@ -308,6 +310,7 @@ macro_rules! host_conv_on_the_host {
     )*};
 }
 
+#[cfg(feature = "ndarray")]
 host_conv_on_the_host!(NdArray);
 #[cfg(feature = "flex")]
 host_conv_on_the_host!(Flex);

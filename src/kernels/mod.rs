@@ -8,6 +8,11 @@
 //! writes of disjoint slices from threads (`im2col`). Each `unsafe` block says why it is sound.
 
 pub mod conv;
+// On a target with none of its instruction sets (wasm32), the plan is compiled but never chosen.
+#[cfg_attr(
+    not(any(target_arch = "x86_64", target_arch = "aarch64")),
+    allow(dead_code, unused_imports, unused_macros, unused_variables)
+)]
 mod direct;
 mod host;
 mod im2col;

@@ -25,7 +25,10 @@ impl crate::named::Named for BackendKind {}
 impl BackendKind {
     /// The backends compiled into this build.
     pub fn compiled() -> Vec<BackendKind> {
-        let mut v = vec![BackendKind::Ndarray];
+        let mut v = Vec::new();
+        if cfg!(feature = "ndarray") {
+            v.push(BackendKind::Ndarray);
+        }
         if cfg!(feature = "flex") {
             v.push(BackendKind::Flex);
         }
@@ -52,7 +55,10 @@ pub fn device(kind: BackendKind) -> Result<Device> {
         ))
     };
     match kind {
+        #[cfg(feature = "ndarray")]
         BackendKind::Ndarray => Ok(Device::ndarray()),
+        #[cfg(not(feature = "ndarray"))]
+        BackendKind::Ndarray => Err(missing("ndarray")),
         #[cfg(feature = "flex")]
         BackendKind::Flex => Ok(Device::flex()),
         #[cfg(not(feature = "flex"))]

@@ -7,8 +7,10 @@
 //! (`docs/speed.md` has the measurement). Memory freed stays with the process, bounded by its
 //! peak use; blocks above 64 MB (the replay memory) still map and unmap.
 
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
 /// Allocations from this size up are mapped on their own.
 const MMAP_THRESHOLD: i32 = 64 << 20;
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
 /// Free memory at the top of a heap is returned to the system above this size.
 const TRIM_THRESHOLD: i32 = 512 << 20;
 

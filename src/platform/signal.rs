@@ -3,25 +3,31 @@
 //! `flapai experiment seeds` does to its training runs when it is itself stopped: each run then
 //! checkpoints and exits, as on Ctrl-C).
 
+#[cfg(not(target_arch = "wasm32"))]
 use std::sync::Once;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::AtomicBool;
+#[cfg(not(target_arch = "wasm32"))]
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// Set by the first Ctrl-C / SIGTERM: finish the episode, checkpoint, exit.
 pub static STOP: AtomicBool = AtomicBool::new(false);
 
 /// Installs the Ctrl-C handler once per process. A second Ctrl-C exits at once (the last
-/// checkpoint on disk stays good: checkpoints are replaced atomically).
+/// checkpoint on disk stays good: checkpoints are replaced atomically). Nothing in a browser.
 pub fn install_stop_handler() {
-    static ONCE: Once = Once::new();
-    static HITS: AtomicU32 = AtomicU32::new(0);
-    ONCE.call_once(|| {
-        let _ = ctrlc::set_handler(|| {
-            if HITS.fetch_add(1, Ordering::SeqCst) > 0 {
-                std::process::exit(130);
-            }
-            STOP.store(true, Ordering::SeqCst);
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        static ONCE: Once = Once::new();
+        static HITS: AtomicU32 = AtomicU32::new(0);
+        ONCE.call_once(|| {
+            let _ = ctrlc::set_handler(|| {
+                if HITS.fetch_add(1, Ordering::SeqCst) > 0 {
+                    std::process::exit(130);
+                }
+                STOP.store(true, Ordering::SeqCst);
+            });
         });
-    });
+    }
 }
 
 /// Set by SIGUSR1, the signal a Slurm job asks for some minutes before its time limit

@@ -152,11 +152,31 @@ pub fn load_chosen(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<L
 }
 
 pub(super) fn load_from(
-    mut config: RunConfig,
+    config: RunConfig,
     path: PathBuf,
     choice: Choice,
     net: Option<PolicyNet>,
 ) -> Result<Loaded> {
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    let (policy, config, episode) = policy_from_bytes(config, &bytes, &path, net)?;
+    Ok(Loaded {
+        policy,
+        config,
+        episode,
+        checkpoint: path,
+        choice,
+    })
+}
+
+/// The greedy policy of a run's checkpoint, given as bytes (`path` names them in errors), the
+/// run's config (its `policy_net` replaced by `net`, if given) and the checkpoint's episode: what
+/// every loader above reads a file into, and what a web page gives from files dropped on it.
+pub fn policy_from_bytes(
+    mut config: RunConfig,
+    bytes: &[u8],
+    path: &Path,
+    net: Option<PolicyNet>,
+) -> Result<(AnyPolicy, RunConfig, u64)> {
     let (agent, seed, flap_prob, env) = (
         config.agent,
         config.seed,
@@ -165,24 +185,20 @@ pub(super) fn load_from(
     );
     let (policy, episode) = match &mut config.family {
         AgentConfig::Tabular(t) => {
-            let (p, episode) = tabular::load_policy(&path, agent, t, flap_prob)?;
+            let (p, episode) = tabular::policy_from_bytes(bytes, path, agent, t, flap_prob)?;
             (AnyPolicy::Tabular(p), episode)
         }
         AgentConfig::Network(n) => {
             if let Some(net) = net {
                 n.policy_net = net;
             }
-            let (me, counters, _) = NetAgent::load(&path, agent, n, &env, seed, flap_prob)?;
+            let ck = net::checkpoint::from_bytes(bytes, path)?;
+            let (me, counters, _) =
+                NetAgent::from_checkpoint(ck, path, agent, n, &env, seed, flap_prob)?;
             (me.policy(), counters.episode)
         }
     };
-    Ok(Loaded {
-        policy,
-        config,
-        episode,
-        checkpoint: path,
-        choice,
-    })
+    Ok((policy, config, episode))
 }
 
 /// Copies a run's config and one checkpoint (the chosen one: [`load_chosen`]) into a new run folder

@@ -24,7 +24,9 @@ mod finalists;
 mod load;
 mod lock;
 pub use finalists::{chosen_finalist, ranked, validate_finalists};
-pub use load::{Choice, Loaded, checkpoint_in, export, load_chosen, load_policy};
+pub use load::{
+    Choice, Loaded, checkpoint_in, export, load_chosen, load_policy, policy_from_bytes,
+};
 pub use lock::{FolderLock, Holder, LOCK_FILE, read_holder};
 
 /// The resolved config, written before the first episode.
@@ -55,6 +57,41 @@ struct AnyManifest {
 }
 
 pub use crate::checkpoint::is_empty_dir;
+
+/// A run's `config.json` as this build writes it.
+pub fn config_json(config: &RunConfig) -> String {
+    let manifest = Manifest {
+        flapai: env!("CARGO_PKG_VERSION"),
+        format: RUN_FORMAT,
+        config,
+    };
+    serde_json::to_string_pretty(&manifest).expect("a config always serializes")
+}
+
+/// The config of a run's `config.json` text, of any format this build reads, validated; `path`
+/// names it in errors.
+pub fn parse_config(text: &str, path: &Path) -> Result<RunConfig> {
+    let bad = |e: String| Error::invalid(format!("{}: {e}", path.display()));
+    let manifest: AnyManifest = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
+    let config: RunConfig = match manifest.format {
+        1 => serde_json::from_value::<LegacyConfig>(manifest.config)
+            .map(RunConfig::from)
+            .map_err(|e| bad(e.to_string()))?,
+        RUN_FORMAT => serde_json::from_value(manifest.config).map_err(|e| bad(e.to_string()))?,
+        n => {
+            return Err(bad(format!(
+                "run format {n} is {} this flapai reads (1 to {RUN_FORMAT})",
+                if n > RUN_FORMAT {
+                    "newer than"
+                } else {
+                    "not one"
+                }
+            )));
+        }
+    };
+    config.validate().map_err(|e| bad(e.to_string()))?;
+    Ok(config)
+}
 
 /// A folder that holds no run: nothing, or only an empty `checkpoints/` (a run killed while it
 /// was created), besides the lock of the process creating it and the TensorBoard folder that an
@@ -110,13 +147,7 @@ impl RunDir {
 
     /// Writes the run's config (atomically: the old one stays whole until the new one is).
     pub fn save_config(&self, config: &RunConfig) -> Result<()> {
-        let manifest = Manifest {
-            flapai: env!("CARGO_PKG_VERSION"),
-            format: RUN_FORMAT,
-            config,
-        };
-        let json = serde_json::to_vec_pretty(&manifest).expect("a config always serializes");
-        write_atomic(&self.config_path(), &json)
+        write_atomic(&self.config_path(), config_json(config).as_bytes())
     }
 
     /// Opens an existing run and reads its config.
@@ -141,28 +172,7 @@ impl RunDir {
             }
             Err(e) => return Err(Error::io(&cfg, e)),
         };
-        let bad = |e: String| Error::invalid(format!("{}: {e}", cfg.display()));
-        let manifest: AnyManifest = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
-        let config: RunConfig = match manifest.format {
-            1 => serde_json::from_value::<LegacyConfig>(manifest.config)
-                .map(RunConfig::from)
-                .map_err(|e| bad(e.to_string()))?,
-            RUN_FORMAT => {
-                serde_json::from_value(manifest.config).map_err(|e| bad(e.to_string()))?
-            }
-            n => {
-                return Err(bad(format!(
-                    "run format {n} is {} this flapai reads (1 to {RUN_FORMAT})",
-                    if n > RUN_FORMAT {
-                        "newer than"
-                    } else {
-                        "not one"
-                    }
-                )));
-            }
-        };
-        config.validate().map_err(|e| bad(e.to_string()))?;
-        Ok((run, config))
+        Ok((run, parse_config(&text, &cfg)?))
     }
 
     /// The folder.

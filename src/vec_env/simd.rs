@@ -6,6 +6,7 @@
 
 /// A vector type `$t` of `$lanes` `f64` over register `$reg`, its mask type `$m` over `$mreg`,
 /// [`Lanes`] for it from the set's intrinsics, and `step`: [`Block::step`] compiled for the set.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 macro_rules! lanes {
     (
         $(#[$doc:meta])* $t:ident($reg:ty), $m:ident($mreg:ty), $lanes:literal lanes, $feature:literal,

@@ -125,7 +125,20 @@ impl NetAgent {
         seed: u64,
         flap_prob: f64,
     ) -> Result<(NetAgent, Counters, Vec<Ended>)> {
-        let ck: NetCheckpoint = checkpoint::load(path)?;
+        let ck = checkpoint::load(path)?;
+        NetAgent::from_checkpoint(ck, path, agent, config, env, seed, flap_prob)
+    }
+
+    /// [`NetAgent::load`] of a checkpoint already read (`path` names it in errors).
+    pub fn from_checkpoint(
+        ck: NetCheckpoint,
+        path: &Path,
+        agent: AgentKind,
+        config: &NetConfig,
+        env: &EnvConfig,
+        seed: u64,
+        flap_prob: f64,
+    ) -> Result<(NetAgent, Counters, Vec<Ended>)> {
         let input = config.input(agent);
         if ck.agent != agent || ck.mode != config.mode || ck.input != input {
             return Err(Error::invalid(format!(

@@ -166,7 +166,14 @@ impl ReplayV1 {
 /// Reads a network checkpoint of this or an older format, checked to hold together
 /// ([`NetCheckpoint::check`]).
 pub fn load(path: &Path) -> Result<NetCheckpoint> {
-    let ck = decode(path)?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    from_bytes(&bytes, path)
+}
+
+/// [`load`] of a checkpoint's bytes (where there are no files, as in a web page); `path` names
+/// them in errors.
+pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<NetCheckpoint> {
+    let ck = decode(bytes, path)?;
     ck.check()
         .map_err(|e| Error::invalid(format!("{}: corrupt checkpoint: {e}", path.display())))?;
     Ok(ck)
@@ -200,8 +207,8 @@ impl NetCheckpoint {
     }
 }
 
-fn decode(path: &Path) -> Result<NetCheckpoint> {
-    checkpoint::load_with(path, Kind::Network, |version, payload| {
+fn decode(bytes: &[u8], path: &Path) -> Result<NetCheckpoint> {
+    checkpoint::decode_with(bytes, path, Kind::Network, |version, payload| {
         if version >= 3 {
             return postcard::from_bytes(payload);
         }

@@ -320,6 +320,19 @@ impl Agent for TabularAgent {
             pending.is_empty(),
             "a tabular agent plays one episode at a time"
         );
+        checkpoint::save(path, Kind::Tabular, &self.checkpoint(counters)?)
+    }
+}
+
+impl TabularAgent {
+    /// The bytes of the checkpoint [`Agent::save`] writes (where there are no files, as in a web
+    /// page): what [`policy_from_bytes`] and [`TabularAgent::load`] read.
+    pub fn to_bytes(&self, counters: &Counters) -> Result<Vec<u8>> {
+        checkpoint::encode(Kind::Tabular, &self.checkpoint(counters)?)
+    }
+
+    /// The checkpoint of this moment; an error if a Q-value is not finite.
+    fn checkpoint(&self, counters: &Counters) -> Result<TabularCheckpoint> {
         let table = match self.table() {
             None => Vec::new(),
             Some(t) => {
@@ -342,7 +355,7 @@ impl Agent for TabularAgent {
             rng: self.rng.clone(),
             course: self.course.clone(),
         };
-        checkpoint::save(path, Kind::Tabular, &ck)
+        Ok(ck)
     }
 }
 
@@ -370,7 +383,19 @@ pub struct TabularCheckpoint {
 impl TabularCheckpoint {
     /// Reads the checkpoint at `path`, checked against the run's agent and config.
     fn load(path: &Path, agent: AgentKind, config: &TabularConfig) -> Result<TabularCheckpoint> {
-        let ck: TabularCheckpoint = checkpoint::load(path, Kind::Tabular)?;
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        TabularCheckpoint::from_bytes(&bytes, path, agent, config)
+    }
+
+    /// [`TabularCheckpoint::load`] of a checkpoint's bytes (`path` names them in errors).
+    fn from_bytes(
+        bytes: &[u8],
+        path: &Path,
+        agent: AgentKind,
+        config: &TabularConfig,
+    ) -> Result<TabularCheckpoint> {
+        let ck: TabularCheckpoint =
+            checkpoint::decode_with(bytes, path, Kind::Tabular, |_, p| postcard::from_bytes(p))?;
         if ck.agent != agent || ck.coder != config.coder() {
             return Err(Error::invalid(format!(
                 "{}: the checkpoint holds a {} agent with {:?}, but the run's config asks for a {} agent with {:?}",
@@ -393,7 +418,19 @@ pub fn load_policy(
     config: &TabularConfig,
     flap_prob: f64,
 ) -> Result<(TabularPolicy, u64)> {
-    let ck = TabularCheckpoint::load(path, agent, config)?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    policy_from_bytes(&bytes, path, agent, config, flap_prob)
+}
+
+/// [`load_policy`] of a checkpoint's bytes (`path` names them in errors).
+pub fn policy_from_bytes(
+    bytes: &[u8],
+    path: &Path,
+    agent: AgentKind,
+    config: &TabularConfig,
+    flap_prob: f64,
+) -> Result<(TabularPolicy, u64)> {
+    let ck = TabularCheckpoint::from_bytes(bytes, path, agent, config)?;
     // The random baseline's table stays empty: every state ties.
     let policy = TabularPolicy {
         coder: ck.coder,
