@@ -50,6 +50,7 @@ pub mod serve;
 pub mod sim;
 pub mod stats;
 pub mod tensorboard;
+pub mod timing;
 pub mod trace;
 pub mod train;
 pub mod vec_env;

@@ -9,6 +9,7 @@ use flapai::agents::{AgentKind, FeatureScale};
 use flapai::config::RunConfig;
 use flapai::metrics::{DeterministicRow, deterministic_rows};
 use flapai::model::BackendKind;
+use flapai::timing::{Part, Timings};
 use flapai::train::{Length, train_new, train_resume};
 
 fn small(agent: AgentKind, mode: LearnMode, episodes: u64) -> RunConfig {
@@ -218,12 +219,29 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
             r.iter().any(|row| row.8.is_some()),
             "{mode:?}: no update was made"
         );
+        // Where its time went (this test process's other runs are in the totals too: one run
+        // a process is what they measure).
+        let t = Timings::read(&whole).unwrap().expect("timings.json");
+        let mut parts = vec![Part::Act, Part::Game, Part::Memory, Part::Update];
+        parts.extend([Part::Protocol, Part::Checkpoint, Part::Logging]);
+        if mode == LearnMode::Ebu {
+            parts.push(Part::Targets);
+        }
+        for part in parts {
+            assert!(t.of(part) > 0.0, "{mode:?}: no time in {part:?}: {t:?}");
+        }
         train_new(&episodes(config.clone(), n - 1), &split, false).unwrap();
         // Stopped after an odd episode: its final checkpoint goes, the one before it stays.
         let stopped = format!("checkpoints/episode-{:08}.ckpt", n - 1);
         std::fs::remove_file(split.join(stopped)).unwrap();
+        let before = Timings::read(&split).unwrap().expect("timings.json");
         train_resume(&split, Length::episodes(n), false).unwrap();
         assert_eq!(r, rows(&split), "{mode:?}");
+        let after = Timings::read(&split).unwrap().expect("timings.json");
+        assert!(
+            after.of(Part::Update) > before.of(Part::Update),
+            "{mode:?}: {after:?}"
+        );
     }
 }
 

@@ -25,6 +25,7 @@ use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
 use crate::run::{FolderLock, RunDir, validate_finalists};
+use crate::timing::{Part, Timings, time};
 use episode_log::{EpisodeLog, Saved, progress_bar};
 
 /// Starts a new run in `dir` (refused if it exists and is not empty).
@@ -270,6 +271,18 @@ fn run_loop(
     let mut progress = Progress::new(schedule, &counters, log.played, show_progress);
     let (session_start, wall_before) = (Instant::now(), counters.wall_s);
     let mut interrupted = false;
+    // Where the time goes: the run's earlier processes' (as of its last checkpoint), and this
+    // one's, written beside each checkpoint.
+    let (timings, zero) = (
+        Timings::read(run.path())?.unwrap_or_default(),
+        Timings::process(),
+    );
+    let save = |saved, counters: &Counters, pending: &[Ended], agent: &dyn Agent| {
+        time(Part::Checkpoint, || {
+            save(run, agent, counters, pending, saved)
+        })?;
+        timings.plus_process(&zero).write(run.path())
+    };
 
     while !schedule.reached(counters.episode, log.played) {
         if STOP.load(Ordering::Relaxed) {
@@ -299,7 +312,7 @@ fn run_loop(
                 sps: e.row.steps as f64 / (counters.wall_s - e.wall_start).max(1e-9),
                 ..e.row
             };
-            log.record(&row)?;
+            time(Part::Logging, || log.record(&row))?;
         }
 
         // Evaluate and checkpoint when due.
@@ -308,25 +321,37 @@ fn run_loop(
                 first,
                 counters.episode,
                 config,
-                || evaluate_now(agent.as_ref(), config, config.evaluation.first_course),
-                |saved| save(run, agent.as_ref(), &counters, &pending, saved),
+                || {
+                    time(Part::Validation, || {
+                        evaluate_now(agent.as_ref(), config, config.evaluation.first_course)
+                    })
+                },
+                |saved| save(saved, &counters, &pending, agent.as_ref()),
             )?;
         }
-        progress.show(&counters, &log, || agent.status(&counters));
+        time(Part::Logging, || {
+            progress.show(&counters, &log, || agent.status(&counters))
+        });
     }
 
     progress.bar.finish_and_clear();
     let mut outcome = log.finish(
         &counters,
         interrupted,
-        || evaluate_now(agent.as_ref(), config, EVAL_SEED_BASE),
-        || save(run, agent.as_ref(), &counters, &pending, Saved::Latest),
+        || {
+            time(Part::Protocol, || {
+                evaluate_now(agent.as_ref(), config, EVAL_SEED_BASE)
+            })
+        },
+        || save(Saved::Latest, &counters, &pending, agent.as_ref()),
     )?;
     // The run has ended: its finalists play again, and the best of them is its chosen model
     // (stopped before the last, `--resume` plays the rest).
-    if !outcome.interrupted && !validate_finalists(run, config, || STOP.load(Ordering::Relaxed))? {
+    let stop = || STOP.load(Ordering::Relaxed);
+    if !outcome.interrupted && !time(Part::Finalists, || validate_finalists(run, config, stop))? {
         outcome.interrupted = true;
     }
+    timings.plus_process(&zero).write(run.path())?;
     Ok(outcome)
 }
 

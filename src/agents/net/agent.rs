@@ -2,6 +2,7 @@
 //! each step into the replay memory, and the updates of its learning mode (paper, dqn, ebu) as
 //! they fall due. Checkpoints hold the games in progress, so a resume on a CPU backend is exact.
 
+use crate::timing::{Part, time};
 use std::path::Path;
 
 use rand::SeedableRng;
@@ -231,8 +232,11 @@ impl NetAgent {
         let loss = match c.mode {
             LearnMode::Paper => None,
             LearnMode::Dqn => {
-                let slots = self.replay.sample(c.batch_size, &mut self.rng);
-                (!slots.is_empty()).then(|| self.learner.train_dqn(&batch_of(&self.replay, &slots)))
+                let batch = time(Part::Memory, || {
+                    let slots = self.replay.sample(c.batch_size, &mut self.rng);
+                    (!slots.is_empty()).then(|| batch_of(&self.replay, &slots))
+                });
+                batch.map(|b| time(Part::Update, || self.learner.train_dqn(&b)))
             }
             LearnMode::Ebu => {
                 let sweep = Sweep {
@@ -241,15 +245,19 @@ impl NetAgent {
                     beta: c.ebu_beta as f32,
                     advantage_alpha: c.advantage_alpha as f32,
                 };
-                self.ebu
-                    .next_batch(&self.replay, &self.learner, sweep, &mut self.rng)
-                    .map(|b| {
+                let batch = time(Part::Targets, || {
+                    self.ebu
+                        .next_batch(&self.replay, &self.learner, sweep, &mut self.rng)
+                });
+                batch.map(|b| {
+                    time(Part::Update, || {
                         self.learner
                             .train_on_targets(&b.obs, &b.actions, &b.targets)
                     })
+                })
             }
         }?;
-        self.after_update(counters);
+        time(Part::Update, || self.after_update(counters));
         Some(loss)
     }
 
@@ -274,9 +282,12 @@ impl NetAgent {
         steps
             .into_iter()
             .map(|t| {
-                let loss = self.learner.train_dqn(&batch_of(&self.replay, &[(ep, t)]));
-                self.after_update(counters);
-                loss
+                let batch = time(Part::Memory, || batch_of(&self.replay, &[(ep, t)]));
+                time(Part::Update, || {
+                    let loss = self.learner.train_dqn(&batch);
+                    self.after_update(counters);
+                    loss
+                })
             })
             .collect()
     }
@@ -286,26 +297,30 @@ impl Agent for NetAgent {
     /// One step of every env: one batched forward pass, each env's epsilon-greedy action, its
     /// step into the replay memory and the updates due after it.
     fn play(&mut self, counters: &mut Counters) -> Result<Vec<Ended>> {
-        self.inputs.clear();
-        for p in &self.players {
-            self.replay.write_latest_input(p.episode, &mut self.inputs);
-        }
-        let q = self.learner.q_values(&self.inputs, self.players.len());
+        let q = time(Part::Act, || {
+            self.inputs.clear();
+            for p in &self.players {
+                self.replay.write_latest_input(p.episode, &mut self.inputs);
+            }
+            self.learner.q_values(&self.inputs, self.players.len())
+        });
         let mut ended = Vec::new();
         for i in 0..self.players.len() {
             let epsilon = self.config.epsilon_at(counters.env_steps);
             let qi = [q[2 * i] as f64, q[2 * i + 1] as f64];
             let a = epsilon_greedy(qi, epsilon, self.flap_prob, &mut self.rng);
             let p = &mut self.players[i];
-            let step = p.env.step(a);
+            let step = time(Part::Game, || p.env.step(a));
             let end = step.terminated || step.truncated;
-            self.replay.push(
-                p.episode,
-                p.env.game(),
-                (a, step.reward),
-                step.terminated,
-                end,
-            );
+            time(Part::Memory, || {
+                self.replay.push(
+                    p.episode,
+                    p.env.game(),
+                    (a, step.reward),
+                    step.terminated,
+                    end,
+                )
+            });
             (p.steps, p.ret, p.epsilon) = (p.steps + 1, p.ret + step.reward as f64, epsilon);
             counters.env_steps += 1;
             if let Some(l) = self.learn_step(counters) {

@@ -1,0 +1,153 @@
+//! Where a training run's time goes: the wall time of each part of the loop, summed over the
+//! process (atomics: a part may be timed from any thread), and `timings.json` in the run folder,
+//! which adds up the processes that trained it (each resume goes on from the file as the last
+//! checkpoint left it, so the time of work that a crash made the run do again is not counted
+//! twice).
+//!
+//! The parts are disjoint: no timed part runs inside another. What no part covers (the loop's
+//! own bookkeeping, the tabular agents' play) is `wall_s` minus their sum.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use clap::ValueEnum;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The file in a run folder.
+pub const TIMINGS_FILE: &str = "timings.json";
+
+/// A part of a training run.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Part {
+    /// Choosing the actions: reading each env's input from the replay memory and the batched
+    /// forward pass of the online network.
+    Act,
+    /// The games' steps.
+    Game,
+    /// Writing each step into the replay memory, and drawing the learning batches from it
+    /// (DQN's uniform sample, the paper's one transition).
+    Memory,
+    /// The episodic backward update's sweep: the target network over an episode's states and
+    /// the targets computed backward.
+    Targets,
+    /// The gradient steps: forward, backward and Adam, and the target network's update.
+    Update,
+    /// The periodic validations.
+    Validation,
+    /// The finalists' second validation at the run's end.
+    Finalists,
+    /// The final evaluation on the protocol's courses.
+    Protocol,
+    /// Writing checkpoints (`best.ckpt`, the finalists' and the periodic ones) and pruning them.
+    Checkpoint,
+    /// Writing `metrics.csv`, `eval.csv`, TensorBoard and the progress line.
+    Logging,
+}
+
+impl crate::named::Named for Part {}
+
+const PARTS: usize = 10;
+static NANOS: [AtomicU64; PARTS] = [const { AtomicU64::new(0) }; PARTS];
+
+/// Runs `f`, adding its wall time to `part`.
+#[inline]
+pub fn time<T>(part: Part, f: impl FnOnce() -> T) -> T {
+    // No clock in a web page (std's `Instant` panics on wasm32-unknown-unknown): untimed.
+    #[cfg(target_arch = "wasm32")]
+    {
+        let _ = part;
+        f()
+    }
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        let start = std::time::Instant::now();
+        let out = f();
+        let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        NANOS[part as usize].fetch_add(nanos, Ordering::Relaxed);
+        out
+    }
+}
+
+/// Seconds per part of a run, as `timings.json` holds them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    /// Seconds in each part (a part never timed: 0 or absent).
+    pub seconds: BTreeMap<Part, f64>,
+}
+
+impl Timings {
+    /// The seconds of `part`.
+    pub fn of(&self, part: Part) -> f64 {
+        self.seconds.get(&part).copied().unwrap_or(0.0)
+    }
+
+    /// These timings plus this process's since [`Timings::since_start`] was `zero`.
+    pub fn plus_process(&self, zero: &Timings) -> Timings {
+        let now = Timings::process();
+        Timings {
+            seconds: Part::value_variants()
+                .iter()
+                .map(|&p| (p, self.of(p) + now.of(p) - zero.of(p)))
+                .collect(),
+        }
+    }
+
+    /// This process's totals so far.
+    pub fn process() -> Timings {
+        Timings {
+            seconds: Part::value_variants()
+                .iter()
+                .map(|&p| (p, NANOS[p as usize].load(Ordering::Relaxed) as f64 * 1e-9))
+                .collect(),
+        }
+    }
+
+    /// The run folder's `timings.json`; none if it has none (a run of an older flapai).
+    pub fn read(run: &Path) -> Result<Option<Timings>> {
+        let path = run.join(TIMINGS_FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text)
+                .map(Some)
+                .map_err(|e| Error::invalid(format!("{}: {e}", path.display()))),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(Error::io(&path, e)),
+        }
+    }
+
+    /// Writes the run folder's `timings.json` (atomically).
+    pub fn write(&self, run: &Path) -> Result<()> {
+        let json = serde_json::to_vec_pretty(self).expect("timings always serialize");
+        crate::checkpoint::write_atomic(&run.join(TIMINGS_FILE), &json)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_part_s_time_is_added_and_carried_over_a_resume() {
+        let zero = Timings::process();
+        let slept = time(Part::Logging, || {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            7
+        });
+        assert_eq!(slept, 7);
+        let before = Timings {
+            seconds: [(Part::Logging, 1.5), (Part::Update, 2.0)].into(),
+        };
+        let after = before.plus_process(&zero);
+        assert!(after.of(Part::Logging) >= 1.52, "{after:?}");
+        assert_eq!(after.seconds.len(), Part::value_variants().len());
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(Timings::read(dir.path()).unwrap(), None);
+        after.write(dir.path()).unwrap();
+        assert_eq!(Timings::read(dir.path()).unwrap(), Some(after));
+    }
+}
