@@ -20,6 +20,7 @@ use crate::named::Named;
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
 use crate::stats::{Aggregate, Estimate, aggregate};
+use crate::timing::{Part, Timings};
 
 /// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -44,6 +45,9 @@ pub struct SeedResult {
     pub env_steps_to_chosen: Option<u64>,
     /// Its chosen model on the protocol's courses.
     pub protocol: Option<ProtocolScore>,
+    /// Where the run's time went (its `timings.json`; none for a run of an older flapai).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<Timings>,
 }
 
 /// The protocol's figures of one model.
@@ -186,6 +190,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         minutes_total: rows.last().map(|r| r.wall_s / 60.0),
         env_steps_to_chosen: chosen.map(|i| env_steps(&rows[..=i])),
         protocol: Some(score),
+        time: Timings::read(&dir)?,
     })
 }
 
@@ -207,6 +212,7 @@ pub(crate) fn write(plan: &SeedsPlan, out: &Path, left: &[(u64, String)]) -> Res
                 minutes_total: None,
                 env_steps_to_chosen: None,
                 protocol: None,
+                time: None,
             });
             continue;
         }
@@ -421,5 +427,51 @@ pub fn markdown(r: &SeedsReport) -> String {
     } else {
         let _ = writeln!(s, "\nNo run finished.");
     }
+    time_table(&mut s, &r.results);
     s
+}
+
+/// The report's table of where each run's time went, in minutes and as shares of the run.
+/// "other" is the training time that no part covers (the loop's bookkeeping; the whole play
+/// of a tabular agent). A part timed from its start only where the run began before flapai
+/// timed it (the run's minutes say so beside it).
+fn time_table(s: &mut String, results: &[SeedResult]) {
+    let timed: Vec<(&SeedResult, &Timings)> = results
+        .iter()
+        .filter_map(|x| x.time.as_ref().map(|t| (x, t)))
+        .collect();
+    if timed.is_empty() {
+        return;
+    }
+    let parts = <Part as clap::ValueEnum>::value_variants();
+    let _ = writeln!(
+        s,
+        "\nWhere the training time went (`timings.json`: minutes, and the share of the timed \
+         total; the runs' own final evaluation included, this report's not):\n"
+    );
+    let head: Vec<&str> = parts.iter().map(|p| p.name()).collect();
+    let _ = writeln!(s, "| seed | {} | other | timed total |", head.join(" | "));
+    let _ = writeln!(s, "|---:|{}---:|---:|", "---:|".repeat(parts.len()));
+    for (x, t) in timed {
+        // The loop's wall time covers the training and the checkpoints written during it;
+        // the final evaluation and the finalists come after its last row.
+        let after: f64 = [Part::Protocol, Part::Finalists]
+            .iter()
+            .map(|&p| t.of(p))
+            .sum();
+        let during: f64 = t.seconds.values().sum::<f64>() - after;
+        let wall = x.minutes_total.map_or(during, |m| m * 60.0);
+        let other = (wall - during).max(0.0);
+        let total = wall.max(during) + after;
+        let cell = |sec: f64| format!("{:.1} ({:.0}%)", sec / 60.0, 100.0 * sec / total);
+        let cells: Vec<String> = parts.iter().map(|&p| cell(t.of(p))).collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} |",
+            x.seed,
+            cells.join(" | "),
+            cell(other),
+            total / 60.0
+        );
+    }
 }
