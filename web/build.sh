@@ -37,7 +37,7 @@ cp web/www/* "$out/"
 
 # The shipped agents, as `flapai export` wrote them: NAME, folder, a few words.
 agents=(
-    "solved|docs/results/solved/models/seed-0|--preset solved, seed 0: a table that never dies (mean 10000 on the protocol)"
+    "solved|checkpoints/pretrained/solved|--preset solved, seed 0: a table that never dies (mean 10000 on the protocol)"
     "ffnn|checkpoints/pretrained/ffnn|--preset ffnn, seed 4: the FFNN 3-50-20-2 on the features (mean 10000)"
     "cnn|checkpoints/pretrained/cnn|--preset cnn, seed 1: the paper's CNN on 2 frames of pixels (mean 1184.01)"
 )

@@ -28,7 +28,7 @@ fn exported(folder: &str) -> Agent {
 #[test]
 fn each_shipped_agent_scores_on_a_course_what_flapai_eval_gives() {
     for (folder, cap) in [
-        ("docs/results/solved/models/seed-0", 60),
+        ("checkpoints/pretrained/solved", 60),
         ("checkpoints/pretrained/ffnn", 60),
         ("checkpoints/pretrained/cnn", 8),
     ] {

@@ -127,7 +127,7 @@ it('a key press flaps, and the bird moves as flapai trace says', async () => {
 // Each shipped agent on a course of the protocol, played in the page step by step at full
 // speed, against `flapai eval` on that course at the same cap.
 for (const [name, folder, course, cap] of [
-  ['solved', 'docs/results/solved/models/seed-0', 3, 10000],
+  ['solved', 'checkpoints/pretrained/solved', 3, 10000],
   ['ffnn', 'checkpoints/pretrained/ffnn', 2, 1000],
   ['cnn', 'checkpoints/pretrained/cnn', 0, 40],
 ]) {
