@@ -577,7 +577,10 @@ fn serve_refuses_a_folder_without_the_page_and_a_bad_address() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().to_str().unwrap();
     let err = fails(&["serve", dir]);
-    assert!(err.contains("no index.html: build the page first (web/build.sh)"), "{err}");
+    assert!(
+        err.contains("no index.html: build the page first (web/build.sh)"),
+        "{err}"
+    );
     let err = fails(&["serve", &format!("{dir}/nothing")]);
     assert!(err.contains("nothing"), "{err}");
     std::fs::write(tmp.path().join("index.html"), "<p>").unwrap();

@@ -97,7 +97,7 @@ fn the_page_trains_the_paper_s_recipe_to_flapai_train_s_figure() {
     assert_eq!(scores.len(), 8000);
     let page: serde_json::Value = serde_json::from_str(&trainer.evaluate()).unwrap();
 
-    let dir = tempfile_dir();
+    let dir = tempfile_dir("paper");
     let cli = flapai::train::train_new(&Preset::Paper.config(), &dir, false).unwrap();
     let cli = cli.eval.unwrap();
     assert_eq!(page["mean"].as_f64().unwrap(), cli.mean);
@@ -130,6 +130,27 @@ fn the_page_trains_the_paper_s_recipe_to_flapai_train_s_figure() {
 }
 
 #[test]
+fn the_page_trains_the_solved_recipe_episode_for_episode_as_flapai_train() {
+    let mut trainer = Trainer::of(Preset::Solved, 3).unwrap();
+    let page = trainer.train(400).unwrap();
+    let mut config = Preset::Solved.config();
+    config.seed = 3;
+    config.schedule.episodes = 400;
+    (config.evaluation.episodes, config.evaluation.max_score) = (2, 10);
+    let dir = tempfile_dir("solved");
+    flapai::train::train_new(&config, &dir, false).unwrap();
+    let rows: Vec<flapai::metrics::EpisodeRow> =
+        flapai::metrics::read_rows(&dir.join(flapai::run::METRICS_FILE)).unwrap();
+    let cli: Vec<u32> = rows.iter().map(|r| r.score).collect();
+    assert_eq!(page, cli);
+    assert!(
+        page.iter().any(|&s| s > 0),
+        "it learned nothing in 400 episodes"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn bad_files_are_refused_with_their_name() {
     let dir = repo().join("checkpoints/pretrained/ffnn");
     let config = std::fs::read_to_string(dir.join("config.json")).unwrap();
@@ -151,9 +172,9 @@ fn bad_files_are_refused_with_their_name() {
     assert!(e.to_string().contains("only the tabular recipes"), "{e}");
 }
 
-/// A new, empty folder of this test process's own.
-fn tempfile_dir() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("flapai-web-test-{}", std::process::id()));
+/// A new, empty folder of this test process's own, for the test `name`.
+fn tempfile_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("flapai-web-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     dir
 }
