@@ -18,6 +18,8 @@ if [ "$have" != "$pinned" ]; then
     exit 1
 fi
 
+# WebAssembly's 128-bit SIMD (every current browser has it), for the wasm32 target only.
+export CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS="-C target-feature=+simd128"
 cargo build --profile web -p flapai-web --target wasm32-unknown-unknown
 target="${CARGO_TARGET_DIR:-target}"
 rm -rf "$out"
