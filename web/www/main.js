@@ -85,7 +85,12 @@ modes.play = (() => {
     started = true; flap = true; banner('');
   }
   window.addEventListener('keydown', (e) => {
-    if (e.code === 'Space' || e.code === 'ArrowUp') { e.preventDefault(); if (!e.repeat) press(); }
+    // Only in play, and not while a field has the keys: elsewhere space presses buttons.
+    const typing = e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement;
+    if (mode === 'play' && !typing && (e.code === 'Space' || e.code === 'ArrowUp')) {
+      e.preventDefault();
+      if (!e.repeat) press();
+    }
   });
   canvas.addEventListener('pointerdown', (e) => { e.preventDefault(); press(); });
   return {
