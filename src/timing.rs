@@ -79,6 +79,13 @@ pub fn time<T>(part: Part, f: impl FnOnce() -> T) -> T {
 pub struct Timings {
     /// Seconds in each part (a part never timed: 0 or absent).
     pub seconds: BTreeMap<Part, f64>,
+    /// The training loop's wall seconds that the parts were timed in (what no part covers is
+    /// this minus their sum).
+    #[serde(default)]
+    pub wall_s: f64,
+    /// The episode the timing began at: 0, or where a run of an older flapai was resumed.
+    #[serde(default)]
+    pub since_episode: u64,
 }
 
 impl Timings {
@@ -87,14 +94,17 @@ impl Timings {
         self.seconds.get(&part).copied().unwrap_or(0.0)
     }
 
-    /// These timings plus this process's since [`Timings::since_start`] was `zero`.
-    pub fn plus_process(&self, zero: &Timings) -> Timings {
+    /// These timings plus this process's since its totals were `zero` ([`Timings::process`]),
+    /// `wall_s` seconds of the loop ago.
+    pub fn plus_process(&self, zero: &Timings, wall_s: f64) -> Timings {
         let now = Timings::process();
         Timings {
             seconds: Part::value_variants()
                 .iter()
                 .map(|&p| (p, self.of(p) + now.of(p) - zero.of(p)))
                 .collect(),
+            wall_s: self.wall_s + wall_s,
+            since_episode: self.since_episode,
         }
     }
 
@@ -105,6 +115,7 @@ impl Timings {
                 .iter()
                 .map(|&p| (p, NANOS[p as usize].load(Ordering::Relaxed) as f64 * 1e-9))
                 .collect(),
+            ..Timings::default()
         }
     }
 
@@ -141,9 +152,12 @@ mod tests {
         assert_eq!(slept, 7);
         let before = Timings {
             seconds: [(Part::Logging, 1.5), (Part::Update, 2.0)].into(),
+            wall_s: 10.0,
+            since_episode: 40,
         };
-        let after = before.plus_process(&zero);
+        let after = before.plus_process(&zero, 0.5);
         assert!(after.of(Part::Logging) >= 1.52, "{after:?}");
+        assert_eq!((after.wall_s, after.since_episode), (10.5, 40));
         assert_eq!(after.seconds.len(), Part::value_variants().len());
         let dir = tempfile::tempdir().unwrap();
         assert_eq!(Timings::read(dir.path()).unwrap(), None);

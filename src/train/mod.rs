@@ -273,15 +273,17 @@ fn run_loop(
     let mut interrupted = false;
     // Where the time goes: the run's earlier processes' (as of its last checkpoint), and this
     // one's, written beside each checkpoint.
-    let (timings, zero) = (
-        Timings::read(run.path())?.unwrap_or_default(),
-        Timings::process(),
-    );
+    let timings = Timings::read(run.path())?.unwrap_or(Timings {
+        since_episode: counters.episode,
+        ..Timings::default()
+    });
+    let zero = Timings::process();
     let save = |saved, counters: &Counters, pending: &[Ended], agent: &dyn Agent| {
         time(Part::Checkpoint, || {
             save(run, agent, counters, pending, saved)
         })?;
-        timings.plus_process(&zero).write(run.path())
+        let wall = session_start.elapsed().as_secs_f64();
+        timings.plus_process(&zero, wall).write(run.path())
     };
 
     while !schedule.reached(counters.episode, log.played) {
@@ -351,7 +353,8 @@ fn run_loop(
     if !outcome.interrupted && !time(Part::Finalists, || validate_finalists(run, config, stop))? {
         outcome.interrupted = true;
     }
-    timings.plus_process(&zero).write(run.path())?;
+    let wall = session_start.elapsed().as_secs_f64();
+    timings.plus_process(&zero, wall).write(run.path())?;
     Ok(outcome)
 }
 

@@ -432,9 +432,9 @@ pub fn markdown(r: &SeedsReport) -> String {
 }
 
 /// The report's table of where each run's time went, in minutes and as shares of the run.
-/// "other" is the training time that no part covers (the loop's bookkeeping; the whole play
-/// of a tabular agent). A part timed from its start only where the run began before flapai
-/// timed it (the run's minutes say so beside it).
+/// "other" is the loop's time that no part covers (its bookkeeping; the whole play of a tabular
+/// agent). A run resumed from a run of an older flapai is timed from that episode on (the seed's
+/// cell says so).
 fn time_table(s: &mut String, results: &[SeedResult]) {
     let timed: Vec<(&SeedResult, &Timings)> = results
         .iter()
@@ -453,21 +453,19 @@ fn time_table(s: &mut String, results: &[SeedResult]) {
     let _ = writeln!(s, "| seed | {} | other | timed total |", head.join(" | "));
     let _ = writeln!(s, "|---:|{}---:|---:|", "---:|".repeat(parts.len()));
     for (x, t) in timed {
-        // The loop's wall time covers the training and the checkpoints written during it;
-        // the final evaluation and the finalists come after its last row.
-        let after: f64 = [Part::Protocol, Part::Finalists]
-            .iter()
-            .map(|&p| t.of(p))
-            .sum();
-        let during: f64 = t.seconds.values().sum::<f64>() - after;
-        let wall = x.minutes_total.map_or(during, |m| m * 60.0);
-        let other = (wall - during).max(0.0);
-        let total = wall.max(during) + after;
+        // The loop's wall time, from the first episode (or the resume) timed to the run's end.
+        let timed: f64 = t.seconds.values().sum();
+        let other = (t.wall_s - timed).max(0.0);
+        let total = timed + other;
         let cell = |sec: f64| format!("{:.1} ({:.0}%)", sec / 60.0, 100.0 * sec / total);
         let cells: Vec<String> = parts.iter().map(|&p| cell(t.of(p))).collect();
+        let since = match t.since_episode {
+            0 => String::new(),
+            e => format!(" (from episode {e})"),
+        };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} |",
+            "| {}{since} | {} | {} | {:.1} |",
             x.seed,
             cells.join(" | "),
             cell(other),
