@@ -129,10 +129,7 @@ impl Agent {
 
     /// The environment `flapai eval` plays: the run's game, each course capped at `max_score`.
     fn eval_env(&self, max_score: u32) -> EnvConfig {
-        EnvConfig {
-            max_score: Some(max_score),
-            ..self.config.train_env()
-        }
+        self.config.env.eval_env(max_score)
     }
 }
 
