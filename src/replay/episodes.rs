@@ -16,12 +16,19 @@
 use std::collections::VecDeque;
 
 use rand::{Rng, RngExt};
-use serde::{Deserialize, Serialize};
+use serde::de::{SeqAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// An element of an observation, read as a network input.
 pub trait Element: Copy + Default + PartialEq + std::fmt::Debug {
     /// The value as a network reads it.
     fn to_input(self) -> f32;
+
+    /// Writes an episode's observations (a sequence of elements).
+    fn serialize_all<S: Serializer>(all: &[Self], s: S) -> Result<S::Ok, S::Error>;
+
+    /// Reads what [`Element::serialize_all`] wrote.
+    fn deserialize_all<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Self>, D::Error>;
 }
 
 /// Features are stored normalized, as the network reads them.
@@ -29,20 +36,73 @@ impl Element for f32 {
     fn to_input(self) -> f32 {
         self
     }
+
+    fn serialize_all<S: Serializer>(all: &[Self], s: S) -> Result<S::Ok, S::Error> {
+        all.serialize(s)
+    }
+
+    fn deserialize_all<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Self>, D::Error> {
+        Vec::deserialize(d)
+    }
 }
 
 /// Pixels are stored as bytes and read as `[0, 1]`.
+///
+/// They are written as one byte string, not byte by byte: in postcard both are the length and
+/// then the bytes (so checkpoints of either way read the same), but the byte string is one copy
+/// where a sequence is a call per pixel (a 1.28 GB memory of frames: ~10 s of a checkpoint's
+/// time, see `cargo bench --bench checkpoint`).
 impl Element for u8 {
     fn to_input(self) -> f32 {
         self as f32 * (1.0 / 255.0)
     }
+
+    fn serialize_all<S: Serializer>(all: &[Self], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(all)
+    }
+
+    fn deserialize_all<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Self>, D::Error> {
+        d.deserialize_bytes(Bytes)
+    }
+}
+
+/// Reads a byte string, or a sequence of bytes from a format that writes it so.
+struct Bytes;
+
+impl<'de> Visitor<'de> for Bytes {
+    type Value = Vec<u8>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("the pixels of an episode's frames")
+    }
+
+    fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<Vec<u8>, E> {
+        Ok(v.to_vec())
+    }
+
+    fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<Vec<u8>, E> {
+        Ok(v)
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<u8>, A::Error> {
+        let mut v = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 20));
+        while let Some(b) = seq.next_element()? {
+            v.push(b);
+        }
+        Ok(v)
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "E: Element")]
 struct Episode<E> {
     /// Unique in the memory's life; a new one when a finished episode loses its oldest steps.
     id: u64,
     /// `(steps + 1) * obs_len` elements: every observation of the episode once.
+    #[serde(
+        serialize_with = "E::serialize_all",
+        deserialize_with = "E::deserialize_all"
+    )]
     obs: Vec<E>,
     actions: Vec<u8>,
     rewards: Vec<f32>,
@@ -63,6 +123,7 @@ pub type Slot = (usize, usize);
 
 /// Whole episodes of play, at most `capacity` transitions of them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "E: Element")]
 pub struct EpisodeReplay<E> {
     obs_len: usize,
     stack: usize,
@@ -483,6 +544,38 @@ mod tests {
         let bytes = postcard::to_stdvec(&m).unwrap();
         let back: EpisodeReplay<u8> = postcard::from_bytes(&bytes).unwrap();
         assert_eq!(back, m);
+    }
+
+    #[test]
+    fn frames_are_written_as_postcard_writes_a_sequence_of_bytes() {
+        // Checkpoints written before frames were written as byte strings read the same.
+        #[derive(Serialize)]
+        struct PerElement {
+            id: u64,
+            obs: Vec<u8>,
+            actions: Vec<u8>,
+            rewards: Vec<f32>,
+            terminal: bool,
+            open: bool,
+        }
+        let mut m = EpisodeReplay::<u8>::new(10, 300, 2);
+        let id = m.begin(&[7; 300]);
+        m.push(id, 1, 0.5, &[200; 300], true, true);
+        let e = &m.episodes[0];
+        let old = PerElement {
+            id: e.id,
+            obs: e.obs.clone(),
+            actions: e.actions.clone(),
+            rewards: e.rewards.clone(),
+            terminal: e.terminal,
+            open: e.open,
+        };
+        let bytes = postcard::to_stdvec(e).unwrap();
+        assert_eq!(bytes, postcard::to_stdvec(&old).unwrap());
+        assert_eq!(postcard::from_bytes::<Episode<u8>>(&bytes).unwrap(), *e);
+        // A self-describing format reads its own sequences too.
+        let json = serde_json::to_string(e).unwrap();
+        assert_eq!(serde_json::from_str::<Episode<u8>>(&json).unwrap(), *e);
     }
 
     #[test]
