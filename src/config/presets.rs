@@ -22,9 +22,10 @@ pub enum Preset {
     /// over 200,000 steps, hard target copies every 1000 updates, training episodes truncated
     /// at 30 pipes, an evaluation every 250 episodes, 16,000 episodes (`docs/results.md`).
     Ffnn,
-    /// The shipped CNN's recipe (run D): 2 frames, EBU, a 200,000-frame replay, soft target
-    /// updates (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a
-    /// million steps, training episodes truncated at 1000, 2,000,000 env steps.
+    /// The shipped CNN's recipe: 2 frames, EBU, a 200,000-frame replay, soft target updates
+    /// (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a million
+    /// steps, training episodes truncated at 30 pipes, 2,000,000 env steps, the best of 5
+    /// finalists.
     Cnn,
 }
 
