@@ -42,7 +42,9 @@ pub enum Part {
     Validation,
     /// The finalists' second validation at the run's end.
     Finalists,
-    /// The final evaluation on the protocol's courses.
+    /// The run's last evaluation: on the protocol's courses, as many and at the cap of its
+    /// validations (`flapai experiment seeds` evaluates the chosen model on all 100 at the
+    /// protocol's cap after the run, timed apart).
     Protocol,
     /// Writing checkpoints (`best.ckpt`, the finalists' and the periodic ones) and pruning them.
     Checkpoint,

@@ -96,13 +96,16 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     assert!(out.join("curves.png").is_file() && out.join("report.md").is_file());
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("flapai experiment seeds --preset "), "{md}");
-    // Where each run's time went: a row a seed, the protocol's final evaluation timed.
-    assert!(md.contains("Where the training time went"), "{md}");
+    // Where each run's time went: a row a seed, the run's last evaluation and the chosen
+    // model's protocol evaluation timed.
+    assert!(md.contains("Where the time went"), "{md}");
+    assert!(md.contains("| other | chosen model | in all |"), "{md}");
     for x in results {
         assert!(
             x["time"]["seconds"]["protocol"].as_f64().unwrap() > 0.0,
             "{x}"
         );
+        assert!(x["protocol_seconds"].as_f64().unwrap() > 0.0, "{x}");
     }
     assert_eq!(r["command"].as_str().unwrap().lines().count(), 1);
     // The same command again: nothing to train, the same report.

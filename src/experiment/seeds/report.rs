@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +46,9 @@ pub struct SeedResult {
     pub env_steps_to_chosen: Option<u64>,
     /// Its chosen model on the protocol's courses.
     pub protocol: Option<ProtocolScore>,
+    /// That evaluation's wall seconds (none where an older flapai evaluated it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protocol_seconds: Option<f64>,
     /// Where the run's time went (its `timings.json`; none for a run of an older flapai).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time: Option<Timings>,
@@ -104,6 +108,9 @@ struct Cached {
     checkpoint: String,
     episode: u64,
     score: ProtocolScore,
+    /// The evaluation's wall seconds (absent in the files of an older flapai).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    seconds: Option<f64>,
 }
 
 /// A run's chosen model's protocol evaluation, beside the run.
@@ -139,6 +146,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         None => {
             eprintln!("seed {seed}: evaluating its chosen model on the protocol's courses");
             let env = loaded.config.train_env();
+            let start = Instant::now();
             let report = evaluate(
                 &loaded.policy,
                 &env,
@@ -150,6 +158,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
                 checkpoint: checkpoint.clone(),
                 episode: loaded.episode,
                 score: ProtocolScore::from(&report),
+                seconds: Some(start.elapsed().as_secs_f64()),
             }
         }
     };
@@ -176,7 +185,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         let json = serde_json::to_vec_pretty(&evaluated).expect("a score always serializes");
         write_atomic(&cache, &json)?;
     }
-    let score = evaluated.score;
+    let (score, protocol_seconds) = (evaluated.score, evaluated.seconds);
     let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
     // The chosen model's row (rows are in episode order): its time, and the env steps up to it.
     let chosen = rows.iter().position(|r| r.episode == loaded.episode);
@@ -190,6 +199,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         minutes_total: rows.last().map(|r| r.wall_s / 60.0),
         env_steps_to_chosen: chosen.map(|i| env_steps(&rows[..=i])),
         protocol: Some(score),
+        protocol_seconds,
         time: Timings::read(&dir)?,
     })
 }
@@ -212,6 +222,7 @@ pub(crate) fn write(plan: &SeedsPlan, out: &Path, left: &[(u64, String)]) -> Res
                 minutes_total: None,
                 env_steps_to_chosen: None,
                 protocol: None,
+                protocol_seconds: None,
                 time: None,
             });
             continue;
@@ -433,8 +444,9 @@ pub fn markdown(r: &SeedsReport) -> String {
 
 /// The report's table of where each run's time went, in minutes and as shares of the run.
 /// "other" is the loop's time that no part covers (its bookkeeping; the whole play of a tabular
-/// agent). A run resumed from a run of an older flapai is timed from that episode on (the seed's
-/// cell says so).
+/// agent); "chosen model" is the protocol evaluation of the run's chosen model (100 courses at
+/// the cap), which the experiment plays after the run. A run resumed from a run of an older
+/// flapai is timed from that episode on (the seed's cell says so).
 fn time_table(s: &mut String, results: &[SeedResult]) {
     let timed: Vec<(&SeedResult, &Timings)> = results
         .iter()
@@ -446,26 +458,36 @@ fn time_table(s: &mut String, results: &[SeedResult]) {
     let parts = <Part as clap::ValueEnum>::value_variants();
     let _ = writeln!(
         s,
-        "\nWhere the training time went (`timings.json`: minutes, and the share of the timed \
-         total; the runs' own final evaluation included, this report's not):\n"
+        "\nWhere the time went (`timings.json`, and the chosen model's evaluation on the \
+         protocol's {EVAL_EPISODES} courses at cap {EVAL_MAX_SCORE}: minutes, and the share of \
+         the whole; \"protocol\" is the run's own last evaluation):\n"
     );
     let head: Vec<&str> = parts.iter().map(|p| p.name()).collect();
-    let _ = writeln!(s, "| seed | {} | other | timed total |", head.join(" | "));
-    let _ = writeln!(s, "|---:|{}---:|---:|", "---:|".repeat(parts.len()));
+    let _ = writeln!(
+        s,
+        "| seed | {} | other | chosen model | in all |",
+        head.join(" | ")
+    );
+    let _ = writeln!(s, "|---:|{}---:|---:|---:|", "---:|".repeat(parts.len()));
     for (x, t) in timed {
         // The loop's wall time, from the first episode (or the resume) timed to the run's end.
         let timed: f64 = t.seconds.values().sum();
         let other = (t.wall_s - timed).max(0.0);
-        let total = timed + other;
+        let chosen = x.protocol_seconds.unwrap_or(0.0);
+        let total = timed + other + chosen;
         let cell = |sec: f64| format!("{:.1} ({:.0}%)", sec / 60.0, 100.0 * sec / total);
         let cells: Vec<String> = parts.iter().map(|&p| cell(t.of(p))).collect();
         let since = match t.since_episode {
             0 => String::new(),
             e => format!(" (from episode {e})"),
         };
+        let chosen = match x.protocol_seconds {
+            Some(sec) => cell(sec),
+            None => "-".into(),
+        };
         let _ = writeln!(
             s,
-            "| {}{since} | {} | {} | {:.1} |",
+            "| {}{since} | {} | {} | {chosen} | {:.1} |",
             x.seed,
             cells.join(" | "),
             cell(other),
