@@ -3,9 +3,10 @@
 //!
 //! `cargo bench --bench checkpoint [-- TRANSITIONS]` (default 50,000) fills a memory with frames
 //! of real play, then times, in one window, [`flapai::checkpoint::save`] and `load` of it, and
-//! the same frames written as postcard sequences of bytes, a call per pixel (how checkpoints were
-//! written before frames were written as byte strings; postcard gives both the same bytes). Files go
-//! to `FLAPAI_BENCH_DIR` (default `target/`); `/dev/shm` leaves the disk out.
+//! the same frames as a `Vec<Vec<u8>>`, which serde writes as sequences, a call per pixel (how
+//! checkpoints were written before frames were written as byte strings; postcard gives both the
+//! same bytes). Files go to `FLAPAI_BENCH_DIR` (default `target/`); `/dev/shm` leaves the disk
+//! out.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -14,28 +15,6 @@ use flapai::bench::random_actions;
 use flapai::checkpoint::{self, Kind};
 use flapai::replay::EpisodeReplay;
 use flapai::sim::{Env, EnvConfig, FRAME_LEN, render_frame};
-use serde::ser::{Serialize, SerializeSeq, Serializer};
-
-/// The reference: every episode's frames as a sequence of bytes.
-struct PerPixel<'a>(&'a [Vec<u8>]);
-
-impl Serialize for PerPixel<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut t = s.serialize_seq(Some(self.0.len()))?;
-        for e in self.0 {
-            t.serialize_element(&Seq(e))?;
-        }
-        t.end()
-    }
-}
-
-struct Seq<'a>(&'a [u8]);
-
-impl Serialize for Seq<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(self.0)
-    }
-}
 
 fn main() {
     let transitions: usize = std::env::args()
@@ -68,7 +47,7 @@ fn main() {
         "the memory read back is the one written"
     );
     let (save_ref, load_ref) = (
-        time(|| checkpoint::save(&before, Kind::Network, &PerPixel(&episodes)).unwrap()),
+        time(|| checkpoint::save(&before, Kind::Network, &episodes).unwrap()),
         time(|| {
             let back: Vec<Vec<u8>> = checkpoint::load(&before, Kind::Network).unwrap();
             assert!(back.len() == episodes.len());
@@ -96,26 +75,23 @@ fn play(transitions: usize) -> (EpisodeReplay<u8>, Vec<Vec<u8>>) {
     let mut env = Env::new(EnvConfig::default(), 0);
     let mut frame = vec![0u8; FRAME_LEN];
     let mut episodes = Vec::new();
-    let mut current = Vec::new();
-    let mut begin = |env: &Env, memory: &mut EpisodeReplay<u8>, current: &mut Vec<u8>| {
-        render_frame(env.game(), &mut frame);
-        current.extend_from_slice(&frame);
-        memory.begin(&frame)
-    };
-    let mut id = begin(&env, &mut memory, &mut current);
+    render_frame(env.game(), &mut frame);
+    let mut current = frame.clone();
+    let mut id = memory.begin(&frame);
     let actions = random_actions(1);
     for k in 0..transitions {
         let action = actions[k % actions.len()];
         let step = env.step(action);
-        let mut next = vec![0u8; FRAME_LEN];
-        render_frame(env.game(), &mut next);
-        current.extend_from_slice(&next);
+        render_frame(env.game(), &mut frame);
+        current.extend_from_slice(&frame);
         let end = step.terminated || step.truncated;
-        memory.push(id, action as u8, step.reward, &next, step.terminated, end);
+        memory.push(id, action as u8, step.reward, &frame, step.terminated, end);
         if end {
             episodes.push(std::mem::take(&mut current));
             env.reset(None);
-            id = begin(&env, &mut memory, &mut current);
+            render_frame(env.game(), &mut frame);
+            current.extend_from_slice(&frame);
+            id = memory.begin(&frame);
         }
     }
     episodes.push(current);

@@ -481,10 +481,7 @@ fn time_table(s: &mut String, results: &[SeedResult]) {
             0 => String::new(),
             e => format!(" (from episode {e})"),
         };
-        let chosen = match x.protocol_seconds {
-            Some(sec) => cell(sec),
-            None => "-".into(),
-        };
+        let chosen = x.protocol_seconds.map_or("-".into(), cell);
         let _ = writeln!(
             s,
             "| {}{since} | {} | {} | {chosen} | {:.1} |",
