@@ -11,6 +11,7 @@ use cli::{Cli, Command, play, tools, train};
 
 fn main() -> ExitCode {
     flapai::platform::malloc::keep_freed_memory();
+    flapai::platform::signal::watch_pauses();
     let cli = Cli::parse();
     if let Err(e) = flapai::platform::simd::check() {
         eprintln!("error: {e}");

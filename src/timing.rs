@@ -5,7 +5,9 @@
 //! twice).
 //!
 //! The parts are disjoint: no timed part runs inside another. What no part covers (the loop's
-//! own bookkeeping, the tabular agents' play) is `wall_s` minus their sum.
+//! own bookkeeping, the tabular agents' play) is `wall_s` minus their sum. Time the process
+//! spent stopped (SIGSTOP, Ctrl-Z: a run paused for a benchmark) is in no part and not in
+//! `wall_s` ([`Stopwatch`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -57,7 +59,7 @@ impl crate::named::Named for Part {}
 const PARTS: usize = 10;
 static NANOS: [AtomicU64; PARTS] = [const { AtomicU64::new(0) }; PARTS];
 
-/// Runs `f`, adding its wall time to `part`.
+/// Runs `f`, adding its wall time to `part` (less any time the process was stopped in it).
 #[inline]
 pub fn time<T>(part: Part, f: impl FnOnce() -> T) -> T {
     // No clock in a web page (std's `Instant` panics on wasm32-unknown-unknown): untimed.
@@ -68,11 +70,45 @@ pub fn time<T>(part: Part, f: impl FnOnce() -> T) -> T {
     }
     #[cfg(not(target_arch = "wasm32"))]
     {
-        let start = std::time::Instant::now();
+        let watch = Stopwatch::start();
         let out = f();
-        let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        NANOS[part as usize].fetch_add(nanos, Ordering::Relaxed);
+        NANOS[part as usize].fetch_add(watch.nanos(), Ordering::Relaxed);
         out
+    }
+}
+
+/// Wall time since it started, less the time the process spent stopped in it (SIGSTOP,
+/// Ctrl-Z), as far as [`crate::platform::signal::watch_pauses`] saw: the time a run worked.
+#[derive(Clone, Copy, Debug)]
+pub struct Stopwatch {
+    start: std::time::Instant,
+    stopped: u64,
+}
+
+impl Stopwatch {
+    /// A stopwatch started now.
+    pub fn start() -> Stopwatch {
+        Stopwatch {
+            start: std::time::Instant::now(),
+            stopped: crate::platform::signal::stopped_nanos(),
+        }
+    }
+
+    /// Nanoseconds worked since the start.
+    pub fn nanos(&self) -> u64 {
+        let wall = u64::try_from(self.start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let stopped = crate::platform::signal::stopped_nanos().saturating_sub(self.stopped);
+        wall.saturating_sub(stopped)
+    }
+
+    /// Seconds worked since the start.
+    pub fn seconds(&self) -> f64 {
+        self.nanos() as f64 * 1e-9
+    }
+
+    /// The time worked since the start.
+    pub fn elapsed(&self) -> std::time::Duration {
+        std::time::Duration::from_nanos(self.nanos())
     }
 }
 

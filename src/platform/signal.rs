@@ -1,7 +1,8 @@
 //! Signals: the requests to stop that a training run heeds (Ctrl-C, SIGTERM, and the SIGUSR1
 //! that Slurm sends before a job's time limit), and asking another process to stop (what
 //! `flapai experiment seeds` does to its training runs when it is itself stopped: each run then
-//! checkpoints and exits, as on Ctrl-C).
+//! checkpoints and exits, as on Ctrl-C), and the time this process spent stopped (SIGSTOP,
+//! Ctrl-Z), which its time tables leave out.
 
 #[cfg(not(target_arch = "wasm32"))]
 use std::sync::Once;
@@ -90,5 +91,94 @@ pub fn process_alive(pid: u32) -> bool {
     {
         let _ = pid;
         true
+    }
+}
+
+/// Nanoseconds this process has spent stopped (by SIGSTOP, or Ctrl-Z's SIGTSTP) and then
+/// continued, since [`watch_pauses`] began watching: 0 where there are no signals.
+pub fn stopped_nanos() -> u64 {
+    #[cfg(unix)]
+    {
+        pauses::STOPPED.load(Ordering::Relaxed)
+    }
+    #[cfg(not(unix))]
+    {
+        0
+    }
+}
+
+/// Starts watching for pauses, once per process: a thread notes the time every
+/// [`pauses::TICK`], and the SIGCONT that ends a stop adds the time since its last note to
+/// [`stopped_nanos`]. A stopped process cannot see its own stop begin (SIGSTOP cannot be
+/// caught); the thread's last note before it is at most a tick old.
+pub fn watch_pauses() {
+    #[cfg(unix)]
+    {
+        static ONCE: Once = Once::new();
+        ONCE.call_once(|| {
+            pauses::LAST_TICK.store(pauses::now(), Ordering::Relaxed);
+            let handler = pauses::on_cont as extern "C" fn(libc::c_int);
+            // SAFETY: the handler reads the monotonic clock (`clock_gettime` is
+            // async-signal-safe) and touches only atomics; it lives for the whole program.
+            unsafe {
+                libc::signal(libc::SIGCONT, handler as libc::sighandler_t);
+            }
+            let spawned = std::thread::Builder::new()
+                .name("flapai-pauses".into())
+                .spawn(|| {
+                    loop {
+                        pauses::LAST_TICK.store(pauses::now(), Ordering::Relaxed);
+                        std::thread::sleep(pauses::TICK);
+                    }
+                });
+            // Without the thread a stop is counted from the watch's start: leave pauses
+            // uncounted instead.
+            if spawned.is_err() {
+                // SAFETY: restoring the default action of SIGCONT (continue) is always valid.
+                unsafe {
+                    libc::signal(libc::SIGCONT, libc::SIG_DFL);
+                }
+            }
+        });
+    }
+}
+
+#[cfg(unix)]
+mod pauses {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::time::Duration;
+
+    /// How often the watch notes the time: a stop is counted from the last note before it.
+    pub(super) const TICK: Duration = Duration::from_millis(20);
+
+    /// Nanoseconds stopped so far.
+    pub(super) static STOPPED: AtomicU64 = AtomicU64::new(0);
+
+    /// The monotonic clock at the watch's last note.
+    pub(super) static LAST_TICK: AtomicU64 = AtomicU64::new(0);
+
+    /// The monotonic clock in nanoseconds (async-signal-safe).
+    pub(super) fn now() -> u64 {
+        let mut t = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `t` is a valid timespec to write; CLOCK_MONOTONIC always exists on Linux and
+        // the BSDs.
+        unsafe {
+            libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t);
+        }
+        (t.tv_sec as u64) * 1_000_000_000 + t.tv_nsec as u64
+    }
+
+    /// SIGCONT: the time since the watch's last note, beyond a tick and a margin for a late
+    /// note, was spent stopped.
+    pub(super) extern "C" fn on_cont(_: libc::c_int) {
+        let now = now();
+        let gap = now.saturating_sub(LAST_TICK.swap(now, Ordering::Relaxed));
+        let normal = 2 * TICK.as_nanos() as u64;
+        if gap > normal {
+            STOPPED.fetch_add(gap - normal, Ordering::Relaxed);
+        }
     }
 }

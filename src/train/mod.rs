@@ -25,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::eval::{EVAL_SEED_BASE, EvalReport, evaluate};
 use crate::metrics::{EpisodeRow, EvalRow, read_rows, rewrite_rows};
 use crate::run::{FolderLock, RunDir, validate_finalists};
-use crate::timing::{Part, Timings, time};
+use crate::timing::{Part, Stopwatch, Timings, time};
 use episode_log::{EpisodeLog, Saved, progress_bar};
 
 /// Starts a new run in `dir` (refused if it exists and is not empty).
@@ -269,7 +269,7 @@ fn run_loop(
     let schedule = &config.schedule;
     let mut log = EpisodeLog::open(run, config)?;
     let mut progress = Progress::new(schedule, &counters, log.played, show_progress);
-    let (session_start, wall_before) = (Instant::now(), counters.wall_s);
+    let (session_start, wall_before) = (Stopwatch::start(), counters.wall_s);
     let mut interrupted = false;
     // Where the time goes: the run's earlier processes' (as of its last checkpoint), and this
     // one's, written beside each checkpoint.
@@ -282,7 +282,7 @@ fn run_loop(
         time(Part::Checkpoint, || {
             save(run, agent, counters, pending, saved)
         })?;
-        let wall = session_start.elapsed().as_secs_f64();
+        let wall = session_start.seconds();
         timings.plus_process(&zero, wall).write(run.path())
     };
 
@@ -293,12 +293,12 @@ fn run_loop(
         }
         // Play to the agent's next stopping point (episodes that ended in the step that reached
         // an earlier target come first).
-        counters.wall_s = wall_before + session_start.elapsed().as_secs_f64();
+        counters.wall_s = wall_before + session_start.seconds();
         let mut ended = std::mem::take(&mut pending);
         if ended.is_empty() {
             ended = agent.play(&mut counters)?;
         }
-        counters.wall_s = wall_before + session_start.elapsed().as_secs_f64();
+        counters.wall_s = wall_before + session_start.seconds();
 
         // Record the episodes that ended.
         let first = counters.episode;
@@ -353,7 +353,7 @@ fn run_loop(
     if !outcome.interrupted && !time(Part::Finalists, || validate_finalists(run, config, stop))? {
         outcome.interrupted = true;
     }
-    let wall = session_start.elapsed().as_secs_f64();
+    let wall = session_start.seconds();
     timings.plus_process(&zero, wall).write(run.path())?;
     Ok(outcome)
 }

@@ -34,6 +34,7 @@ use crate::error::{Error, Result};
 use crate::named::Named;
 use crate::platform::signal::{STOP, install_stop_handler};
 use crate::run::FolderLock;
+use crate::timing::Stopwatch;
 use crate::train::Length;
 pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
 use folder::{check_recipe, episodes_done, last_line, resume_point, stage, steps_done};
@@ -273,7 +274,7 @@ pub(crate) fn run_units(
             running.push(InFlight {
                 unit,
                 child,
-                started: Instant::now(),
+                started: Stopwatch::start(),
                 steps_then,
             });
         }
@@ -314,12 +315,13 @@ pub(crate) fn run_units(
     Ok(Some(failed))
 }
 
-/// A run of the experiment in flight: its process, when this experiment started it, and the
-/// env steps its run had played then (a resumed run's earlier steps do not count in its rate).
+/// A run of the experiment in flight: its process, the time this experiment has worked since it
+/// started it (pauses left out), and the env steps its run had played then (a resumed run's
+/// earlier steps do not count in its rate).
 struct InFlight<'a> {
     unit: &'a Unit,
     child: Child,
-    started: Instant,
+    started: Stopwatch,
     steps_then: u64,
 }
 

@@ -5,7 +5,6 @@
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
@@ -21,7 +20,7 @@ use crate::named::Named;
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
 use crate::stats::{Aggregate, Estimate, aggregate};
-use crate::timing::{Part, Timings};
+use crate::timing::{Part, Stopwatch, Timings};
 
 /// How one seed's run went, and its chosen model's evaluation on the protocol's courses.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -146,7 +145,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         None => {
             eprintln!("seed {seed}: evaluating its chosen model on the protocol's courses");
             let env = loaded.config.train_env();
-            let start = Instant::now();
+            let start = Stopwatch::start();
             let report = evaluate(
                 &loaded.policy,
                 &env,
@@ -158,7 +157,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
                 checkpoint: checkpoint.clone(),
                 episode: loaded.episode,
                 score: ProtocolScore::from(&report),
-                seconds: Some(start.elapsed().as_secs_f64()),
+                seconds: Some(start.seconds()),
             }
         }
     };
