@@ -1,7 +1,7 @@
 //! A DQN train step (batch 32) in a loop, for a profiler:
 //! `perf record -g target/release/examples/trainstep ndarray 5 [ffnn|cnn]`
 //! (the CNN on one 80 x 80 frame, as `cnn_step.py`); `... cnn infer` runs batch-32 inference
-//! (`Learner::q_values`) instead.
+//! (`Learner::q_values`) instead; `FLAPAI_BATCH=16` sets another batch size.
 use flapai::agents::net::{Batch, Learner, LearnerConfig};
 use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, QNetwork};
 use flapai::sim::FRAME_LEN;
@@ -17,12 +17,19 @@ fn main() {
     let config = LearnerConfig::REFERENCE;
     let cnn = args.get(3).is_some_and(|a| a == "cnn");
     let input_len = if cnn { FRAME_LEN } else { 3 };
+    let batch: usize = std::env::var("FLAPAI_BATCH")
+        .ok()
+        .map_or(32, |b| b.parse().expect("FLAPAI_BATCH is a batch size"));
     let b = Batch {
-        obs: (0..32 * input_len).map(|i| (i % 7) as f32 / 7.0).collect(),
-        actions: (0..32).map(|i| i % 2).collect(),
-        rewards: (0..32).map(|i| (i % 3) as f32).collect(),
-        next_obs: (0..32 * input_len).map(|i| (i % 5) as f32 / 5.0).collect(),
-        not_done: vec![1.0; 32],
+        obs: (0..batch * input_len)
+            .map(|i| (i % 7) as f32 / 7.0)
+            .collect(),
+        actions: (0..batch as i64).map(|i| i % 2).collect(),
+        rewards: (0..batch).map(|i| (i % 3) as f32).collect(),
+        next_obs: (0..batch * input_len)
+            .map(|i| (i % 5) as f32 / 5.0)
+            .collect(),
+        not_done: vec![1.0; batch],
     };
     let t = std::time::Instant::now();
     let mut n = 0u64;
@@ -42,7 +49,7 @@ fn main() {
         let infer = args.get(4).is_some_and(|a| a == "infer");
         while t.elapsed().as_secs_f64() < seconds {
             if infer {
-                std::hint::black_box(l.q_values(&b.obs, 32));
+                std::hint::black_box(l.q_values(&b.obs, batch));
             } else {
                 std::hint::black_box(l.train_dqn(&b));
             }
@@ -62,5 +69,6 @@ fn main() {
             n += 1;
         }
     }
-    println!("{:.0} steps/s", n as f64 / t.elapsed().as_secs_f64());
+    let rate = n as f64 / t.elapsed().as_secs_f64();
+    println!("{rate:.0} steps/s, {:.0} samples/s", rate * batch as f64);
 }

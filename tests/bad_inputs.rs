@@ -305,6 +305,19 @@ fn bad_arguments_are_refused_before_any_work() {
             "--checkpoint-minutes must be >= 0",
         ),
         (&["--reward-death", "inf"], "--reward-death must be finite"),
+        (
+            &["--frame-skip", "0"],
+            "--frame-skip must be 1 to 8 frames a step, not 0",
+        ),
+        (&["--frame-skip", "9"], "not 9"),
+        (
+            &["--agent", "ffnn", "--augment-shift", "2"],
+            "--augment-shift is for the CNN in --mode ebu, not ffnn in --mode ebu",
+        ),
+        (
+            &["--agent", "cnn", "--augment-shift", "9"],
+            "--augment-shift must be at most 8 pixels, not 9",
+        ),
     ];
     for (args, msg) in cases {
         let mut full = vec!["train", "--run-dir", r];

@@ -164,6 +164,68 @@ fn custom_rewards_are_paid() {
     assert_eq!(total, 32.0 - 3.0);
 }
 
+/// A step of a frame-skipping env is that many frames of an env that plays every frame, with
+/// the same action, their rewards summed; a death or a limit ends it early.
+#[test]
+fn a_frame_skip_plays_its_frames_with_one_action() {
+    let actions = random_actions(11);
+    for physics in [Physics::Ple, Physics::Classic] {
+        for skip in [2, 3] {
+            let every = EnvConfig {
+                physics,
+                max_score: Some(3),
+                ..EnvConfig::default()
+            };
+            let skipping = EnvConfig {
+                frame_skip: skip,
+                ..every.clone()
+            };
+            let (mut one, mut k) = (Env::new(every, 5), Env::new(skipping, 5));
+            let (mut steps, mut ends) = (0, 0);
+            for &action in actions.iter().take(3000) {
+                let s = k.step(action);
+                let (mut reward, mut frames) = (0.0, 0);
+                let last = loop {
+                    let f = one.step(action);
+                    reward += f.reward;
+                    frames += 1;
+                    if frames == skip || f.terminated || f.truncated {
+                        break f;
+                    }
+                };
+                assert_eq!(
+                    (s.observation, s.terminated, s.truncated, s.score),
+                    (
+                        last.observation,
+                        last.terminated,
+                        last.truncated,
+                        last.score
+                    ),
+                    "{physics:?}, skip {skip}, step {steps}"
+                );
+                assert!((s.reward - reward).abs() < 1e-5, "{} vs {reward}", s.reward);
+                assert_eq!(one.game(), k.game());
+                steps += 1;
+                if s.terminated || s.truncated {
+                    ends += 1;
+                    one.reset(None);
+                    k.reset(None);
+                    steps = 0;
+                } else {
+                    assert_eq!(k.steps(), steps);
+                }
+            }
+            assert!(ends > 10, "{physics:?}, skip {skip}: {ends} episodes");
+        }
+    }
+    let bad = EnvConfig {
+        frame_skip: 0,
+        ..EnvConfig::default()
+    };
+    let err = bad.check().unwrap_err().to_string();
+    assert!(err.contains("frame skip"), "{err}");
+}
+
 /// The vectorized env must equal N envs stepped one by one, auto-reset included, on both its
 /// sequential (little work per step) and its parallel path.
 #[test]

@@ -245,6 +245,44 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
     }
 }
 
+/// The CNN with random-shift augmentation: a run stopped and resumed equals one left alone
+/// (the shifts are drawn from the run's counters, not from a generator), and the shifts change
+/// what it learns.
+#[test]
+fn the_cnn_with_shifted_frames_resumes_exactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain = net(small(AgentKind::Cnn, LearnMode::Ebu, 6), |n| {
+        n.batch_size = 4;
+        n.train_every = 8;
+        n.learning_starts = 50;
+    });
+    let mut config = net(plain.clone(), |n| n.augment_shift = 4);
+    config.checkpoints.every = 2;
+    config.evaluation.episodes = 2;
+    config.evaluation.max_score = 1;
+    let (whole, split, unshifted) = (
+        tmp.path().join("whole"),
+        tmp.path().join("split"),
+        tmp.path().join("unshifted"),
+    );
+    train_new(&config, &whole, false).unwrap();
+    let r = rows(&whole);
+    assert!(r.iter().any(|row| row.8.is_some()), "no update was made");
+    train_new(&episodes(config.clone(), 5), &split, false).unwrap();
+    std::fs::remove_file(split.join("checkpoints/episode-00000005.ckpt")).unwrap();
+    train_resume(&split, Length::episodes(6), false).unwrap();
+    assert_eq!(r, rows(&split));
+    let mut plain = plain;
+    (plain.checkpoints, plain.evaluation) = (config.checkpoints.clone(), config.evaluation.clone());
+    train_new(&plain, &unshifted, false).unwrap();
+    let losses = |rows: &[DeterministicRow]| rows.iter().map(|row| row.8).collect::<Vec<_>>();
+    assert_ne!(
+        losses(&r),
+        losses(&rows(&unshifted)),
+        "the shifts changed nothing"
+    );
+}
+
 /// Several envs side by side: a run stopped mid-game (episodes that ended past the target wait
 /// in the checkpoint) and resumed, from its last checkpoint or the one before, equals one left
 /// alone.
@@ -278,6 +316,30 @@ fn vectorized_runs_resume_exactly_mid_game() {
             assert_eq!(r, rows(&split), "{agent:?} {mode:?} drop_last={drop_last}");
         }
     }
+}
+
+/// A run that skips frames keeps skipping them across a resume in the middle of its games (a
+/// checkpoint's games do not hold the frame skip: the run's config gives it back), and its
+/// config says so; a run of every frame leaves the key out.
+#[test]
+fn a_frame_skipping_run_resumes_exactly_mid_game() {
+    let tmp = tempfile::tempdir().unwrap();
+    let every = net(small(AgentKind::Ffnn, LearnMode::Ebu, 40), |n| n.envs = 4);
+    let mut config = every.clone();
+    config.env.frame_skip = 3;
+    let whole = tmp.path().join("whole");
+    train_new(&config, &whole, false).unwrap();
+    let r = rows(&whole);
+    let split = tmp.path().join("split");
+    train_new(&episodes(config.clone(), 25), &split, false).unwrap();
+    train_resume(&split, Length::episodes(40), false).unwrap();
+    assert_eq!(r, rows(&split));
+    let every_dir = tmp.path().join("every");
+    train_new(&every, &every_dir, false).unwrap();
+    assert_ne!(r, rows(&every_dir), "the frame skip changed nothing");
+    let config_json = |dir: &Path| std::fs::read_to_string(dir.join("config.json")).unwrap();
+    assert!(config_json(&whole).contains("\"frame_skip\": 3"));
+    assert!(!config_json(&every_dir).contains("frame_skip"));
 }
 
 /// A run of `--total-steps` ends at the first episode end where its finished episodes have

@@ -91,6 +91,7 @@ pub(crate) fn env_config(
         course: CourseSpec::Random,
         max_steps,
         max_score,
+        frame_skip: 1,
     };
     config.check().map_err(to_py_err)?;
     Ok(config)

@@ -102,6 +102,7 @@ impl From<LegacyConfig> for RunConfig {
                 epsilon_steps: o.epsilon_steps,
                 ebu_beta: o.ebu_beta,
                 advantage_alpha: 0.0,
+                augment_shift: 0,
                 double_dqn: o.double_dqn,
                 huber: !o.mse,
                 grad_clip: o.grad_clip,
@@ -134,6 +135,7 @@ impl From<LegacyConfig> for RunConfig {
                 reward_pipe: o.reward_pipe,
                 reward_death: o.reward_death,
                 train_max_score: o.train_max_score,
+                frame_skip: 1,
             },
             family,
             schedule: Schedule {

@@ -50,6 +50,17 @@ pub struct EnvSettings {
     pub reward_death: f32,
     /// Truncate a training episode at this score (a time limit: it is still bootstrapped).
     pub train_max_score: u32,
+    /// Frames a step plays with its action (PLE's `frame_skip`; 1, every frame, is the paper's
+    /// game). Runs that play every frame leave it out of their config.
+    #[serde(
+        default = "crate::sim::env::every_frame",
+        skip_serializing_if = "plays_every_frame"
+    )]
+    pub frame_skip: u32,
+}
+
+fn plays_every_frame(frames: &u32) -> bool {
+    *frames == 1
 }
 
 impl Default for EnvSettings {
@@ -60,6 +71,7 @@ impl Default for EnvSettings {
             reward_pipe: 5.0,
             reward_death: -1000.0,
             train_max_score: 10_000,
+            frame_skip: 1,
         }
     }
 }
@@ -82,6 +94,7 @@ impl EnvSettings {
             course: CourseSpec::Random,
             max_steps: None,
             max_score: Some(self.train_max_score),
+            frame_skip: self.frame_skip,
         }
     }
 
@@ -318,6 +331,13 @@ impl RunConfig {
             if v == 0 {
                 return bad(format!("--{name} must be positive, not 0"));
             }
+        }
+        if !(1..=crate::sim::MAX_FRAME_SKIP).contains(&self.env.frame_skip) {
+            return bad(format!(
+                "--frame-skip must be 1 to {} frames a step, not {}",
+                crate::sim::MAX_FRAME_SKIP,
+                self.env.frame_skip
+            ));
         }
         if let Some(f) = self.evaluation.finalists {
             if f.count == 0 {

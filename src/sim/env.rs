@@ -82,6 +82,16 @@ pub struct EnvConfig {
     pub max_steps: Option<u64>,
     /// Truncate an episode once the score reaches this.
     pub max_score: Option<u32>,
+    /// Frames a step plays, each with the step's action (PLE's `frame_skip`): 1 plays every
+    /// frame (PLE's default and the paper's game). A checkpoint's games leave it out (their
+    /// layout predates it): a resumed game takes it from its run's config.
+    #[serde(skip, default = "every_frame")]
+    pub frame_skip: u32,
+}
+
+/// The frame skip of a config that does not give one: every frame.
+pub(crate) fn every_frame() -> u32 {
+    1
 }
 
 impl Default for EnvConfig {
@@ -92,6 +102,7 @@ impl Default for EnvConfig {
             course: CourseSpec::Random,
             max_steps: None,
             max_score: None,
+            frame_skip: 1,
         }
     }
 }
@@ -112,9 +123,19 @@ impl EnvConfig {
                 "max_score and max_steps must be positive (or none for no limit)",
             ));
         }
+        if !(1..=MAX_FRAME_SKIP).contains(&self.frame_skip) {
+            return Err(crate::Error::invalid(format!(
+                "the frame skip must be 1 to {MAX_FRAME_SKIP} frames a step, not {}",
+                self.frame_skip
+            )));
+        }
         Ok(())
     }
 }
+
+/// The most frames a step may play ([`EnvConfig::frame_skip`]): 8 are a quarter of a second of
+/// the game's 30 frames a second, in which a falling bird drops most of a gap's height.
+pub const MAX_FRAME_SKIP: u32 = 8;
 
 /// The result of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -178,7 +199,8 @@ impl Env {
         self.game.features()
     }
 
-    /// Plays one frame.
+    /// Plays one step: [`EnvConfig::frame_skip`] frames with `action` (fewer if the bird dies
+    /// or a limit is reached first), their rewards summed.
     ///
     /// # Panics
     /// If the episode is over and [`Env::reset`] was not called.
@@ -190,11 +212,21 @@ impl Env {
             !self.over,
             "Env::step after the episode ended: call reset first"
         );
+        let flap = action == Action::Flap;
+        if self.config.frame_skip == 1 {
+            self.frame(flap, 1)
+        } else {
+            self.skipping_step(flap)
+        }
+    }
+
+    /// Plays one frame, which counts `counted` steps (0 for a step's frames before its last:
+    /// the step limit is then not reached, as the episode goes on).
+    #[inline(always)]
+    fn frame(&mut self, flap: bool, counted: u64) -> Step {
         let course = &mut self.course;
-        let (out, observation) = self
-            .game
-            .advance_observed(action == Action::Flap, || course.next_gap());
-        self.steps += 1;
+        let (out, observation) = self.game.advance_observed(flap, || course.next_gap());
+        self.steps += counted;
         let rewards = &self.config.rewards;
         let reward = if out.died {
             rewards.death
@@ -215,6 +247,32 @@ impl Env {
             truncated,
             score: self.game.score,
         }
+    }
+
+    /// A step of several frames, apart from the inlined step of one frame (the paper's game,
+    /// and what the fast paths play).
+    #[inline(never)]
+    fn skipping_step(&mut self, flap: bool) -> Step {
+        let mut reward = 0.0;
+        for _ in 1..self.config.frame_skip {
+            let frame = self.frame(flap, 0);
+            reward += frame.reward;
+            if self.over {
+                self.steps += 1;
+                return Step { reward, ..frame };
+            }
+        }
+        let last = self.frame(flap, 1);
+        Step {
+            reward: reward + last.reward,
+            ..last
+        }
+    }
+
+    /// Takes the frame skip of the run's config: a game restored from a checkpoint, which does
+    /// not hold it ([`EnvConfig::frame_skip`]), plays on as its run does.
+    pub(crate) fn set_frame_skip(&mut self, frames: u32) {
+        self.config.frame_skip = frames;
     }
 
     /// The current features (the observation the last step or reset returned).

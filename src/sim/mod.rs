@@ -38,7 +38,7 @@ pub mod record;
 pub mod sprites;
 
 pub use course::{Course, CourseSpec};
-pub use env::{Action, Env, EnvConfig, Rewards, Step};
+pub use env::{Action, Env, EnvConfig, MAX_FRAME_SKIP, Rewards, Step};
 pub use frame::{FRAME_LEN, FRAME_SIDE, fill_stack, push_frame, render_frame};
 pub use observe::{Features, GameState};
 pub use physics::{Game, Physics};

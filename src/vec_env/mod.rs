@@ -153,9 +153,14 @@ impl VecEnv {
     /// `options` say.
     ///
     /// # Panics
-    /// If `n` is 0, or `options.simd` names a level this CPU does not have.
+    /// If `n` is 0, if `config` skips frames (the vectorized game plays every frame), or if
+    /// `options.simd` names a level this CPU does not have.
     pub fn with_options(config: &EnvConfig, n: usize, seed: u64, options: VecOptions) -> VecEnv {
         assert!(n > 0, "a VecEnv needs at least one env");
+        assert_eq!(
+            config.frame_skip, 1,
+            "a VecEnv plays every frame: step a single Env to skip frames"
+        );
         let stack = options.frames;
         let threads = options.threads.unwrap_or_else(|| {
             let work = if stack > 0 { n * 100 } else { n };

@@ -163,7 +163,8 @@ impl NetAgent {
         let mut players: Vec<Player> = ck
             .players
             .into_iter()
-            .map(|p| {
+            .map(|mut p| {
+                p.env.set_frame_skip(env.frame_skip);
                 if replay.index_of(p.episode).is_some() {
                     p
                 } else {
@@ -244,6 +245,8 @@ impl NetAgent {
                     gamma: c.gamma as f32,
                     beta: c.ebu_beta as f32,
                     advantage_alpha: c.advantage_alpha as f32,
+                    shift: c.augment_shift,
+                    draw: counters.updates,
                 };
                 let batch = time(Part::Targets, || {
                     self.ebu

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::learner::{Batch, Learner};
 use super::replay::Replay;
 use crate::replay::Slot;
+use crate::sim::{FRAME_LEN, FRAME_SIDE};
 
 /// The DQN batch of these transitions: inputs of s and s', actions, rewards, not-done flags.
 pub fn batch_of(replay: &Replay, slots: &[Slot]) -> Batch {
@@ -100,6 +101,67 @@ pub struct Sweep {
     pub beta: f32,
     /// Advantage learning's alpha (0: plain EBU targets).
     pub advantage_alpha: f32,
+    /// Frames: the most pixels an input is shifted by along each axis ([`shift_frames`]; 0:
+    /// none).
+    pub shift: u32,
+    /// The draw of the shifts: the run's updates so far (a resume draws the same).
+    pub draw: u64,
+}
+
+/// The forward pass an input is shifted for ([`shift_inputs`]): each draws its own shifts.
+#[derive(Clone, Copy, Debug)]
+enum Pass {
+    Targets = 1,
+    Update = 2,
+}
+
+/// The shift of input `t` of episode `id` in `pass` of `draw`, each axis in -max..=max.
+fn shift_of(max: u32, draw: u64, id: u64, t: usize, pass: Pass) -> (isize, isize) {
+    let mut h = draw
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add(id.wrapping_mul(0xbf58_476d_1ce4_e5b9))
+        .wrapping_add((t as u64).wrapping_mul(0x94d0_49bb_1331_11eb))
+        .wrapping_add(pass as u64);
+    // splitmix64's finalizer.
+    h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    h ^= h >> 31;
+    let span = 2 * u64::from(max) + 1;
+    let max = max as isize;
+    ((h % span) as isize - max, ((h >> 32) % span) as isize - max)
+}
+
+/// Moves every 80 x 80 frame of `input` by (dx, dy): the pixel at (x, y) becomes the one at
+/// (x - dx, y - dy), clamped to the frame.
+pub fn shift_frames(input: &mut [f32], (dx, dy): (isize, isize), scratch: &mut Vec<f32>) {
+    let last = FRAME_SIDE as isize - 1;
+    for frame in input.chunks_exact_mut(FRAME_LEN) {
+        scratch.clear();
+        scratch.extend_from_slice(frame);
+        for (y, out_row) in frame.chunks_exact_mut(FRAME_SIDE).enumerate() {
+            let from = (y as isize - dy).clamp(0, last) as usize;
+            let row = &scratch[from * FRAME_SIDE..(from + 1) * FRAME_SIDE];
+            for (x, out) in out_row.iter_mut().enumerate() {
+                *out = row[(x as isize - dx).clamp(0, last) as usize];
+            }
+        }
+    }
+}
+
+/// Random-shift augmentation of frame inputs (DrQ: Kostrikov, Yarats and Fergus, 2020): each of
+/// the `n` inputs in `rows`, those of steps `first..first + n` of episode `id`, has its stacked
+/// frames moved by one (dx, dy), each in -max..=max, the pixels moved in from outside repeating
+/// the edge. The shift of an input is a hash of the draw, the episode, the step and the pass:
+/// no generator state, so a resumed run shifts as the run left alone does.
+fn shift_inputs(rows: &mut [f32], n: usize, sweep: Sweep, id: u64, first: usize, pass: Pass) {
+    if sweep.shift == 0 || n == 0 {
+        return;
+    }
+    let mut scratch = Vec::with_capacity(FRAME_LEN);
+    for (k, input) in rows.chunks_exact_mut(rows.len() / n).enumerate() {
+        let shift = shift_of(sweep.shift, sweep.draw, id, first + k, pass);
+        shift_frames(input, shift, &mut scratch);
+    }
 }
 
 /// One minibatch of an episode's backward targets.
@@ -143,6 +205,8 @@ impl EbuCursor {
             replay.write_input(ep, t, &mut b.obs);
             b.actions.push(replay.transition((ep, t)).0 as i64);
         }
+        let id = replay.episode_id(ep);
+        shift_inputs(&mut b.obs, end - start, sweep, id, start, Pass::Update);
         Some(b)
     }
 
@@ -163,18 +227,20 @@ impl EbuCursor {
     }
 
     fn start(&mut self, replay: &Replay, ep: usize, learner: &Learner, sweep: Sweep) {
-        let steps = replay.steps(ep);
-        // Q_target of the observations `shift`..`shift + steps` of the episode.
-        let target_q = |shift: usize| {
+        let (steps, id) = (replay.steps(ep), replay.episode_id(ep));
+        // Q_target of the observations `offset`..`offset + steps` of the episode.
+        let target_q = |offset: usize| {
             let mut q = Vec::with_capacity(2 * steps);
             let mut rows = Vec::new();
             for first in (0..steps).step_by(TARGET_CHUNK) {
                 let end = (first + TARGET_CHUNK).min(steps);
                 rows.clear();
                 for t in first..end {
-                    replay.write_input(ep, t + shift, &mut rows);
+                    replay.write_input(ep, t + offset, &mut rows);
                 }
-                q.extend(learner.target_q_values(&rows, end - first));
+                let n = end - first;
+                shift_inputs(&mut rows, n, sweep, id, first + offset, Pass::Targets);
+                q.extend(learner.target_q_values(&rows, n));
             }
             q
         };
@@ -198,7 +264,7 @@ impl EbuCursor {
             shape,
             penalty.as_deref(),
         );
-        self.episode = replay.episode_id(ep);
+        self.episode = id;
         self.left = steps;
     }
 }
@@ -206,6 +272,52 @@ impl EbuCursor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A frame whose pixel (x, y) is x + 100 y, twice (a stack of two).
+    fn ramp() -> Vec<f32> {
+        let frame = (0..FRAME_LEN).map(|i| ((i % FRAME_SIDE) + 100 * (i / FRAME_SIDE)) as f32);
+        frame.clone().chain(frame).collect()
+    }
+
+    #[test]
+    fn a_shift_moves_every_frame_and_repeats_the_edge() {
+        let mut scratch = Vec::new();
+        let mut same = ramp();
+        shift_frames(&mut same, (0, 0), &mut scratch);
+        assert_eq!(same, ramp());
+        let mut moved = ramp();
+        shift_frames(&mut moved, (3, -2), &mut scratch);
+        let at =
+            |v: &[f32], plane: usize, x: usize, y: usize| v[plane * FRAME_LEN + y * FRAME_SIDE + x];
+        for plane in 0..2 {
+            // (x, y) holds the pixel of (x - 3, y + 2), clamped to the frame.
+            assert_eq!(at(&moved, plane, 10, 10), 7.0 + 1200.0);
+            assert_eq!(at(&moved, plane, 0, 0), 200.0);
+            assert_eq!(at(&moved, plane, 2, 79), 7900.0);
+            assert_eq!(at(&moved, plane, 79, 78), 76.0 + 7900.0);
+        }
+    }
+
+    #[test]
+    fn shifts_cover_their_range_and_differ_by_pass_and_draw() {
+        let shifts: Vec<_> = (0..2000)
+            .map(|t| shift_of(4, 7, 3, t, Pass::Update))
+            .collect();
+        for axis in [|s: &(isize, isize)| s.0, |s: &(isize, isize)| s.1] {
+            let values: std::collections::BTreeSet<isize> = shifts.iter().map(axis).collect();
+            assert_eq!(
+                values,
+                (-4..=4).collect(),
+                "every shift from -4 to 4, no other"
+            );
+        }
+        assert_eq!(shift_of(4, 7, 3, 11, Pass::Update), shifts[11]);
+        let other_pass = (0..2000).filter(|&t| shift_of(4, 7, 3, t, Pass::Targets) != shifts[t]);
+        let other_draw = (0..2000).filter(|&t| shift_of(4, 8, 3, t, Pass::Update) != shifts[t]);
+        // Two independent draws of 81 shifts agree about once in 81.
+        assert!(other_pass.count() > 1900);
+        assert!(other_draw.count() > 1900);
+    }
 
     /// A three-step episode ending in a death, by hand: gamma 0.5, beta 1 (y_k bootstraps on
     /// y_{k+1} through the next action).

@@ -104,6 +104,10 @@ pub struct NetConfig {
     /// action gap (0: off; configs before it: 0).
     #[serde(default)]
     pub advantage_alpha: f64,
+    /// CNN, EBU: random-shift augmentation, each input's frames moved by up to this many pixels
+    /// along each axis (0: off; configs without it: off).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub augment_shift: u32,
     /// Double-DQN targets (dqn).
     pub double_dqn: bool,
     /// Huber loss (delta 1); false: the squared error.
@@ -123,6 +127,13 @@ pub struct NetConfig {
     pub order: Order,
     /// Keep the replay memory in checkpoints (exact resume; large files for frames).
     pub checkpoint_replay: bool,
+}
+
+/// The most pixels `--augment-shift` may move a frame by (a tenth of its side).
+pub const MAX_AUGMENT_SHIFT: u32 = 8;
+
+fn is_zero(pixels: &u32) -> bool {
+    *pixels == 0
 }
 
 impl Default for NetConfig {
@@ -146,6 +157,7 @@ impl Default for NetConfig {
             epsilon_steps: 50_000,
             ebu_beta: 0.5,
             advantage_alpha: 0.0,
+            augment_shift: 0,
             double_dqn: false,
             huber: true,
             grad_clip: 10.0,
@@ -198,6 +210,19 @@ impl NetConfig {
             return bad(format!(
                 "--advantage-alpha is for --mode ebu, not {:?}",
                 self.mode
+            ));
+        }
+        if self.augment_shift > 0 && !(agent.sees_frames() && self.mode == LearnMode::Ebu) {
+            return bad(format!(
+                "--augment-shift is for the CNN in --mode ebu, not {} in --mode {}",
+                agent.name(),
+                self.mode.name()
+            ));
+        }
+        if self.augment_shift > MAX_AUGMENT_SHIFT {
+            return bad(format!(
+                "--augment-shift must be at most {MAX_AUGMENT_SHIFT} pixels, not {}",
+                self.augment_shift
             ));
         }
         if agent.sees_frames() && !(1..=8).contains(&self.frames) {

@@ -108,6 +108,11 @@ pub struct CommonFlags {
     /// default 10000).
     #[arg(long)]
     pub train_max_score: Option<u32>,
+    /// Frames each step plays with its action, as PLE's frame_skip: the agent decides every
+    /// this many frames, and the step's reward is their rewards' sum (default 1: every frame,
+    /// the paper's game). Evaluations play the run's frame skip.
+    #[arg(long)]
+    pub frame_skip: Option<u32>,
     /// Write a checkpoint every this many episodes (and at the end, and on Ctrl-C; default 500).
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -213,6 +218,11 @@ pub struct NetworkFlags {
     /// gap at its state (Bellemare et al. 2016; 0 to 1, default 0: off).
     #[arg(long)]
     pub advantage_alpha: Option<f64>,
+    /// Random-shift augmentation (cnn, ebu): each input's frames moved by up to PIXELS along
+    /// each axis, drawn anew for every forward pass that reads it (DrQ, Kostrikov et al. 2020;
+    /// 0 to 8, default 0: off).
+    #[arg(long, value_name = "PIXELS")]
+    pub augment_shift: Option<u32>,
     /// Double-DQN targets (dqn; default: off).
     #[arg(long)]
     pub double_dqn: bool,
@@ -400,6 +410,9 @@ impl CommonFlags {
         if let Some(v) = self.train_max_score {
             c.env.train_max_score = v;
         }
+        if let Some(v) = self.frame_skip {
+            c.env.frame_skip = v;
+        }
         if let Some(v) = self.checkpoint_every {
             c.checkpoints.every = v;
         }
@@ -521,6 +534,9 @@ impl NetworkFlags {
         }
         if let Some(v) = self.advantage_alpha {
             n.advantage_alpha = v;
+        }
+        if let Some(v) = self.augment_shift {
+            n.augment_shift = v;
         }
         if let Some(v) = self.grad_clip {
             n.grad_clip = v;
