@@ -29,6 +29,9 @@ pub enum Kind {
     Tabular = 1,
     /// A network agent's networks, optimizer, memory and counters.
     Network = 2,
+    /// A network checkpoint packed without its replay memory's observations
+    /// (`crate::agents::net::pack`).
+    PackedNetwork = 3,
 }
 
 impl Kind {
@@ -36,6 +39,7 @@ impl Kind {
         match code {
             1 => "tabular".into(),
             2 => "network".into(),
+            3 => "packed network (`flapai unpack` gives it back whole)".into(),
             n => format!("unknown kind {n}"),
         }
     }
@@ -123,6 +127,17 @@ impl<W> Checksummed<W> {
         self.error.get_or_insert(e);
         copy
     }
+}
+
+/// The format version, payload length and payload checksum in a checkpoint's header; `None`
+/// where `bytes` are too short to hold one or are not a checkpoint.
+pub fn header(bytes: &[u8]) -> Option<(u32, u64, u32)> {
+    if bytes.len() < HEADER || &bytes[..8] != MAGIC {
+        return None;
+    }
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap());
+    let len = u64::from_le_bytes(bytes[16..24].try_into().unwrap());
+    Some((u32_at(8), len, u32_at(24)))
 }
 
 /// Reads a checkpoint of `kind` from `path`; every problem is an error naming the file.

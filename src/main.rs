@@ -23,6 +23,8 @@ fn main() -> ExitCode {
         Command::Watch(a) => play::watch(a),
         Command::Plot(a) => play::plot(a),
         Command::Export(a) => play::export(a),
+        Command::Pack(a) => play::pack(a),
+        Command::Unpack(a) => play::unpack(a),
         Command::Experiment(a) => tools::experiment(a),
         Command::Demo(a) => play::demo(a),
         Command::Trace(a) => tools::trace(a),

@@ -27,6 +27,13 @@ pub enum Command {
     Plot(play::PlotArgs),
     /// Copy a run's config and one checkpoint (without a network's replay memory) to a new folder.
     Export(play::ExportArgs),
+    /// Copy a run folder (or an experiment's) to carry it to another machine: each run's newest
+    /// checkpoint packed to a few MB (its replay memory's frames are played again on unpacking),
+    /// its older checkpoints left out.
+    Pack(play::PackArgs),
+    /// Give back a folder that `flapai pack` wrote, its checkpoints whole (checked byte for byte
+    /// against the originals), ready to resume.
+    Unpack(play::PackArgs),
     /// Rerun an experiment: paper (every row of the paper's Table 1) or seeds (a preset on many
     /// seeds, with statistics across them).
     Experiment(tools::ExperimentArgs),

@@ -145,6 +145,42 @@ pub fn export(args: ExportArgs) -> Result<()> {
 }
 
 #[derive(Args, Debug)]
+pub struct PackArgs {
+    /// The folder: a run, or an experiment's folder of runs.
+    folder: PathBuf,
+    /// The new folder (must not exist).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn pack(args: PackArgs) -> Result<()> {
+    let carried = flapai::run::pack_folder(&args.folder, &args.out)?;
+    report_carried(&carried, "packed");
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+pub fn unpack(args: PackArgs) -> Result<()> {
+    let carried = flapai::run::unpack_folder(&args.folder, &args.out)?;
+    report_carried(&carried, "unpacked, the same bytes as the original");
+    println!("wrote {}: resume it as it was started", args.out.display());
+    Ok(())
+}
+
+fn report_carried(carried: &[flapai::run::Carried], what: &str) {
+    for c in carried {
+        let size = std::fs::metadata(&c.path).map_or(0, |m| m.len());
+        println!(
+            "{}: {what} ({} episodes, {} transitions in its memory; {size} bytes, whole {} bytes)",
+            c.path.display(),
+            c.summary.episodes,
+            c.summary.transitions,
+            c.summary.full_bytes
+        );
+    }
+}
+
+#[derive(Args, Debug)]
 pub struct DemoArgs {
     /// Physics preset: ple (PyGame-Learning-Environment) or classic (flappy-bird-gymnasium 0.4).
     #[arg(long, value_enum, default_value_t = Physics::Ple)]

@@ -248,6 +248,40 @@ impl<E: Element> EpisodeReplay<E> {
         Ok(())
     }
 
+    /// Episode `ep`'s actions and rewards, and whether its last observation is a death.
+    pub fn record(&self, ep: usize) -> (&[u8], &[f32], bool) {
+        let e = &self.episodes[ep];
+        (&e.actions, &e.rewards, e.terminal)
+    }
+
+    /// Episode `ep`'s observations, `s_0` to `s_T`, one after another.
+    pub fn observations(&self, ep: usize) -> &[E] {
+        &self.episodes[ep].obs
+    }
+
+    /// Drops every episode's observations and keeps the rest (what a packed checkpoint stores:
+    /// the observations are played again from the actions). The memory does not hold together
+    /// ([`EpisodeReplay::check`]) until [`EpisodeReplay::set_observations`] gives them back.
+    pub fn drop_observations(&mut self) {
+        for e in &mut self.episodes {
+            e.obs = Vec::new();
+        }
+    }
+
+    /// Gives episode `ep` its observations again: `steps + 1` of them.
+    pub fn set_observations(&mut self, ep: usize, obs: Vec<E>) -> Result<(), String> {
+        let e = &mut self.episodes[ep];
+        if obs.len() != (e.steps() + 1) * self.obs_len {
+            return Err(format!(
+                "replay episode {ep} of {} steps given {} observation elements",
+                e.steps(),
+                obs.len()
+            ));
+        }
+        e.obs = obs;
+        Ok(())
+    }
+
     /// Whether episode `ep` is still being played.
     pub fn is_open(&self, ep: usize) -> bool {
         self.episodes[ep].open

@@ -20,9 +20,11 @@ use crate::config::{LegacyConfig, RunConfig};
 use crate::error::{Error, Result};
 pub use crate::metrics::{EVAL_FILE, METRICS_FILE};
 
+mod carry;
 mod finalists;
 mod load;
 mod lock;
+pub use carry::{Carried, PACKED_EXTENSION, pack_folder, unpack_folder};
 pub use finalists::{chosen_finalist, ranked, validate_finalists};
 pub use load::{
     Choice, Loaded, checkpoint_in, export, load_chosen, load_policy, policy_from_bytes,

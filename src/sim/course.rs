@@ -22,14 +22,14 @@ pub enum CourseSpec {
 }
 
 /// A course being played: the generator state or the position in the list.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Course {
     physics: Physics,
     source: Source,
     exhausted: bool,
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 enum Source {
     Random(Pcg64Mcg),
     List { gaps: Vec<u32>, next: usize },
@@ -91,6 +91,30 @@ impl Course {
                 }
             },
         }
+    }
+
+    /// The course as it stood `draws` generator draws earlier (a list course: `draws` gaps
+    /// earlier; `None` before its first). A gap is one draw but for the rare rejected draw
+    /// ([`uniform_below`]), so the draws between two states are counted, not derived from gaps.
+    pub fn rewound(&self, draws: u64) -> Option<Course> {
+        let source = match &self.source {
+            Source::Random(rng) => {
+                // The generator's state is multiplied by an odd constant at each draw: advancing
+                // by -draws (mod 2^128, a multiple of its period) undoes them.
+                let mut rng = rng.clone();
+                rng.advance((draws as u128).wrapping_neg());
+                Source::Random(rng)
+            }
+            Source::List { gaps, next } => Source::List {
+                gaps: gaps.clone(),
+                next: next.checked_sub(usize::try_from(draws).ok()?)?,
+            },
+        };
+        Some(Course {
+            physics: self.physics,
+            source,
+            exhausted: false,
+        })
     }
 
     /// A new game on this course: its next three gaps are the three initial pipes.
@@ -218,5 +242,28 @@ mod tests {
         c.restart(None);
         assert!(!c.exhausted());
         assert_eq!(c.next_gap(), 30);
+    }
+
+    /// A course rewound by the draws made since gives back the same gaps, for both sources.
+    #[test]
+    fn a_rewound_course_draws_its_gaps_again() {
+        for spec in [
+            CourseSpec::Random,
+            CourseSpec::List(vec![10, 20, 30, 40, 50]),
+        ] {
+            let mut c = Course::new(Physics::Ple, &spec, 7);
+            c.next_gap();
+            let before = c.clone();
+            let gaps: Vec<u32> = (0..3).map(|_| c.next_gap()).collect();
+            let mut again = c.rewound(3).unwrap();
+            assert_eq!(again, before);
+            assert_eq!((0..3).map(|_| again.next_gap()).collect::<Vec<_>>(), gaps);
+            assert_eq!(again, c);
+        }
+        let list = Course::new(Physics::Ple, &CourseSpec::List(vec![1, 2]), 0);
+        assert!(
+            list.rewound(1).is_none(),
+            "a list course before its first gap"
+        );
     }
 }

@@ -53,6 +53,11 @@ impl Player {
         self.episode
     }
 
+    /// The env it plays, as it stands.
+    pub(super) fn env(&self) -> &Env {
+        &self.env
+    }
+
     fn on_course(env: Env, replay: &mut Replay, wall_s: f64) -> Player {
         let episode = replay.begin(env.game());
         Player {

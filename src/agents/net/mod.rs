@@ -8,6 +8,7 @@ mod agent;
 pub mod checkpoint;
 pub mod ebu;
 pub mod learner;
+pub mod pack;
 pub mod replay;
 
 use burn::prelude::*;

@@ -135,6 +135,11 @@ impl Replay {
         }
     }
 
+    /// Episodes held (the ones being played included).
+    pub fn episodes(&self) -> usize {
+        each!(self, m => m.episodes())
+    }
+
     /// Transitions held.
     pub fn len(&self) -> usize {
         each!(self, m => m.len())
