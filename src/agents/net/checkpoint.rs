@@ -207,6 +207,32 @@ impl NetCheckpoint {
     }
 }
 
+impl NetCheckpoint {
+    /// The checkpoint to write again, with `learner`, `replay` and `ebu` in place of its own.
+    pub fn written_with<'a>(
+        &'a self,
+        learner: LearnerRecord,
+        replay: &'a Replay,
+        ebu: &'a EbuCursor,
+    ) -> NetCheckpointRef<'a> {
+        NetCheckpointRef {
+            agent: self.agent,
+            mode: self.mode,
+            input: self.input,
+            episode: self.episode,
+            total_steps: self.total_steps,
+            updates: self.updates,
+            wall_s: self.wall_s,
+            learner,
+            rng: &self.rng,
+            replay,
+            ebu,
+            players: &self.players,
+            pending: &self.pending,
+        }
+    }
+}
+
 fn decode(bytes: &[u8], path: &Path) -> Result<NetCheckpoint> {
     checkpoint::decode_with(bytes, path, Kind::Network, |version, payload| {
         if version >= 3 {
@@ -257,32 +283,20 @@ fn decode(bytes: &[u8], path: &Path) -> Result<NetCheckpoint> {
 /// fresh Adam moments.
 pub fn write_policy_only(src: &Path, dst: &Path, target_network: bool) -> Result<()> {
     let ck = load(src)?;
+    // A copy (a few hundred KB): the checkpoint's other parts are written as they are.
+    let record = ck.learner.clone();
     let learner = if target_network {
-        ck.learner.target_as_policy().ok_or_else(|| {
+        record.target_as_policy().ok_or_else(|| {
             Error::invalid(format!(
                 "{}: the checkpoint holds no target network",
                 src.display()
             ))
         })?
     } else {
-        ck.learner.policy_only()
+        record.policy_only()
     };
     let (replay, ebu) = (ck.replay.emptied(), EbuCursor::default());
-    let small = NetCheckpointRef {
-        agent: ck.agent,
-        mode: ck.mode,
-        input: ck.input,
-        episode: ck.episode,
-        total_steps: ck.total_steps,
-        updates: ck.updates,
-        wall_s: ck.wall_s,
-        learner,
-        rng: &ck.rng,
-        replay: &replay,
-        ebu: &ebu,
-        players: &ck.players,
-        pending: &ck.pending,
-    };
+    let small = ck.written_with(learner, &replay, &ebu);
     checkpoint::save(dst, Kind::Network, &small)
 }
 

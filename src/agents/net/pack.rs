@@ -190,22 +190,9 @@ fn game_config(ck: &NetCheckpoint, frame_skip: u32) -> std::result::Result<EnvCo
     Ok(env.config().clone())
 }
 
+/// The checkpoint to write as it is.
 fn borrowed(ck: &NetCheckpoint) -> NetCheckpointRef<'_> {
-    NetCheckpointRef {
-        agent: ck.agent,
-        mode: ck.mode,
-        input: ck.input,
-        episode: ck.episode,
-        total_steps: ck.total_steps,
-        updates: ck.updates,
-        wall_s: ck.wall_s,
-        learner: ck.learner.clone(),
-        rng: &ck.rng,
-        replay: &ck.replay,
-        ebu: &ck.ebu,
-        players: &ck.players,
-        pending: &ck.pending,
-    }
+    ck.written_with(ck.learner.clone(), &ck.replay, &ck.ebu)
 }
 
 /// Appends the game's 80 x 80 frame to `out`.
