@@ -212,6 +212,26 @@ fn a_run_of_several_envs_is_refused() {
     assert!(!out.exists());
 }
 
+/// A memory smaller than an episode keeps only its newest steps: that episode cannot be played
+/// again from its start, and the pack says why.
+#[test]
+fn a_memory_cut_by_its_bound_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    run_ok(
+        flapai()
+            .args(["train", "--quiet", "--agent", "ffnn", "--episodes", "20"])
+            .args(["--replay-capacity", "5", "--learning-starts", "1"])
+            .args(["--checkpoint-every", "10", "--checkpoint-minutes", "0"])
+            .arg("--run-dir")
+            .arg(&run),
+    );
+    let out = tmp.path().join("packed");
+    let err = run_err(flapai().arg("pack").arg(&run).arg("--out").arg(&out));
+    assert!(err.contains("cut by its bound"), "{err}");
+    assert!(!out.exists());
+}
+
 /// The features memory (the FFNN) packs and unpacks too, byte for byte.
 #[test]
 fn an_ffnn_run_packs_and_unpacks_byte_for_byte() {
