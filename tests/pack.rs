@@ -1,7 +1,7 @@
 //! `flapai pack` and `flapai unpack`, as a user carries a run to another machine: a CNN run's
 //! folder packed (its newest checkpoint without its replay memory's frames), unpacked to the
-//! same checkpoint byte for byte, and resumed to the same end as the run that never moved; and
-//! every bad input refused with nothing written.
+//! same checkpoint byte for byte, and resumed to the same end as the run that never moved; runs
+//! of several envs and of features too; and every bad input refused with nothing written.
 
 use std::fs;
 use std::path::Path;
@@ -185,31 +185,22 @@ fn packing_and_unpacking_refuse_bad_input_and_write_nothing() {
     assert!(err.contains("flapai unpack"), "{err}");
 }
 
-/// Several envs interleave their episodes in one memory: such a run is refused, by name.
+/// Several envs interleave their episodes in one memory, each env's on its own course: the
+/// pack finds which env played each, and the unpack gives back the same bytes.
 #[test]
-fn a_run_of_several_envs_is_refused() {
+fn a_run_of_several_envs_packs_and_unpacks_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    run_ok(
-        flapai()
-            .args([
-                "train",
-                "--quiet",
-                "--agent",
-                "ffnn",
-                "--envs",
-                "2",
-                "--episodes",
-                "20",
-            ])
-            .args(["--checkpoint-every", "10", "--checkpoint-minutes", "0"])
-            .arg("--run-dir")
-            .arg(&run),
+    let (run, packed, back) = (
+        tmp.path().join("run"),
+        tmp.path().join("packed"),
+        tmp.path().join("back"),
     );
-    let out = tmp.path().join("packed");
-    let err = run_err(flapai().arg("pack").arg(&run).arg("--out").arg(&out));
-    assert!(err.contains("only a run of one env"), "{err}");
-    assert!(!out.exists());
+    train_cnn(&run, "16", &["--frames", "2", "--envs", "3"]);
+    run_ok(flapai().arg("pack").arg(&run).arg("--out").arg(&packed));
+    run_ok(flapai().arg("unpack").arg(&packed).arg("--out").arg(&back));
+    let original = newest_checkpoint(&run);
+    let name = original.file_name().unwrap();
+    assert!(fs::read(back.join("checkpoints").join(name)).unwrap() == fs::read(&original).unwrap());
 }
 
 /// A memory smaller than an episode keeps only its newest steps: that episode cannot be played

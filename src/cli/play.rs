@@ -171,7 +171,7 @@ fn report_carried(carried: &[flapai::run::Carried], what: &str) {
     for c in carried {
         let size = std::fs::metadata(&c.path).map_or(0, |m| m.len());
         println!(
-            "{}: {what} ({} episodes, {} transitions in its memory; {size} bytes, whole {} bytes)",
+            "{}: {what} ({} episodes, {} transitions in its memory; {size} bytes, the whole checkpoint {} bytes)",
             c.path.display(),
             c.summary.episodes,
             c.summary.transitions,

@@ -4,12 +4,13 @@
 //! A CNN run's checkpoint is ~1.3 GB, almost all of it the 200,000 frames of its memory; packed,
 //! it is its networks, Adam's state, the memory's actions and rewards and one count per episode
 //! (a few MB), small enough to carry to another machine or keep in git. The frames are the
-//! simulator's own rendering of the games the memory recorded, so they can be made again: one
-//! env's episodes are played one after another on one course, each from where the one before it
-//! left the course's generator, and the game in progress says where the newest one stands. A
-//! pack counts the generator draws each episode made (found by playing it again and comparing
-//! every observation with the memory's), and an unpack rewinds the course by those counts and
-//! plays the episodes again. The unpacked checkpoint is checked against the original's length
+//! simulator's own rendering of the games the memory recorded, so they can be made again: an
+//! env's episodes are played one after another on its one course, each from where the one
+//! before it left the course's generator, and the env's game in progress says where its newest
+//! one stands. A pack finds, for each episode, newest first, the env that played it and the
+//! generator draws it made (by playing it again and comparing every observation with the
+//! memory's), and an unpack rewinds each env's course by those counts and plays the episodes
+//! again. The unpacked checkpoint is checked against the original's length
 //! and checksum, so it is the original, byte for byte, or no file at all.
 
 use std::path::Path;
@@ -28,8 +29,10 @@ use crate::sim::{Action, Course, Env, EnvConfig, FRAME_LEN, Game, render_frame};
 struct Origin {
     /// Frames a step played (the games' envs leave it out of checkpoints).
     frame_skip: u32,
-    /// Generator draws of each stored episode, oldest first: from the course before its game
-    /// began to the course after its last step (the newest: the game in progress as it stands).
+    /// The env that played each stored episode, oldest first.
+    envs: Vec<u32>,
+    /// Generator draws of each stored episode: from its env's course before its game began to
+    /// the course after its last step (an env's newest: its game in progress as it stands).
     draws: Vec<u64>,
     /// The original checkpoint's payload length and CRC-32: what the unpacked one must match.
     len: u64,
@@ -55,11 +58,11 @@ pub struct PackSummary {
     pub episodes: usize,
     /// Transitions in the replay memory.
     pub transitions: usize,
-    /// Bytes of the whole checkpoint (its payload).
+    /// Bytes of the whole checkpoint file.
     pub full_bytes: u64,
 }
 
-/// Packs the network checkpoint `src` (this flapai's format, one env on a random course) into
+/// Packs the network checkpoint `src` (this flapai's format, on random courses) into
 /// `dst`: every observation of its memory is played again from the course and compared before
 /// anything is written. `frame_skip` is the run's (its config's `env.frame_skip`).
 pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
@@ -74,23 +77,23 @@ pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
         )));
     }
     let mut ck = super::checkpoint::from_bytes(&bytes, src)?;
+    let full_bytes = bytes.len() as u64;
     drop(bytes);
     let config = game_config(&ck, frame_skip).map_err(bad)?;
-    let end = ck.players[0].env().course().clone();
-    let draws = match &ck.replay {
+    let (envs, draws) = match &ck.replay {
         Replay::Features(scale, m) => {
             let scale = *scale;
-            count_draws(m, &config, end, &ck, &|g: &Game, out: &mut Vec<f32>| {
+            count_draws(m, &config, &ck, &|g: &Game, out: &mut Vec<f32>| {
                 out.extend_from_slice(&scale.scale(g.features()))
             })
         }
-        Replay::Frames(m) => count_draws(m, &config, end, &ck, &frame_of),
+        Replay::Frames(m) => count_draws(m, &config, &ck, &frame_of),
     }
     .map_err(bad)?;
     let summary = PackSummary {
         episodes: ck.replay.episodes(),
         transitions: ck.replay.len(),
-        full_bytes: len,
+        full_bytes,
     };
     match &mut ck.replay {
         Replay::Features(_, m) => m.drop_observations(),
@@ -98,6 +101,7 @@ pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
     }
     let origin = Origin {
         frame_skip,
+        envs,
         draws,
         len,
         crc,
@@ -120,23 +124,28 @@ pub fn unpack(src: &Path, dst: &Path) -> Result<PackSummary> {
         checkpoint: mut ck,
     } = checkpoint::load(src, Kind::PackedNetwork)?;
     let config = game_config(&ck, origin.frame_skip).map_err(bad)?;
-    if origin.draws.len() != ck.replay.episodes() {
+    let episodes = ck.replay.episodes();
+    let players = ck.players.len();
+    if origin.draws.len() != episodes
+        || origin.envs.len() != episodes
+        || origin.envs.iter().any(|&i| i as usize >= players)
+    {
         return Err(bad(format!(
-            "corrupt packed checkpoint: {} draw counts for {} episodes",
+            "corrupt packed checkpoint: {} draw counts and {} envs for {episodes} episodes of \
+             {players} envs",
             origin.draws.len(),
-            ck.replay.episodes()
+            origin.envs.len()
         )));
     }
-    let end = ck.players[0].env().course().clone();
-    let game = ck.players[0].env().game().clone();
+    let games = Games::of(&ck);
     match &mut ck.replay {
         Replay::Features(scale, m) => {
             let scale = *scale;
-            regenerate(m, &config, end, &game, &origin.draws, &|g: &Game, out| {
+            regenerate(m, &config, games, &origin, &|g: &Game, out| {
                 out.extend_from_slice(&scale.scale(g.features()))
             })
         }
-        Replay::Frames(m) => regenerate(m, &config, end, &game, &origin.draws, &frame_of),
+        Replay::Frames(m) => regenerate(m, &config, games, &origin, &frame_of),
     }
     .map_err(bad)?;
     ck.check()
@@ -155,7 +164,7 @@ pub fn unpack(src: &Path, dst: &Path) -> Result<PackSummary> {
     Ok(PackSummary {
         episodes: ck.replay.episodes(),
         transitions: ck.replay.len(),
-        full_bytes: len,
+        full_bytes: bytes.len() as u64,
     })
 }
 
@@ -169,25 +178,55 @@ fn refuse_existing(dst: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The env the checkpoint's games are played in, and a check that a pack can replay them: one
-/// env, a random course, its game in progress the memory's newest episode.
+/// The env the checkpoint's games are played in, and a check that a pack can replay them:
+/// random courses, each game in progress an open episode of the memory.
 fn game_config(ck: &NetCheckpoint, frame_skip: u32) -> std::result::Result<EnvConfig, String> {
-    let [player] = ck.players.as_slice() else {
-        return Err(format!(
-            "the checkpoint plays {} envs: only a run of one env (--envs 1) can be packed",
-            ck.players.len()
-        ));
+    let Some(first) = ck.players.first() else {
+        return Err("the checkpoint holds no game in progress (an older format)".into());
     };
-    let mut env = player.env().clone();
-    if env.course().list_len().is_some() {
-        return Err("the run trains on a list of gaps: only random courses can be packed".into());
+    for p in &ck.players {
+        if p.env().course().list_len().is_some() {
+            return Err(
+                "the run trains on a list of gaps: only random courses can be packed".into(),
+            );
+        }
+        if ck
+            .replay
+            .index_of(p.episode())
+            .is_none_or(|ep| !ck.replay.is_open(ep))
+        {
+            return Err("a game in progress plays no open episode of the memory".into());
+        }
     }
-    let newest = ck.replay.episodes().checked_sub(1);
-    if newest.map(|ep| ck.replay.episode_id(ep)) != Some(player.episode()) {
-        return Err("the game in progress does not play the memory's newest episode".into());
-    }
+    let mut env = first.env().clone();
     env.set_frame_skip(frame_skip);
     Ok(env.config().clone())
+}
+
+/// Each env's course and game as they stand, and the open episode it plays.
+struct Games {
+    ends: Vec<Course>,
+    games: Vec<Game>,
+    open: Vec<u64>,
+}
+
+impl Games {
+    fn of(ck: &NetCheckpoint) -> Games {
+        Games {
+            ends: ck
+                .players
+                .iter()
+                .map(|p| p.env().course().clone())
+                .collect(),
+            games: ck.players.iter().map(|p| p.env().game().clone()).collect(),
+            open: ck.players.iter().map(|p| p.episode()).collect(),
+        }
+    }
+
+    /// The env whose game in progress is episode `id`, if one is.
+    fn playing(&self, id: u64) -> Option<usize> {
+        self.open.iter().position(|&o| o == id)
+    }
 }
 
 /// The checkpoint to write as it is.
@@ -266,38 +305,40 @@ where
         && game.is_none_or(|g| p.env.game() == g)
 }
 
-/// The generator draws of each episode of `memory`, found newest first from the course `end` of
-/// the game in progress: for each, the rewind whose replay gives back every observation and ends
-/// at the course the next episode began from.
+/// The env and generator draws of each episode of `memory`, found newest first from the
+/// courses of the games in progress: for each, the env and rewind whose replay gives back every
+/// observation and ends at the course that env's next episode began from.
 fn count_draws<E: Element>(
     memory: &EpisodeReplay<E>,
     config: &EnvConfig,
-    mut end: Course,
     ck: &NetCheckpoint,
     observe: &impl Fn(&Game, &mut Vec<E>),
-) -> std::result::Result<Vec<u64>, String> {
-    let game = ck.players[0].env().game();
-    let newest = memory.episodes() - 1;
-    let mut draws = vec![0; memory.episodes()];
+) -> std::result::Result<(Vec<u32>, Vec<u64>), String> {
+    let mut games = Games::of(ck);
+    let (mut envs, mut draws) = (vec![0; memory.episodes()], vec![0; memory.episodes()]);
     for ep in (0..memory.episodes()).rev() {
         let (actions, _, _) = memory.record(ep);
         let frames = actions.len() as u64 * u64::from(config.frame_skip);
         // Three gaps for the first pipes, at most one a frame after, a few rejected draws.
         let most = 3 + frames + 64;
-        let found = (3..=most).find_map(|j| {
-            let start = end.rewound(j)?;
-            let p = play(
-                config,
-                start.clone(),
-                actions,
-                observe,
-                Some(memory.observations(ep)),
-            )?;
-            let ok =
-                p.env.course() == &end && matches(&p, memory, ep, (ep == newest).then_some(game));
-            ok.then_some((j, start))
+        // A game in progress is its env's; a finished episode may be any env's.
+        let playing = games.playing(memory.episode_id(ep));
+        let candidates: Vec<usize> = match playing {
+            Some(i) => vec![i],
+            None => (0..games.ends.len()).collect(),
+        };
+        let found = candidates.into_iter().find_map(|i| {
+            let end = &games.ends[i];
+            let game = playing.map(|i| &games.games[i]);
+            (3..=most).find_map(|j| {
+                let start = end.rewound(j)?;
+                let expect = Some(memory.observations(ep));
+                let p = play(config, start.clone(), actions, observe, expect)?;
+                let ok = p.env.course() == end && matches(&p, memory, ep, game);
+                ok.then_some((i, j, start))
+            })
         });
-        let Some((j, start)) = found else {
+        let Some((i, j, start)) = found else {
             return Err(format!(
                 "replay episode {ep} of {} (of {} steps) is not a game of its course played again: \
                  the memory was cut by its bound, or written by another build of the game",
@@ -305,35 +346,36 @@ fn count_draws<E: Element>(
                 actions.len()
             ));
         };
-        draws[ep] = j;
-        end = start;
+        (envs[ep], draws[ep]) = (i as u32, j);
+        games.ends[i] = start;
     }
-    Ok(draws)
+    Ok((envs, draws))
 }
 
-/// Gives every episode of `memory` its observations again, played from the course `end` of the
-/// game in progress rewound by each episode's `draws`.
+/// Gives every episode of `memory` its observations again, played from its env's course as the
+/// games in progress left it, rewound by the draws of that env's later episodes and its own.
 fn regenerate<E: Element>(
     memory: &mut EpisodeReplay<E>,
     config: &EnvConfig,
-    mut end: Course,
-    game: &Game,
-    draws: &[u64],
+    mut games: Games,
+    origin: &Origin,
     observe: &impl Fn(&Game, &mut Vec<E>),
 ) -> std::result::Result<(), String> {
-    let newest = memory.episodes() - 1;
     for ep in (0..memory.episodes()).rev() {
+        let i = origin.envs[ep] as usize;
+        let end = &games.ends[i];
         let start = end
-            .rewound(draws[ep])
+            .rewound(origin.draws[ep])
             .ok_or("corrupt packed checkpoint: a rewind")?;
         let (actions, _, _) = memory.record(ep);
+        let game = games
+            .playing(memory.episode_id(ep))
+            .map(|k| games.games[k].clone());
         let played = play(config, start.clone(), actions, observe, None)
-            .filter(|p| {
-                p.env.course() == &end && matches(p, memory, ep, (ep == newest).then_some(game))
-            })
+            .filter(|p| p.env.course() == end && matches(p, memory, ep, game.as_ref()))
             .ok_or_else(|| format!("replay episode {ep} does not play again as it was recorded"))?;
         memory.set_observations(ep, played.obs)?;
-        end = start;
+        games.ends[i] = start;
     }
     Ok(())
 }
