@@ -158,6 +158,23 @@ fn packing_and_unpacking_refuse_bad_input_and_write_nothing() {
     assert!(err.contains("no such folder"), "{err}");
     let err = run_err(flapai().arg("unpack").arg(&run).arg("--out").arg(&back));
     assert!(err.contains("no packed checkpoint"), "{err}");
+    let tabular = tmp.path().join("tabular");
+    run_ok(
+        flapai()
+            .args([
+                "train",
+                "--quiet",
+                "--episodes",
+                "20",
+                "--checkpoint-every",
+                "10",
+            ])
+            .arg("--run-dir")
+            .arg(&tabular),
+    );
+    let err = run_err(flapai().arg("pack").arg(&tabular).arg("--out").arg(&packed));
+    assert!(err.contains("nothing to pack"), "{err}");
+    assert!(!packed.exists());
     assert!(!back.exists(), "a refused unpack leaves no folder");
 
     run_ok(flapai().arg("pack").arg(&run).arg("--out").arg(&packed));
@@ -245,4 +262,29 @@ fn an_ffnn_run_packs_and_unpacks_byte_for_byte() {
     let original = newest_checkpoint(&run);
     let name = original.file_name().unwrap();
     assert!(fs::read(back.join("checkpoints").join(name)).unwrap() == fs::read(&original).unwrap());
+}
+
+/// Every run carried in the repository (`docs/results/in-progress/`, each a folder `flapai pack`
+/// wrote) still unpacks, byte-checked, with this flapai: the runs left to finish stay resumable.
+#[test]
+fn every_committed_packed_run_still_unpacks() {
+    let carried = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/in-progress");
+    let runs: Vec<_> = fs::read_dir(&carried)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.is_dir())
+                .collect()
+        })
+        .unwrap_or_default();
+    if runs.is_empty() {
+        eprintln!("SKIPPED: no packed run under {}", carried.display());
+        return;
+    }
+    for run in runs {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("run");
+        let said = run_ok(flapai().arg("unpack").arg(&run).arg("--out").arg(&out));
+        assert!(said.contains("unpacked"), "{}: {said}", run.display());
+    }
 }

@@ -29,7 +29,17 @@ pub struct Carried {
 /// checkpoint packed (`checkpoints/episode-N.packed`) and its older checkpoints left out.
 pub fn pack_folder(src: &Path, out: &Path) -> Result<Vec<Carried>> {
     new_folder(src, out)?;
-    removed_on_error(out, pack_into(src, out))
+    let packed = pack_into(src, out).and_then(|carried| {
+        if carried.is_empty() {
+            return Err(Error::invalid(format!(
+                "{}: no network run with a checkpoint in it: nothing to pack (a tabular run's \
+                 checkpoints are small: copy its folder)",
+                src.display()
+            )));
+        }
+        Ok(carried)
+    });
+    removed_on_error(out, packed)
 }
 
 fn pack_into(src: &Path, out: &Path) -> Result<Vec<Carried>> {
@@ -39,7 +49,7 @@ fn pack_into(src: &Path, out: &Path) -> Result<Vec<Carried>> {
             let run = from.parent().unwrap_or(from);
             let (dir, config) = RunDir::open(run)?;
             let Some((_, newest)) = dir.latest_checkpoint()? else {
-                return Ok(Walk::Skip);
+                return Ok(Walk::Into);
             };
             fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
             let name = newest.file_name().expect("a checkpoint file");
