@@ -37,6 +37,8 @@ pub struct EvalReport {
     pub max_score: u32,
     /// The physics played.
     pub physics: &'static str,
+    /// Frames each decision played (PLE's `frame_skip`; 1 is every frame).
+    pub frame_skip: u32,
     /// The first course's seed.
     pub seed_first: u64,
     /// The last course's seed.
@@ -49,7 +51,7 @@ impl EvalReport {
     pub(crate) fn from_scores(
         scores: Vec<u32>,
         max_score: u32,
-        physics: &'static str,
+        env: &EnvConfig,
         first_course: u64,
     ) -> EvalReport {
         let n = scores.len() as f64;
@@ -63,7 +65,8 @@ impl EvalReport {
             max: scores.iter().copied().max().expect("at least one course"),
             capped: scores.iter().filter(|&&s| s >= max_score).count() as f64 / n,
             max_score,
-            physics,
+            physics: env.physics.name(),
+            frame_skip: env.frame_skip,
             seed_first: first_course,
             seed_last: first_course + m as u64 - 1,
             scores,
@@ -88,10 +91,14 @@ impl EvalReport {
     /// A small table for people.
     pub fn table(&self) -> String {
         format!(
-            "evaluation: {} episodes, physics {}, cap {}, seeds {}..={}\n\
+            "evaluation: {} episodes, physics {}{}, cap {}, seeds {}..={}\n\
              \x20 mean {:.2}   std {:.2}   median {}   max {}   capped {:.0}%",
             self.episodes,
             self.physics,
+            match self.frame_skip {
+                1 => String::new(),
+                k => format!(", a decision every {k} frames"),
+            },
             self.max_score,
             self.seed_first,
             self.seed_last,
@@ -252,7 +259,7 @@ pub fn evaluate(
             .map(|o| o.score)
             .collect()
     };
-    EvalReport::from_scores(scores, max_score, env.physics.name(), first_course)
+    EvalReport::from_scores(scores, max_score, &env, first_course)
 }
 
 #[cfg(test)]

@@ -13,6 +13,49 @@ fn stderr_of(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// `flapai eval` of a run that decides every K frames plays K frames a decision and says so,
+/// in its table and its JSON.
+#[test]
+fn eval_says_the_runs_frame_skip() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let run_s = run.to_str().unwrap();
+    flapai()
+        .args([
+            "train",
+            "--run-dir",
+            run_s,
+            "--episodes",
+            "20",
+            "--frame-skip",
+            "3",
+        ])
+        .args(["--eval-episodes", "2", "--quiet"])
+        .assert()
+        .success();
+    let out = flapai()
+        .args(["eval", run_s, "--episodes", "3"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let text = String::from_utf8_lossy(&out);
+    assert!(
+        text.contains("frame-skip=3") && text.contains("a decision every 3 frames"),
+        "{text}"
+    );
+    let out = flapai()
+        .args(["eval", run_s, "--episodes", "3", "--json"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(v["frame_skip"], 3);
+}
+
 #[test]
 fn train_then_eval_watch_and_plot() {
     let tmp = tempfile::tempdir().unwrap();
@@ -74,6 +117,7 @@ fn train_then_eval_watch_and_plot() {
         "capped",
         "max_score",
         "physics",
+        "frame_skip",
     ] {
         assert!(!v[key].is_null(), "missing {key}");
     }
@@ -82,6 +126,7 @@ fn train_then_eval_watch_and_plot() {
         (Some(7), Some(20))
     );
     assert_eq!(v["physics"], "ple");
+    assert_eq!(v["frame_skip"], 1);
     // One checkpoint file instead of the run folder.
     let ckpt = run.join("checkpoints/episode-00000300.ckpt");
     flapai()

@@ -379,6 +379,10 @@ impl RunConfig {
     /// A one-line summary for logs and tables.
     pub fn describe(&self) -> String {
         let physics = self.env.physics.name();
+        let frame_skip = match self.env.frame_skip {
+            1 => String::new(),
+            k => format!(" frame-skip={k}"),
+        };
         match &self.family {
             AgentConfig::Network(n) => {
                 let input = match n.input(self.agent) {
@@ -387,7 +391,7 @@ impl RunConfig {
                     Input::Features(scale) => format!(" feature-scale={}", scale.name()),
                 };
                 format!(
-                    "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={physics}{}",
+                    "{}{input} mode={:?} backend={} adam-lr={}{} gamma={} batch={} epsilon {}->{} over {} steps physics={physics}{}{frame_skip}",
                     self.agent.name(),
                     n.mode,
                     n.backend.name(),
@@ -407,7 +411,7 @@ impl RunConfig {
                 )
             }
             AgentConfig::Tabular(t) => format!(
-                "{} r={} {} {} eps={}{} lr={}{} gamma={} physics={physics}",
+                "{} r={} {} {} eps={}{} lr={}{} gamma={} physics={physics}{frame_skip}",
                 self.agent.name(),
                 t.discretization,
                 match t.features {
