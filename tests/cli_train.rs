@@ -8,6 +8,11 @@ fn flapai() -> Command {
     Command::cargo_bin("flapai").expect("the flapai binary is built")
 }
 
+fn stdout_of(args: &[&str]) -> String {
+    let out = flapai().args(args).assert().success().get_output().clone();
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 fn stderr_of(args: &[&str]) -> String {
     let out = flapai().args(args).assert().failure().get_output().clone();
     String::from_utf8_lossy(&out.stderr).into_owned()
@@ -33,26 +38,13 @@ fn eval_says_the_runs_frame_skip() {
         .args(["--eval-episodes", "2", "--quiet"])
         .assert()
         .success();
-    let out = flapai()
-        .args(["eval", run_s, "--episodes", "3"])
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let text = String::from_utf8_lossy(&out);
+    let text = stdout_of(&["eval", run_s, "--episodes", "3"]);
     assert!(
         text.contains("frame-skip=3") && text.contains("a decision every 3 frames"),
         "{text}"
     );
-    let out = flapai()
-        .args(["eval", run_s, "--episodes", "3", "--json"])
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let json = stdout_of(&["eval", run_s, "--episodes", "3", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["frame_skip"], 3);
 }
 

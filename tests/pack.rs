@@ -64,6 +64,17 @@ fn newest_checkpoint(run: &Path) -> std::path::PathBuf {
     dir.latest_checkpoint().unwrap().expect("a checkpoint").1
 }
 
+/// Packs `run` and unpacks it again (both beside it, under `tmp`): its newest checkpoint comes
+/// back byte for byte.
+fn assert_round_trip(tmp: &Path, run: &Path) {
+    let (packed, back) = (tmp.join("packed"), tmp.join("back"));
+    run_ok(flapai().arg("pack").arg(run).arg("--out").arg(&packed));
+    run_ok(flapai().arg("unpack").arg(&packed).arg("--out").arg(&back));
+    let original = newest_checkpoint(run);
+    let name = original.file_name().unwrap();
+    assert!(fs::read(back.join("checkpoints").join(name)).unwrap() == fs::read(&original).unwrap());
+}
+
 #[test]
 fn a_packed_cnn_run_unpacks_to_the_same_bytes_and_resumes_to_the_same_end() {
     let tmp = tempfile::tempdir().unwrap();
@@ -207,17 +218,9 @@ fn packing_and_unpacking_refuse_bad_input_and_write_nothing() {
 #[test]
 fn a_run_of_several_envs_packs_and_unpacks_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
-    let (run, packed, back) = (
-        tmp.path().join("run"),
-        tmp.path().join("packed"),
-        tmp.path().join("back"),
-    );
+    let run = tmp.path().join("run");
     train_cnn(&run, "16", &["--frames", "2", "--envs", "3"]);
-    run_ok(flapai().arg("pack").arg(&run).arg("--out").arg(&packed));
-    run_ok(flapai().arg("unpack").arg(&packed).arg("--out").arg(&back));
-    let original = newest_checkpoint(&run);
-    let name = original.file_name().unwrap();
-    assert!(fs::read(back.join("checkpoints").join(name)).unwrap() == fs::read(&original).unwrap());
+    assert_round_trip(tmp.path(), &run);
 }
 
 /// A memory smaller than an episode keeps only its newest steps: that episode cannot be played
@@ -244,11 +247,7 @@ fn a_memory_cut_by_its_bound_is_refused() {
 #[test]
 fn an_ffnn_run_packs_and_unpacks_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
-    let (run, packed, back) = (
-        tmp.path().join("run"),
-        tmp.path().join("packed"),
-        tmp.path().join("back"),
-    );
+    let run = tmp.path().join("run");
     run_ok(
         flapai()
             .args(["train", "--quiet", "--agent", "ffnn", "--episodes", "60"])
@@ -257,11 +256,7 @@ fn an_ffnn_run_packs_and_unpacks_byte_for_byte() {
             .arg("--run-dir")
             .arg(&run),
     );
-    run_ok(flapai().arg("pack").arg(&run).arg("--out").arg(&packed));
-    run_ok(flapai().arg("unpack").arg(&packed).arg("--out").arg(&back));
-    let original = newest_checkpoint(&run);
-    let name = original.file_name().unwrap();
-    assert!(fs::read(back.join("checkpoints").join(name)).unwrap() == fs::read(&original).unwrap());
+    assert_round_trip(tmp.path(), &run);
 }
 
 /// Every run carried in the repository (`docs/results/in-progress/`, each a folder `flapai pack`
