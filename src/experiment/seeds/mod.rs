@@ -191,7 +191,7 @@ impl Unit {
 
     /// Each run's length, for the progress lines: the preset's under the plan's (an experiment
     /// from before the preset was recorded: the plan's alone).
-    fn length(&self) -> Length {
+    pub(crate) fn length(&self) -> Length {
         match &self.manifest.preset_config {
             Some(c) => Length::of(&self.manifest.schedule(&c.schedule)),
             None => self.manifest.plan.length,
@@ -366,12 +366,18 @@ fn time_left(done: u64, left: u64, elapsed: Duration) -> Option<String> {
     if done == 0 || elapsed.is_zero() {
         return None;
     }
-    let seconds = left as f64 * elapsed.as_secs_f64() / done as f64;
+    Some(duration_words(
+        left as f64 * elapsed.as_secs_f64() / done as f64,
+    ))
+}
+
+/// `seconds` as "1 h 05 min" or "12 min", rounded up to the minute.
+pub(crate) fn duration_words(seconds: f64) -> String {
     let minutes = (seconds / 60.0).ceil() as u64;
-    Some(match minutes {
+    match minutes {
         0..60 => format!("{minutes} min"),
         _ => format!("{} h {:02} min", minutes / 60, minutes % 60),
-    })
+    }
 }
 
 /// Starts `unit`'s task, `flapai experiment run ROOT --task K`, its output in its experiment's
