@@ -127,7 +127,7 @@ pub fn watch_pauses() {
                 .name("flapai-pauses".into())
                 .spawn(|| {
                     loop {
-                        pauses::LAST_TICK.store(pauses::now(), Ordering::Relaxed);
+                        pauses::tick();
                         std::thread::sleep(pauses::TICK);
                     }
                 });
@@ -157,6 +157,26 @@ mod pauses {
     /// The monotonic clock at the watch's last note.
     pub(super) static LAST_TICK: AtomicU64 = AtomicU64::new(0);
 
+    /// The gap the watch found before its last note, where it was longer than normal (else 0):
+    /// after a stop the watch's thread may wake and note the time before the SIGCONT handler
+    /// runs, and then the handler finds the gap here instead of in [`LAST_TICK`].
+    static LONG_GAP: AtomicU64 = AtomicU64::new(0);
+
+    /// A gap between notes longer than this was a stop (or, without a SIGCONT, a late thread).
+    fn normal() -> u64 {
+        2 * TICK.as_nanos() as u64
+    }
+
+    /// The watch's note: the gap since the last one is kept in [`LONG_GAP`] before the time is
+    /// noted, so that a handler running at any point in between finds the gap in one or the
+    /// other.
+    pub(super) fn tick() {
+        let now = now();
+        let gap = now.saturating_sub(LAST_TICK.load(Ordering::Relaxed));
+        LONG_GAP.store(if gap > normal() { gap } else { 0 }, Ordering::Relaxed);
+        LAST_TICK.store(now, Ordering::Relaxed);
+    }
+
     /// The monotonic clock in nanoseconds (async-signal-safe).
     pub(super) fn now() -> u64 {
         let mut t = libc::timespec {
@@ -171,14 +191,15 @@ mod pauses {
         (t.tv_sec as u64) * 1_000_000_000 + t.tv_nsec as u64
     }
 
-    /// SIGCONT: the time since the watch's last note, beyond a tick and a margin for a late
-    /// note, was spent stopped.
+    /// SIGCONT: the time since the watch's last note (or the long gap the watch found just
+    /// before it, if its thread woke first), beyond a tick and a margin for a late note, was
+    /// spent stopped.
     pub(super) extern "C" fn on_cont(_: libc::c_int) {
         let now = now();
-        let gap = now.saturating_sub(LAST_TICK.swap(now, Ordering::Relaxed));
-        let normal = 2 * TICK.as_nanos() as u64;
-        if gap > normal {
-            STOPPED.fetch_add(gap - normal, Ordering::Relaxed);
+        let since_note = now.saturating_sub(LAST_TICK.swap(now, Ordering::Relaxed));
+        let gap = since_note.max(LONG_GAP.swap(0, Ordering::Relaxed));
+        if gap > normal() {
+            STOPPED.fetch_add(gap - normal(), Ordering::Relaxed);
         }
     }
 }
