@@ -492,3 +492,69 @@ fn pool_reports_seeds_of_several_experiments_as_one_experiment_would() {
     let err = String::from_utf8_lossy(&mixed.stderr);
     assert!(err.contains("seed 3's config is another recipe"), "{err}");
 }
+
+/// `flapai experiment export`: a finished experiment's report, models and each seed's small
+/// files, in a new folder that pools as the experiment does; bad input refused, nothing written.
+#[test]
+fn an_exported_experiment_holds_its_small_files_and_pools_as_the_experiment() {
+    let tmp = tempfile::tempdir().unwrap();
+    let [a, b, ea, eb] = ["a", "b", "ea", "eb"].map(|n| tmp.path().join(n));
+    experiment(&a, 0, 2, 300);
+    experiment(&b, 2, 1, 300);
+    let export = |from: &Path, to: &Path| {
+        let mut c = flapai();
+        c.args(["experiment", "export"])
+            .arg(from)
+            .arg("--to")
+            .arg(to);
+        c.output().unwrap()
+    };
+    ok(&export(&a, &ea));
+    ok(&export(&b, &eb));
+    for name in ["report.json", "report.md", "curves.png"]
+        .into_iter()
+        .map(String::from)
+        .chain((0..2).flat_map(|k| {
+            ["config-seed-{k}.json", "eval-seed-{k}.csv"].map(|f| f.replace("{k}", &k.to_string()))
+        }))
+    {
+        assert!(ea.join(&name).is_file(), "{name}");
+    }
+    assert!(ea.join("models/seed-1/config.json").is_file());
+    let kept: Vec<_> = walk(&ea);
+    assert!(
+        kept.iter().all(|p| !p.ends_with("metrics.csv")),
+        "no metrics: {kept:?}"
+    );
+    let from_runs: serde_json::Value = serde_json::from_str(&ok(&pool(&[&b, &a]))).unwrap();
+    let from_exports: serde_json::Value = serde_json::from_str(&ok(&pool(&[&eb, &ea]))).unwrap();
+    assert_eq!(from_exports["results"], from_runs["results"]);
+    assert_eq!(from_exports["aggregate"], from_runs["aggregate"]);
+
+    let refused = |from: &Path, to: &Path, why: &str| {
+        let o = export(from, to);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(why), "{err}");
+    };
+    refused(&a, &ea, "exists: give a new folder");
+    refused(&a, &a.join("inside"), "is inside");
+    refused(tmp.path(), &tmp.path().join("x"), "no experiment here");
+    assert!(!a.join("inside").exists() && !tmp.path().join("x").exists());
+    std::fs::remove_file(b.join("report.json")).unwrap();
+    refused(&b, &tmp.path().join("y"), "no report.json yet");
+    assert!(!tmp.path().join("y").exists());
+}
+
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut all = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            all.extend(walk(&p));
+        } else {
+            all.push(p);
+        }
+    }
+    all
+}

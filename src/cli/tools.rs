@@ -32,6 +32,10 @@ enum Experiment {
     /// every seed's result and the mean, median and IQM over all of them, printed (Markdown, or
     /// JSON with --json); nothing is trained or written.
     Pool(PoolArgs),
+    /// The small part of a finished seeds experiment to keep (in a repository, say): its
+    /// report, each seed's chosen model and each seed's config, evaluations, finalists and time
+    /// table, into a new folder that `pool` reads; no checkpoints.
+    Export(ExportArgs),
     /// One run of an experiment, the unit of work every executor runs: task K trains (or
     /// resumes) the run of the plan's K-th seed, evaluates its chosen model on the protocol, and
     /// writes the report if it was the last; a finished run's task ends at once. Run it by hand,
@@ -43,6 +47,15 @@ enum Experiment {
     /// The report of an experiment now, from its finished runs (the others listed with where
     /// they stand): report.md, report.json and the plots, printed too. Trains nothing.
     Report(StatusArgs),
+}
+
+#[derive(Args, Debug)]
+struct ExportArgs {
+    /// The experiment's folder (made by `flapai experiment seeds`).
+    out: PathBuf,
+    /// The new folder to write.
+    #[arg(long)]
+    to: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -301,6 +314,11 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
         Experiment::Seeds(args) => seeds(args),
         Experiment::Sweep(args) => sweep(args),
         Experiment::Pool(args) => pool(args),
+        Experiment::Export(args) => {
+            let written = flapai::experiment::seeds::export(&args.out, &args.to)?;
+            println!("wrote {} files to {}", written.len(), args.to.display());
+            Ok(())
+        }
         Experiment::Run(args) => run_task(args),
         Experiment::Status(args) => status(args),
         Experiment::Report(args) => report(args),

@@ -99,7 +99,7 @@ fn unpack_into(src: &Path, out: &Path) -> Result<Vec<Carried>> {
 
 /// `result`, with the folder `out` (new: nothing in it was there before) removed where it is an
 /// error: a half-copied folder is never left to be mistaken for a whole one.
-fn removed_on_error<T>(out: &Path, result: Result<T>) -> Result<T> {
+pub(crate) fn removed_on_error<T>(out: &Path, result: Result<T>) -> Result<T> {
     if result.is_err() {
         let _ = fs::remove_dir_all(out);
     }
@@ -107,7 +107,7 @@ fn removed_on_error<T>(out: &Path, result: Result<T>) -> Result<T> {
 }
 
 /// Refuses a missing source or an existing destination (nothing is ever written over).
-fn new_folder(src: &Path, out: &Path) -> Result<()> {
+pub(crate) fn new_folder(src: &Path, out: &Path) -> Result<()> {
     if !src.is_dir() {
         return Err(Error::invalid(format!("{}: no such folder", src.display())));
     }
@@ -142,7 +142,7 @@ fn new_folder(src: &Path, out: &Path) -> Result<()> {
 }
 
 /// What to do with an entry of the tree being copied.
-enum Walk<'a> {
+pub(crate) enum Walk<'a> {
     /// Copy a file, or go into a folder.
     Into,
     /// Handled already (or left out).
@@ -153,7 +153,7 @@ enum Walk<'a> {
 
 /// Copies `src` into `dst`, asking `visit` about each entry first; locks and interrupted
 /// writes are left out. Entries are visited in name order.
-fn copy_tree(
+pub(crate) fn copy_tree(
     src: &Path,
     dst: &Path,
     visit: &mut dyn FnMut(&Path, &Path) -> Result<Walk<'static>>,
@@ -189,7 +189,7 @@ fn copy_tree(
     Ok(())
 }
 
-fn copy_file(from: &Path, to: &Path) -> Result<()> {
+pub(crate) fn copy_file(from: &Path, to: &Path) -> Result<()> {
     fs::copy(from, to)
         .map(|_| ())
         .map_err(|e| Error::io(from, e))

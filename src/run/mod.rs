@@ -25,6 +25,7 @@ mod finalists;
 mod load;
 mod lock;
 pub use carry::{Carried, PACKED_EXTENSION, pack_folder, unpack_folder};
+pub(crate) use carry::{Walk, copy_file, copy_tree, new_folder, removed_on_error};
 pub use finalists::{chosen_finalist, ranked, validate_finalists};
 pub use load::{
     Choice, Loaded, checkpoint_in, export, load_chosen, load_policy, policy_from_bytes,

@@ -14,6 +14,7 @@
 //! Nothing is lost on a crash or Ctrl-C: the runs checkpoint, and the same command again resumes
 //! the unfinished ones and skips the finished ones.
 
+mod export;
 mod folder;
 mod report;
 pub mod slurm;
@@ -36,6 +37,7 @@ use crate::platform::signal::{STOP, install_stop_handler};
 use crate::run::FolderLock;
 use crate::timing::Stopwatch;
 use crate::train::Length;
+pub use export::export;
 pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
 use folder::{check_recipe, episodes_done, last_line, resume_point, stage, steps_done};
 pub(crate) use report::write as write_report;
