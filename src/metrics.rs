@@ -19,7 +19,7 @@ pub const METRICS_FILE: &str = "metrics.csv";
 pub const EVAL_FILE: &str = "eval.csv";
 
 /// One training episode.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRow {
     /// 1-based episode number.
     pub episode: u64,

@@ -205,9 +205,7 @@ impl NetCheckpoint {
         }
         Ok(())
     }
-}
 
-impl NetCheckpoint {
     /// The checkpoint to write again, with `learner`, `replay` and `ebu` in place of its own.
     pub fn written_with<'a>(
         &'a self,

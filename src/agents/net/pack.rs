@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{NetCheckpoint, NetCheckpointRef};
 use super::replay::Replay;
+use crate::agents::FeatureScale;
 use crate::checkpoint::{self, FORMAT_VERSION, Kind};
 use crate::error::{Error, Result};
 use crate::replay::{Element, EpisodeReplay};
@@ -81,12 +82,7 @@ pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
     drop(bytes);
     let config = game_config(&ck, frame_skip).map_err(bad)?;
     let (envs, draws) = match &ck.replay {
-        Replay::Features(scale, m) => {
-            let scale = *scale;
-            count_draws(m, &config, &ck, &|g: &Game, out: &mut Vec<f32>| {
-                out.extend_from_slice(&scale.scale(g.features()))
-            })
-        }
+        Replay::Features(scale, m) => count_draws(m, &config, &ck, &features_of(*scale)),
         Replay::Frames(m) => count_draws(m, &config, &ck, &frame_of),
     }
     .map_err(bad)?;
@@ -139,12 +135,7 @@ pub fn unpack(src: &Path, dst: &Path) -> Result<PackSummary> {
     }
     let games = Games::of(&ck);
     match &mut ck.replay {
-        Replay::Features(scale, m) => {
-            let scale = *scale;
-            regenerate(m, &config, games, &origin, &|g: &Game, out| {
-                out.extend_from_slice(&scale.scale(g.features()))
-            })
-        }
+        Replay::Features(scale, m) => regenerate(m, &config, games, &origin, &features_of(*scale)),
         Replay::Frames(m) => regenerate(m, &config, games, &origin, &frame_of),
     }
     .map_err(bad)?;
@@ -232,6 +223,11 @@ impl Games {
 /// The checkpoint to write as it is.
 fn borrowed(ck: &NetCheckpoint) -> NetCheckpointRef<'_> {
     ck.written_with(ck.learner.clone(), &ck.replay, &ck.ebu)
+}
+
+/// Appends the game's features, scaled as the memory stores them, to `out`.
+fn features_of(scale: FeatureScale) -> impl Fn(&Game, &mut Vec<f32>) {
+    move |game, out| out.extend_from_slice(&scale.scale(game.features()))
 }
 
 /// Appends the game's 80 x 80 frame to `out`.
@@ -327,12 +323,12 @@ fn count_draws<E: Element>(
             Some(i) => vec![i],
             None => (0..games.ends.len()).collect(),
         };
+        let expect = Some(memory.observations(ep));
         let found = candidates.into_iter().find_map(|i| {
             let end = &games.ends[i];
             let game = playing.map(|i| &games.games[i]);
             (3..=most).find_map(|j| {
                 let start = end.rewound(j)?;
-                let expect = Some(memory.observations(ep));
                 let p = play(config, start.clone(), actions, observe, expect)?;
                 let ok = p.env.course() == end && matches(&p, memory, ep, game);
                 ok.then_some((i, j, start))
@@ -370,9 +366,9 @@ fn regenerate<E: Element>(
         let (actions, _, _) = memory.record(ep);
         let game = games
             .playing(memory.episode_id(ep))
-            .map(|k| games.games[k].clone());
+            .map(|k| &games.games[k]);
         let played = play(config, start.clone(), actions, observe, None)
-            .filter(|p| p.env.course() == end && matches(p, memory, ep, game.as_ref()))
+            .filter(|p| p.env.course() == end && matches(p, memory, ep, game))
             .ok_or_else(|| format!("replay episode {ep} does not play again as it was recorded"))?;
         memory.set_observations(ep, played.obs)?;
         games.ends[i] = start;

@@ -294,16 +294,7 @@ mod tests {
         let row = |episode, steps| EpisodeRow {
             episode,
             steps,
-            score: 0,
-            ret: 0.0,
-            epsilon: 0.0,
-            lr: 0.0,
-            table_states: 0,
-            truncated: false,
-            loss: None,
-            updates: 0,
-            wall_s: 0.0,
-            sps: 0.0,
+            ..EpisodeRow::default()
         };
         let rows = [row(1, 10), row(2, 20), row(3, 40)];
         crate::metrics::rewrite_rows(&run.metrics_path(), &rows).unwrap();

@@ -6,12 +6,12 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::folder::{Stage, episodes_done, failure_path, seed_dir, steps_done};
+use super::folder::{Stage, episodes_done, failure_path, seed_dir};
 use super::slurm::live_tasks;
 use super::{Unit, duration_words};
 use crate::config::EVAL_SEED_BASE;
 use crate::error::Result;
-use crate::metrics::{EpisodeRow, EvalRow, read_rows};
+use crate::metrics::{EpisodeRow, EvalRow, env_steps, read_rows};
 use crate::run::FolderLock;
 
 /// The span of a run's training clock over which `status` measures its rate: its newest ten
@@ -91,11 +91,10 @@ pub(crate) fn status_of(root: &Path, units: &[Unit]) -> Result<Vec<RunStatus>> {
             Stage::Start => RunState::NotStarted,
         };
         let evals: Vec<EvalRow> = read_rows(&dir.join(crate::run::EVAL_FILE)).unwrap_or_default();
-        let rows: Vec<EpisodeRow> =
-            read_rows(&dir.join(crate::run::METRICS_FILE)).unwrap_or_default();
-        let env_steps = steps_done(out, seed);
+        let rows: Option<Vec<EpisodeRow>> = read_rows(&dir.join(crate::run::METRICS_FILE)).ok();
+        let env_steps = rows.as_deref().map(env_steps);
         let total_steps = unit.length().total_steps;
-        let rate = recent_rate(&rows);
+        let rate = rows.as_deref().and_then(recent_rate);
         let training_left_s = match (state == RunState::Running, env_steps, total_steps, rate) {
             (true, Some(done), Some(total), Some(rate)) => {
                 Some(total.saturating_sub(done) as f64 / rate)
@@ -191,16 +190,8 @@ mod tests {
         EpisodeRow {
             episode,
             steps,
-            score: 0,
-            ret: 0.0,
-            epsilon: 0.0,
-            lr: 0.0,
-            table_states: 0,
-            truncated: false,
-            loss: None,
-            updates: 0,
             wall_s,
-            sps: 0.0,
+            ..EpisodeRow::default()
         }
     }
 
