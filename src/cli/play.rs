@@ -88,7 +88,6 @@ pub fn watch(args: WatchArgs) -> Result<()> {
         bail!("--max-score must be positive");
     }
     flapai::sim::record::check_output(&args.gif)?;
-    flapai::sim::record::check_output(&args.gif)?;
     let loaded = flapai::run::load_chosen(&args.run, args.network)?;
     let env = loaded.config.train_env();
     let (score, pictures) = flapai::watch::record(&loaded.policy, &env, args.seed, args.max_score);
