@@ -166,7 +166,7 @@ fn bad_arguments_fail_before_any_work() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("r");
     let run_s = run.to_str().unwrap();
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 15] = [
         (&["train", "--agent", "dqn"], "invalid value 'dqn'"),
         (
             &["train", "--finalists", "3"],
@@ -203,6 +203,38 @@ fn bad_arguments_fail_before_any_work() {
                 "0",
             ],
             "--finalist-episodes must be positive, not 0",
+        ),
+        (
+            &["train", "--finalist-cut", "2"],
+            "--finalist-cut 2 needs --finalists K",
+        ),
+        (
+            &[
+                "train",
+                "--eval-every",
+                "5",
+                "--finalists",
+                "3",
+                "--finalist-episodes",
+                "200",
+                "--finalist-cut",
+                "3",
+            ],
+            "--finalist-cut 3 must be from 1 to --finalists 3 less one",
+        ),
+        (
+            &[
+                "train",
+                "--eval-every",
+                "5",
+                "--eval-episodes",
+                "20",
+                "--finalists",
+                "3",
+                "--finalist-cut",
+                "1",
+            ],
+            "--finalist-cut 1 needs --finalist-episodes above --eval-episodes 20",
         ),
         (&["train", "--lr", "0"], "--lr must be in (0, 1]"),
         (
@@ -600,6 +632,103 @@ fn finalists_are_the_best_validations_and_the_best_second_validation_is_chosen()
     assert_eq!(
         flapai::run::load_chosen(&run, None).unwrap().episode,
         best.episode
+    );
+}
+
+/// `--finalist-cut K`: the finalists' second validation in two rounds, every finalist on as many
+/// courses as the periodic evaluations, then the best K of those (of equal means the earlier) on
+/// all --finalist-episodes; the chosen model is the best of the second round, and a stopped
+/// second round goes on where it stopped.
+#[test]
+fn a_cut_plays_the_first_round_s_best_on_all_the_courses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let args = "--episodes 1500 --eval-every 100 --eval-episodes 4 --eval-max-score 5 \
+                --finalists 3 --finalist-max-score 300 --finalist-episodes 10 --finalist-cut 2";
+    let out = succeeds(
+        flapai()
+            .args(["train", "--quiet", "--run-dir", run_s, "--seed", "3"])
+            .args(args.split_whitespace()),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr.matches(", round 1 of 2 (episode").count(),
+        3,
+        "{stderr}"
+    );
+    assert_eq!(
+        stderr.matches(", round 2 of 2 (episode").count(),
+        2,
+        "{stderr}"
+    );
+
+    let (dir, _) = flapai::run::RunDir::open(&run).unwrap();
+    let kept: Vec<u64> = dir.finalists().unwrap().iter().map(|f| f.0).collect();
+    assert_eq!(kept.len(), 3);
+    let rows: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
+    let round = |courses: u32| -> Vec<flapai::metrics::EvalRow> {
+        rows.iter()
+            .filter(|r| r.episodes == courses)
+            .cloned()
+            .collect()
+    };
+    let (first, second) = (round(4), round(10));
+    assert_eq!(first.len() + second.len(), rows.len(), "{rows:?}");
+    assert_eq!(first.iter().map(|r| r.episode).collect::<Vec<_>>(), kept);
+    // Every row is what `flapai eval` of that finalist plays on its courses.
+    for r in &rows {
+        assert_eq!((r.first_course, r.cap), (Some(2_000_000_000), 300));
+        let file = dir.finalist_path(r.episode);
+        let out = succeeds(
+            flapai()
+                .args(["eval", file.to_str().unwrap(), "--json"])
+                .args(["--episodes", &r.episodes.to_string()])
+                .args(["--first-course", "2000000000", "--max-score", "300"]),
+        )
+        .stdout;
+        let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(v["mean"].as_f64(), Some(r.mean), "{r:?}");
+    }
+    // The second round: the first round's best two.
+    let mut by_first = first.clone();
+    by_first.sort_by(|a, b| b.mean.total_cmp(&a.mean).then(a.episode.cmp(&b.episode)));
+    let mut want: Vec<u64> = by_first[..2].iter().map(|r| r.episode).collect();
+    want.sort();
+    assert_eq!(
+        second.iter().map(|r| r.episode).collect::<Vec<_>>(),
+        want,
+        "{first:?}"
+    );
+
+    // The chosen model: the best of the second round, of equal means the earlier.
+    let best = second
+        .iter()
+        .reduce(|a, b| if b.mean > a.mean { b } else { a })
+        .unwrap();
+    let chosen = flapai::run::load_chosen(&run, None).unwrap();
+    assert_eq!(chosen.checkpoint, dir.finalist_path(best.episode));
+
+    // Stopped before the second round's last finalist: best.ckpt until it ends; the resume
+    // plays that one finalist alone and chooses as before.
+    flapai::metrics::rewrite_rows(&run.join("finalists.csv"), &rows[..rows.len() - 1]).unwrap();
+    let fallback = flapai::run::load_chosen(&run, None).unwrap();
+    assert_eq!(fallback.checkpoint, dir.best_checkpoint_path());
+    let out = succeeds(flapai().args(["train", "--quiet", "--resume", run_s]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("finalist ").count(), 1, "{stderr}");
+    let last = format!(
+        "finalist 1 of 1, round 2 of 2 (episode {})",
+        rows[rows.len() - 1].episode
+    );
+    assert!(stderr.contains(&last), "{stderr}");
+    let again: Vec<flapai::metrics::EvalRow> =
+        flapai::metrics::read_rows(&run.join("finalists.csv")).unwrap();
+    assert_eq!(again, rows);
+    assert_eq!(
+        flapai::run::load_chosen(&run, None).unwrap().checkpoint,
+        chosen.checkpoint
     );
 }
 

@@ -183,12 +183,28 @@ pub struct Finalists {
     /// courses for the finalists").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episodes: Option<u32>,
+    /// A second validation in two rounds (none: one round, every finalist on all its courses):
+    /// every finalist first on as many courses as the periodic evaluations play, then only the
+    /// best `cut` of them on all [`Finalists::courses`]. Most of many courses' cost is saved where
+    /// the first round already tells the weaker finalists apart.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut: Option<u32>,
 }
 
 impl Finalists {
     /// The courses of the second validation, for periodic evaluations of `periodic` courses.
     pub fn courses(self, periodic: u32) -> u32 {
         self.episodes.unwrap_or(periodic)
+    }
+
+    /// The second validation's rounds, for periodic evaluations of `periodic` courses: each
+    /// its courses and how many finalists (the best of the round before) play it, none meaning
+    /// all of them.
+    pub fn rounds(self, periodic: u32) -> Vec<(u32, Option<u32>)> {
+        match self.cut {
+            Some(cut) => vec![(periodic, None), (self.courses(periodic), Some(cut))],
+            None => vec![(self.courses(periodic), None)],
+        }
     }
 }
 
@@ -348,6 +364,25 @@ impl RunConfig {
             }
             if f.episodes == Some(0) {
                 return bad("--finalist-episodes must be positive, not 0".into());
+            }
+            if let Some(cut) = f.cut {
+                if cut == 0 || cut >= f.count {
+                    return bad(format!(
+                        "--finalist-cut {cut} must be from 1 to --finalists {} less one: the best \
+                         of the first round that play on",
+                        f.count
+                    ));
+                }
+                let (periodic, courses) = (
+                    self.evaluation.episodes,
+                    f.courses(self.evaluation.episodes),
+                );
+                if courses <= periodic {
+                    return bad(format!(
+                        "--finalist-cut {cut} needs --finalist-episodes above --eval-episodes \
+                         {periodic} (the first round's courses), not {courses}"
+                    ));
+                }
             }
             if self.evaluation.every == 0 {
                 return bad(format!(

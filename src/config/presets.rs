@@ -49,6 +49,7 @@ impl Preset {
             count: 5,
             max_score: EVAL_MAX_SCORE,
             episodes: None,
+            cut: None,
         });
         match self {
             Preset::Paper => {}

@@ -1,7 +1,8 @@
 //! A run's finalists (`--finalists K`): the policies of its K best periodic evaluations, kept
 //! while it trains (`checkpoints/finalists/`) and validated again when it ends, on the same
-//! validation courses at a higher cap (`finalists.csv`). The best of them is the run's chosen
-//! model. Nothing here touches the protocol's courses.
+//! validation courses at a higher cap (`finalists.csv`), in one round or, with
+//! `--finalist-cut K`, two (the best K of the first play the second). The best of the last
+//! round is the run's chosen model. Nothing here touches the protocol's courses.
 
 use std::path::PathBuf;
 
@@ -20,23 +21,69 @@ pub fn ranked(validations: &[(u64, f64)], count: u32) -> Vec<u64> {
     ranked.iter().take(count as usize).map(|v| v.0).collect()
 }
 
-/// The rows of `finalists.csv` that are this run's second validation (its courses and cap).
-fn second_validations(run: &RunDir, config: &RunConfig, f: Finalists) -> Result<Vec<EvalRow>> {
-    let e = &config.evaluation;
+/// The rows of `finalists.csv` that are one round of this run's second validation: its block
+/// of courses, `courses` of them, at the finalists' cap.
+fn round_rows(
+    run: &RunDir,
+    config: &RunConfig,
+    f: Finalists,
+    courses: u32,
+) -> Result<Vec<EvalRow>> {
+    let first_course = config.evaluation.first_course;
     let rows: Vec<EvalRow> = read_rows(&run.finalists_path())?;
     Ok(rows
         .into_iter()
         .filter(|r| {
-            r.first_course == Some(e.first_course)
-                && r.episodes == f.courses(e.episodes)
-                && r.cap == f.max_score
+            r.first_course == Some(first_course) && r.episodes == courses && r.cap == f.max_score
         })
         .collect())
 }
 
+/// Where a run's second validation stands: the round to play next (its number, its courses and
+/// the finalists that have not played it), or the last round's rows of the finalists that
+/// played it (of every finalist without `--finalist-cut`, else of the cut's best).
+enum Standing {
+    Playing {
+        round: usize,
+        courses: u32,
+        todo: Vec<(u64, PathBuf)>,
+    },
+    Done(Vec<((u64, PathBuf), EvalRow)>),
+}
+
+fn standing(run: &RunDir, config: &RunConfig, f: Finalists) -> Result<Standing> {
+    let mut playing = run.finalists()?;
+    let mut done: Vec<((u64, PathBuf), EvalRow)> = Vec::new();
+    for (round, (courses, best)) in f.rounds(config.evaluation.episodes).into_iter().enumerate() {
+        if let Some(best) = best {
+            let means: Vec<(u64, f64)> = done.iter().map(|((n, _), r)| (*n, r.mean)).collect();
+            let kept = ranked(&means, best);
+            playing.retain(|(n, _)| kept.contains(n));
+        }
+        let rows = round_rows(run, config, f, courses)?;
+        let mut todo = Vec::new();
+        done.clear();
+        for finalist in &playing {
+            match rows.iter().find(|r| r.episode == finalist.0) {
+                Some(row) => done.push((finalist.clone(), row.clone())),
+                None => todo.push(finalist.clone()),
+            }
+        }
+        if !todo.is_empty() {
+            return Ok(Standing::Playing {
+                round,
+                courses,
+                todo,
+            });
+        }
+    }
+    Ok(Standing::Done(done))
+}
+
 /// Validates again every finalist that `finalists.csv` does not hold yet, appending its row
 /// (so a second validation that was stopped goes on where it stopped, and a lengthened run
-/// plays only its new finalists). `stop` is asked before each finalist. Returns whether every
+/// plays only its new finalists); with `--finalist-cut K`, all of them in a first round, then
+/// the best K in the second. `stop` is asked before each finalist. Returns whether every
 /// finalist has been validated again (so: true for a run without finalists).
 pub fn validate_finalists(
     run: &RunDir,
@@ -46,39 +93,49 @@ pub fn validate_finalists(
     let Some(f) = config.evaluation.finalists else {
         return Ok(true);
     };
-    let done = second_validations(run, config, f)?;
-    let todo: Vec<(u64, PathBuf)> = run
-        .finalists()?
-        .into_iter()
-        .filter(|(n, _)| !done.iter().any(|r| r.episode == *n))
-        .collect();
     let e = &config.evaluation;
-    let courses = f.courses(e.episodes);
-    let mut log = CsvLog::append(&run.finalists_path())?;
+    let rounds = f.rounds(e.episodes).len();
     let env = config.train_env();
-    for (i, (episode, path)) in todo.iter().enumerate() {
-        if stop() {
-            return Ok(false);
-        }
-        let loaded = load_from(config.clone(), path.clone(), Choice::Given, None)?;
-        let report = evaluate(&loaded.policy, &env, e.first_course, courses, f.max_score);
-        log.write(&report.row(*episode))?;
-        log.sync()?;
-        eprintln!(
-            "finalist {} of {} (episode {episode}): mean {:.2} on {} validation courses at cap {}",
-            i + 1,
-            todo.len(),
-            report.mean,
+    // Each pass plays one round's finalists to the end, so the rounds take as many passes.
+    for _ in 0..rounds {
+        let Standing::Playing {
+            round,
             courses,
-            f.max_score
-        );
+            todo,
+        } = standing(run, config, f)?
+        else {
+            break;
+        };
+        let mut log = CsvLog::append(&run.finalists_path())?;
+        let of_round = if rounds > 1 {
+            format!(", round {} of {rounds}", round + 1)
+        } else {
+            String::new()
+        };
+        for (i, (episode, path)) in todo.iter().enumerate() {
+            if stop() {
+                return Ok(false);
+            }
+            let loaded = load_from(config.clone(), path.clone(), Choice::Given, None)?;
+            let report = evaluate(&loaded.policy, &env, e.first_course, courses, f.max_score);
+            log.write(&report.row(*episode))?;
+            log.sync()?;
+            eprintln!(
+                "finalist {} of {}{of_round} (episode {episode}): mean {:.2} on {} validation courses at cap {}",
+                i + 1,
+                todo.len(),
+                report.mean,
+                courses,
+                f.max_score
+            );
+        }
     }
     Ok(true)
 }
 
 /// The finalist whose second validation is the best (of equal means, the earlier), with that
-/// validation and how many finalists there were; none if the run has no finalists or one of
-/// them has not been validated again yet (the run has not ended).
+/// validation (its last round's) and how many finalists there were; none if the run has no
+/// finalists or its second validation has not ended yet (nor the run).
 pub fn chosen_finalist(
     run: &RunDir,
     config: &RunConfig,
@@ -86,17 +143,16 @@ pub fn chosen_finalist(
     let Some(f) = config.evaluation.finalists else {
         return Ok(None);
     };
-    let files = run.finalists()?;
-    let rows = second_validations(run, config, f)?;
+    let Standing::Done(played) = standing(run, config, f)? else {
+        return Ok(None);
+    };
+    let of = run.finalists()?.len();
     let mut best: Option<(PathBuf, EvalRow)> = None;
-    for (n, path) in &files {
-        let Some(row) = rows.iter().find(|r| r.episode == *n) else {
-            return Ok(None);
-        };
-        // Files come oldest first: a later finalist must beat the best so far.
+    // Finalists come oldest first: a later finalist must beat the best so far.
+    for ((_, path), row) in played {
         if best.as_ref().is_none_or(|(_, b)| row.mean > b.mean) {
-            best = Some((path.clone(), row.clone()));
+            best = Some((path, row));
         }
     }
-    Ok(best.map(|(p, r)| (p, r, files.len())))
+    Ok(best.map(|(p, r)| (p, r, of)))
 }

@@ -141,6 +141,11 @@ pub struct CommonFlags {
     /// (default: as many as --eval-episodes).
     #[arg(long, value_name = "N")]
     pub finalist_episodes: Option<u32>,
+    /// Validate the finalists again in two rounds: all of them on as many courses as
+    /// --eval-episodes, then only the best K of those on all --finalist-episodes (default: one
+    /// round, every finalist on all of them).
+    #[arg(long, value_name = "K")]
+    pub finalist_cut: Option<u32>,
 }
 
 /// The tabular agents' own flags (random, sarsa, qlearning).
@@ -430,12 +435,14 @@ impl CommonFlags {
         }
         let finalists = &mut c.evaluation.finalists;
         if let Some(count) = self.finalists {
-            let (max_score, episodes) =
-                finalists.map_or((EVAL_MAX_SCORE, None), |f| (f.max_score, f.episodes));
+            let (max_score, episodes, cut) = finalists.map_or((EVAL_MAX_SCORE, None, None), |f| {
+                (f.max_score, f.episodes, f.cut)
+            });
             *finalists = (count > 0).then_some(Finalists {
                 count,
                 max_score,
                 episodes,
+                cut,
             });
         }
         if let Some(max_score) = self.finalist_max_score {
@@ -448,6 +455,12 @@ impl CommonFlags {
             match finalists {
                 Some(f) => f.episodes = Some(n),
                 None => bail!("--finalist-episodes {n} needs --finalists K"),
+            }
+        }
+        if let Some(k) = self.finalist_cut {
+            match finalists {
+                Some(f) => f.cut = Some(k),
+                None => bail!("--finalist-cut {k} needs --finalists K"),
             }
         }
         Ok(())
