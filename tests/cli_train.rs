@@ -709,6 +709,21 @@ fn a_cut_plays_the_first_round_s_best_on_all_the_courses() {
         .unwrap();
     let chosen = flapai::run::load_chosen(&run, None).unwrap();
     assert_eq!(chosen.checkpoint, dir.finalist_path(best.episode));
+    let choice = flapai::run::Choice::Finalist {
+        first_course: 2_000_000_000,
+        courses: 10,
+        max_score: 300,
+        of: 3,
+        cut: Some(2),
+    };
+    assert_eq!(chosen.choice, choice);
+    assert!(
+        choice
+            .describe()
+            .ends_with("then the best 2 of them on 10 courses from there"),
+        "{}",
+        choice.describe()
+    );
 
     // Stopped before the second round's last finalist: best.ckpt until it ends; the resume
     // plays that one finalist alone and chooses as before.

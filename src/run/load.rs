@@ -38,15 +38,20 @@ pub enum Choice {
         /// The first validation course.
         first_course: u64,
     },
-    /// The finalist with the best second validation, on the courses from `first_course` at
-    /// cap `max_score`, among `of` finalists.
+    /// The finalist with the best second validation, on `courses` courses from `first_course`
+    /// at cap `max_score`, among `of` finalists; with `--finalist-cut`, the best of the `cut`
+    /// that the first round (on the periodic evaluations' courses) kept.
     Finalist {
         /// The first course of the second validation.
         first_course: u64,
+        /// The courses of its last round.
+        courses: u32,
         /// Its score cap.
         max_score: u32,
         /// The finalists it chose among.
         of: usize,
+        /// The finalists the first of two rounds kept (`--finalist-cut`).
+        cut: Option<u32>,
     },
     /// The newest checkpoint (the run has no `best.ckpt`).
     Newest,
@@ -68,11 +73,24 @@ impl Choice {
             ),
             Choice::Finalist {
                 first_course,
+                courses,
                 max_score,
                 of,
+                cut: None,
             } => format!(
                 "the best of its {of} finalists: its best periodic evaluations, validated again \
-                 on the validation courses from {first_course} at cap {max_score}"
+                 on {courses} validation courses from {first_course} at cap {max_score}"
+            ),
+            Choice::Finalist {
+                first_course,
+                courses,
+                max_score,
+                of,
+                cut: Some(cut),
+            } => format!(
+                "the best of its {of} finalists in two rounds: its best periodic evaluations, \
+                 validated again on the validation courses from {first_course} at cap \
+                 {max_score}, then the best {cut} of them on {courses} courses from there"
             ),
             Choice::Newest => "the newest checkpoint".into(),
         }
@@ -135,8 +153,10 @@ pub fn load_chosen(run_or_checkpoint: &Path, net: Option<PolicyNet>) -> Result<L
         if let Some((path, row, of)) = chosen_finalist(&run, &config)? {
             let choice = Choice::Finalist {
                 first_course: config.evaluation.first_course,
+                courses: row.episodes,
                 max_score: row.cap,
                 of,
+                cut: config.evaluation.finalists.and_then(|f| f.cut),
             };
             return load_from(config, path, choice, net);
         }
