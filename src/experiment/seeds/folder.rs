@@ -245,6 +245,28 @@ pub(crate) fn stage(out: &Path, experiment: &Manifest, seed: u64) -> Result<Stag
     })
 }
 
+/// What seed `seed`'s run does once it has played its length, for the progress lines: its
+/// finalists' second validation ("its finalists validated again, 3 of 7 played"), then its
+/// chosen model's evaluation on the protocol's courses.
+pub(crate) fn after_training(out: &Path, seed: u64) -> String {
+    let protocol = "its chosen model on the protocol's courses".to_string();
+    let Ok((run, config)) = RunDir::open(&seed_dir(out, seed)) else {
+        return protocol;
+    };
+    let (Some(f), Ok(kept)) = (config.evaluation.finalists, run.finalists()) else {
+        return protocol;
+    };
+    let kept = kept.len() as u32;
+    let plays = kept + f.cut.map_or(0, |cut| cut.min(kept));
+    let played = fs::read_to_string(run.finalists_path())
+        .map_or(0, |t| t.lines().count().saturating_sub(1)) as u32;
+    if played < plays {
+        format!("its finalists validated again, {played} of {plays} played")
+    } else {
+        protocol
+    }
+}
+
 /// The last non-empty line of a log (why a run failed).
 pub(crate) fn last_line(path: &Path) -> String {
     fs::read_to_string(path)
@@ -306,5 +328,45 @@ mod tests {
             .join("episode-00000002.ckpt");
         fs::write(checkpoint, b"").unwrap();
         assert_eq!(resume_point(out, 3).unwrap(), (Some(2), 30));
+    }
+
+    #[test]
+    fn past_its_length_a_run_is_shown_validating_its_finalists_then_on_the_protocol() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path();
+        let mut config = crate::config::Preset::Paper.config();
+        config.evaluation.finalists = Some(crate::config::Finalists {
+            count: 4,
+            max_score: 300,
+            episodes: Some(10),
+            cut: Some(2),
+        });
+        let run = RunDir::create(&seed_dir(out, 1), &config).unwrap();
+        run.ensure_finalist_dir().unwrap();
+        // Three finalists kept (of four allowed): three plays, then the cut's two.
+        for episode in [100, 200, 300] {
+            fs::write(run.finalist_path(episode), b"").unwrap();
+        }
+        let words = |rows: usize| {
+            let mut csv = "episode,eval/episodes,eval/mean_score,eval/std_score,eval/median_score,\
+                           eval/max_score,eval/capped,eval/cap,eval/first_course\n"
+                .to_string();
+            csv += &"100,10,1.5,0.5,1.0,2,0.0,300,2000000000\n".repeat(rows);
+            fs::write(run.finalists_path(), csv).unwrap();
+            after_training(out, 1)
+        };
+        assert_eq!(
+            after_training(out, 1),
+            "its finalists validated again, 0 of 5 played"
+        );
+        assert_eq!(words(3), "its finalists validated again, 3 of 5 played");
+        assert_eq!(words(5), "its chosen model on the protocol's courses");
+        // A run without finalists goes from its training to the protocol.
+        let plain = RunDir::create(&seed_dir(out, 2), &crate::config::Preset::Paper.config());
+        assert!(plain.is_ok());
+        assert_eq!(
+            after_training(out, 2),
+            "its chosen model on the protocol's courses"
+        );
     }
 }

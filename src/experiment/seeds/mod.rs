@@ -39,7 +39,9 @@ use crate::timing::Stopwatch;
 use crate::train::Length;
 pub use export::export;
 pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
-use folder::{check_recipe, episodes_done, last_line, resume_point, stage, steps_done};
+use folder::{
+    after_training, check_recipe, episodes_done, last_line, resume_point, stage, steps_done,
+};
 pub(crate) use report::write as write_report;
 pub use report::{ProtocolScore, SeedResult, SeedsReport, markdown, pool, threshold};
 pub(crate) use status::status_of;
@@ -330,7 +332,8 @@ struct InFlight<'a> {
 impl InFlight<'_> {
     /// How far along its length the run is: "seed 3 at episode 812 (166387 of 2000000 env
     /// steps, 8%, 2 h 13 min left at this rate)", from env steps where the length has them (the
-    /// rows are a few MB at most), else episodes.
+    /// rows are a few MB at most), else episodes; past its length, what it does then ("(800583
+    /// env steps: its finalists validated again, 3 of 7 played)").
     fn progress(&self) -> String {
         let (out, seed) = (&self.unit.out, self.unit.seed);
         let at = format!(
@@ -341,6 +344,9 @@ impl InFlight<'_> {
         let length = self.unit.length();
         match (length.total_steps, length.episodes) {
             (Some(n), _) => match steps_done(out, seed) {
+                Some(played) if played >= n => {
+                    format!("{at} ({played} env steps: {})", after_training(out, seed))
+                }
                 Some(played) => format!(
                     "{at} ({played} of {n} env steps, {:.0}%{})",
                     100.0 * played as f64 / n as f64,
@@ -349,6 +355,9 @@ impl InFlight<'_> {
                 ),
                 None => at,
             },
+            (None, Some(e)) if episodes_done(out, seed) as u64 >= e => {
+                format!("{at} of {e}: {}", after_training(out, seed))
+            }
             (None, Some(e)) => format!("{at} of {e}"),
             (None, None) => at,
         }
