@@ -334,11 +334,12 @@ mod tests {
     fn past_its_length_a_run_is_shown_validating_its_finalists_then_on_the_protocol() {
         let tmp = tempfile::tempdir().unwrap();
         let out = tmp.path();
-        let mut config = crate::config::Preset::Paper.config();
+        // The preset's periodic evaluations, up to 4 finalists, the best 2 on 100 courses.
+        let mut config = crate::config::Preset::Cnn.config();
         config.evaluation.finalists = Some(crate::config::Finalists {
             count: 4,
-            max_score: 300,
-            episodes: Some(10),
+            max_score: 10_000,
+            episodes: Some(100),
             cut: Some(2),
         });
         let run = RunDir::create(&seed_dir(out, 1), &config).unwrap();
@@ -362,8 +363,8 @@ mod tests {
         assert_eq!(words(3), "its finalists validated again, 3 of 5 played");
         assert_eq!(words(5), "its chosen model on the protocol's courses");
         // A run without finalists goes from its training to the protocol.
-        let plain = RunDir::create(&seed_dir(out, 2), &crate::config::Preset::Paper.config());
-        assert!(plain.is_ok());
+        RunDir::create(&seed_dir(out, 2), &crate::config::Preset::Paper.config()).unwrap();
+        assert!(RunDir::open(&seed_dir(out, 2)).is_ok());
         assert_eq!(
             after_training(out, 2),
             "its chosen model on the protocol's courses"
