@@ -80,6 +80,29 @@ fn standing(run: &RunDir, config: &RunConfig, f: Finalists) -> Result<Standing> 
     Ok(Standing::Done(done))
 }
 
+/// How far a run's second validation has gone: its finalists' plays so far and in all, over
+/// its rounds (a cut's round plays the best `cut` of those kept); none for a run without
+/// finalists.
+pub fn finalist_plays(run: &RunDir, config: &RunConfig) -> Result<Option<(u32, u32)>> {
+    let Some(f) = config.evaluation.finalists else {
+        return Ok(None);
+    };
+    let kept = run.finalists()?.len() as u32;
+    let sizes: Vec<u32> = f
+        .rounds(config.evaluation.episodes)
+        .iter()
+        .map(|(_, best)| best.map_or(kept, |b| b.min(kept)))
+        .collect();
+    let plays = sizes.iter().sum();
+    let played = match standing(run, config, f)? {
+        Standing::Playing { round, todo, .. } => {
+            sizes[..=round].iter().sum::<u32>() - todo.len() as u32
+        }
+        Standing::Done(_) => plays,
+    };
+    Ok(Some((played, plays)))
+}
+
 /// Validates again every finalist that `finalists.csv` does not hold yet, appending its row
 /// (so a second validation that was stopped goes on where it stopped, and a lengthened run
 /// plays only its new finalists); with `--finalist-cut K`, all of them in a first round, then

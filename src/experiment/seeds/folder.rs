@@ -249,21 +249,13 @@ pub(crate) fn stage(out: &Path, experiment: &Manifest, seed: u64) -> Result<Stag
 /// finalists' second validation ("its finalists validated again, 3 of 7 played"), then its
 /// chosen model's evaluation on the protocol's courses.
 pub(crate) fn after_training(out: &Path, seed: u64) -> String {
-    let protocol = "its chosen model on the protocol's courses".to_string();
-    let Ok((run, config)) = RunDir::open(&seed_dir(out, seed)) else {
-        return protocol;
-    };
-    let (Some(f), Ok(kept)) = (config.evaluation.finalists, run.finalists()) else {
-        return protocol;
-    };
-    let kept = kept.len() as u32;
-    let plays = kept + f.cut.map_or(0, |cut| cut.min(kept));
-    let played = fs::read_to_string(run.finalists_path())
-        .map_or(0, |t| t.lines().count().saturating_sub(1)) as u32;
-    if played < plays {
-        format!("its finalists validated again, {played} of {plays} played")
-    } else {
-        protocol
+    let plays = RunDir::open(&seed_dir(out, seed))
+        .and_then(|(run, config)| crate::run::finalist_plays(&run, &config));
+    match plays {
+        Ok(Some((played, plays))) if played < plays => {
+            format!("its finalists validated again, {played} of {plays} played")
+        }
+        _ => "its chosen model on the protocol's courses".into(),
     }
 }
 
@@ -348,11 +340,22 @@ mod tests {
         for episode in [100, 200, 300] {
             fs::write(run.finalist_path(episode), b"").unwrap();
         }
+        // finalists.csv's first `rows` plays: round 1 on the 20 periodic courses (100 and 300
+        // best), then round 2 on 100.
         let words = |rows: usize| {
             let mut csv = "episode,eval/episodes,eval/mean_score,eval/std_score,eval/median_score,\
                            eval/max_score,eval/capped,eval/cap,eval/first_course\n"
                 .to_string();
-            csv += &"100,10,1.5,0.5,1.0,2,0.0,300,2000000000\n".repeat(rows);
+            let plays = [
+                (100, 20, 5.0),
+                (200, 20, 3.0),
+                (300, 20, 4.0),
+                (100, 100, 4.5),
+                (300, 100, 4.0),
+            ];
+            for (episode, courses, mean) in &plays[..rows] {
+                csv += &format!("{episode},{courses},{mean},1.0,{mean},9,0.0,10000,2000000000\n");
+            }
             fs::write(run.finalists_path(), csv).unwrap();
             after_training(out, 1)
         };
