@@ -78,6 +78,17 @@ def check_seed(seed):
     return int(seed)
 
 
+def check_frame_skip(frame_skip):
+    """A frame skip as an int from 1 to ``MAX_FRAME_SKIP``, or the error that names it."""
+    if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)):
+        raise TypeError(f"frame_skip must be an integer, not {frame_skip!r}")
+    if not 1 <= frame_skip <= _flapai.MAX_FRAME_SKIP:
+        raise ValueError(
+            f"frame_skip must be 1 to {_flapai.MAX_FRAME_SKIP} frames a step, not {frame_skip}"
+        )
+    return int(frame_skip)
+
+
 def _optional_positive(name, value):
     if value is None:
         return None
@@ -102,7 +113,10 @@ class FlappyBirdEnv(gymnasium.Env):
     - ``"frames"``: the ``frame_stack`` newest preprocessed 80 x 80 frames, uint8, oldest first
       (the CNN's input).
 
-    Actions: 0 = idle, 1 = flap. Rewards: a dict ``{"alive", "pipe", "death"}`` or a 3-sequence
+    Actions: 0 = idle, 1 = flap. A step plays ``frame_skip`` frames with its action (PLE's
+    ``frame_skip``, the command line's ``--frame-skip``; default 1, every frame), fewer if the
+    episode ends first; its reward is the sum of its frames' and its observation the last frame's
+    (a frame stack holds one frame a step). ``max_steps`` counts steps. Rewards: a dict ``{"alive", "pipe", "death"}`` or a 3-sequence
     (default the paper's, ``PAPER_REWARDS``). An episode is terminated by a death and truncated
     when the score reaches ``max_score`` or after ``max_steps`` steps. ``info["score"]`` is the
     pipes passed. ``reset(seed=s)`` plays the course of seed ``s``, the same as the command line's
@@ -121,6 +135,7 @@ class FlappyBirdEnv(gymnasium.Env):
         rewards=None,
         max_score=None,
         max_steps=None,
+        frame_skip=1,
     ):
         self.frame_stack = check_render_and_stack(render_mode, frame_stack)
         self.render_mode = render_mode
@@ -129,8 +144,16 @@ class FlappyBirdEnv(gymnasium.Env):
         self.rewards = rewards_tuple(rewards)
         max_score = _optional_positive("max_score", max_score)
         max_steps = _optional_positive("max_steps", max_steps)
+        self.frame_skip = check_frame_skip(frame_skip)
         self._sim = _flapai.Sim(
-            physics, observation, self.frame_stack, self.rewards, max_score, max_steps, 0
+            physics,
+            observation,
+            self.frame_stack,
+            self.rewards,
+            max_score,
+            max_steps,
+            0,
+            self.frame_skip,
         )
         self.observation_space = observation_space(observation, self.frame_stack)
         self.action_space = spaces.Discrete(2)

@@ -9,6 +9,7 @@ from gymnasium.vector.utils import batch_space
 from . import _flapai
 from .env import (
     _optional_positive,
+    check_frame_skip,
     check_render_and_stack,
     check_seed,
     observation_space,
@@ -45,6 +46,9 @@ class FlappyBirdVectorEnv(VectorEnv):
     reward 0), same-step (the step that ends it resets it at once; ``infos["final_obs"]`` and
     ``infos["final_info"]`` hold what ended it) or disabled (``reset(options={"reset_mask":
     mask})`` resets the envs that ``mask`` marks). ``infos["score"]`` is each env's pipes passed.
+
+    Its games play every frame (``frame_skip=1``, the only value it takes): for a frame skip,
+    Gymnasium's ``SyncVectorEnv`` over ``FlappyBirdEnv(frame_skip=k)`` steps the same games.
     """
 
     metadata = {
@@ -65,7 +69,14 @@ class FlappyBirdVectorEnv(VectorEnv):
         max_steps=None,
         autoreset_mode=AutoresetMode.NEXT_STEP,
         threads=None,
+        frame_skip=1,
     ):
+        if check_frame_skip(frame_skip) != 1:
+            raise ValueError(
+                f"FlappyBirdVectorEnv plays every frame, not frame_skip={frame_skip}: "
+                f"gymnasium.vector.SyncVectorEnv over FlappyBirdEnv(frame_skip={frame_skip}) "
+                "plays those games"
+            )
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
             raise TypeError(f"num_envs must be an integer, not {num_envs!r}")
         if num_envs < 1:

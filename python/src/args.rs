@@ -77,6 +77,7 @@ pub(crate) fn env_config(
     rewards: (f32, f32, f32),
     max_score: Option<u32>,
     max_steps: Option<u64>,
+    frame_skip: u32,
 ) -> PyResult<EnvConfig> {
     let physics = Physics::parse(physics).map_err(|e| {
         PyValueError::new_err(format!(
@@ -91,7 +92,7 @@ pub(crate) fn env_config(
         course: CourseSpec::Random,
         max_steps,
         max_score,
-        frame_skip: 1,
+        frame_skip,
     };
     config.check().map_err(to_py_err)?;
     Ok(config)

@@ -20,7 +20,7 @@ mod vec_sim;
 
 use pyo3::prelude::*;
 
-use flapai::sim::FRAME_SIDE;
+use flapai::sim::{FRAME_SIDE, MAX_FRAME_SKIP};
 use policy::{Policy, load_policy};
 use sim::Sim;
 use vec_sim::VecSim;
@@ -32,6 +32,7 @@ fn _flapai(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Policy>()?;
     m.add_function(wrap_pyfunction!(load_policy, m)?)?;
     m.add("FRAME_SIDE", FRAME_SIDE)?;
+    m.add("MAX_FRAME_SKIP", MAX_FRAME_SKIP)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -31,6 +31,8 @@ pub(crate) struct Policy {
     /// Or, where `act` is told each row's course, that course's own generator, as `flapai eval`.
     course_rngs: HashMap<u64, Pcg64Mcg>,
     agent: &'static str,
+    /// Frames each of its decisions played in training (its run's `--frame-skip`).
+    frame_skip: u32,
     episode: u64,
     checkpoint: PathBuf,
     choice: String,
@@ -221,6 +223,13 @@ impl Policy {
         }
     }
 
+    /// Frames each decision plays (its run's `--frame-skip`, the env's `frame_skip`): 1 for a
+    /// run that decided every frame.
+    #[getter]
+    fn frame_skip(&self) -> u32 {
+        self.frame_skip
+    }
+
     /// Training episodes of the checkpoint.
     #[getter]
     fn episode(&self) -> u64 {
@@ -265,6 +274,7 @@ pub(crate) fn load_policy(py: Python<'_>, path: PathBuf, seed: u64) -> PyResult<
         .map_err(to_py_err)?;
     Ok(Policy {
         agent: loaded.config.agent.name(),
+        frame_skip: loaded.config.env.frame_skip,
         episode: loaded.episode,
         checkpoint: loaded.checkpoint,
         choice: loaded.choice.describe(),

@@ -53,7 +53,8 @@ impl Sim {
 #[pymethods]
 impl Sim {
     #[new]
-    #[pyo3(signature = (physics, observation, frame_stack, rewards, max_score, max_steps, seed))]
+    #[pyo3(signature = (physics, observation, frame_stack, rewards, max_score, max_steps, seed, frame_skip=1))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         physics: &str,
         observation: &str,
@@ -62,8 +63,9 @@ impl Sim {
         max_score: Option<u32>,
         max_steps: Option<u64>,
         seed: u64,
+        frame_skip: u32,
     ) -> PyResult<Sim> {
-        let config = env_config(physics, rewards, max_score, max_steps)?;
+        let config = env_config(physics, rewards, max_score, max_steps, frame_skip)?;
         let obs = Obs::parse(observation, frame_stack)?;
         let mut sim = Sim {
             env: Env::new(config.clone(), seed),
@@ -119,7 +121,8 @@ impl Sim {
         Ok((self.observation(py), self.info(py)?))
     }
 
-    /// Plays one frame: `(observation, reward, terminated, truncated, info)`.
+    /// Plays one step, its frame skip's frames with `action` (fewer if the episode ends first),
+    /// their rewards summed: `(observation, reward, terminated, truncated, info)`.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
@@ -156,7 +159,7 @@ impl Sim {
         self.env.game().score
     }
 
-    /// Steps played in this episode.
+    /// Steps played in this episode (a step plays `frame_skip` frames).
     #[getter]
     fn steps(&self) -> u64 {
         self.env.steps()

@@ -64,7 +64,8 @@ impl VecSim {
                 "threads must be at least 1 (or None)",
             ));
         }
-        let config = env_config(physics, rewards, max_score, max_steps)?;
+        // The vectorized game plays every frame (`VecEnv` skips none).
+        let config = env_config(physics, rewards, max_score, max_steps, 1)?;
         let obs = Obs::parse(observation, frame_stack)?;
         let autoreset = match autoreset {
             "next_step" => Autoreset::NextStep,

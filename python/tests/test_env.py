@@ -180,3 +180,51 @@ def test_features_stay_in_their_space():
                 obs, _, term, trunc, _ = env.step(int(a))
                 if term or trunc:
                     obs, _ = env.reset()
+
+
+@pytest.mark.parametrize("observation,k", [("features", 1), ("frames", 2)])
+@pytest.mark.parametrize("skip", [2, 3])
+def test_a_step_plays_its_frame_skips_frames(observation, k, skip):
+    # One step of a skipping env is `skip` steps of an env that plays every frame, with the
+    # same action: the rewards summed, the last frame's observation, the same ends and score.
+    skipping = flapai.FlappyBirdEnv(observation=observation, frame_stack=k, frame_skip=skip)
+    every = flapai.FlappyBirdEnv(observation="features" if k == 1 else "frames")
+    obs, _ = skipping.reset(seed=7)
+    one, _ = every.reset(seed=7)
+    steps = 0
+    for a in random_actions(2000, 3, p_flap=0.25):
+        obs, r, term, trunc, info = skipping.step(int(a))
+        total = 0.0
+        for _ in range(skip):
+            one, r1, term1, trunc1, info1 = every.step(int(a))
+            total += r1
+            if term1 or trunc1:
+                break
+        steps += 1
+        assert r == pytest.approx(total)
+        assert (term, trunc, info["score"]) == (term1, trunc1, info1["score"])
+        np.testing.assert_array_equal(obs[-1] if k > 1 else obs, one[0] if k > 1 else one)
+        if term or trunc:
+            break
+    assert term and steps > 10 and skipping.unwrapped._sim.steps == steps
+
+
+def test_a_skipping_env_counts_max_steps_in_steps():
+    # Ten steps of three frames: truncated at the tenth step, after the thirtieth frame.
+    actions = [1, 0, 0, 0] * 3
+    env = flapai.FlappyBirdEnv(max_steps=10, frame_skip=3)
+    env.reset(seed=0)
+    out = [env.step(a) for a in actions[:10]]
+    assert out[-1][2:4] == (False, True) and all(o[2:4] == (False, False) for o in out[:-1])
+    every = flapai.FlappyBirdEnv()
+    every.reset(seed=0)
+    for a in actions[:10]:
+        for _ in range(3):
+            last, _, term, _, _ = every.step(a)
+            assert not term
+    np.testing.assert_array_equal(out[-1][0], last)
+
+
+@pytest.mark.parametrize("observation,k", KINDS)
+def test_a_skipping_env_passes_gymnasiums_checker(observation, k):
+    check_env(flapai.FlappyBirdEnv(observation=observation, frame_stack=k, frame_skip=4))

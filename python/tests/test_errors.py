@@ -22,6 +22,10 @@ import flapai
         (dict(max_score=0), ValueError, "max_score"),
         (dict(max_steps=-3), ValueError, "max_steps"),
         (dict(max_score="10"), TypeError, "max_score"),
+        (dict(frame_skip=0), ValueError, "frame_skip must be 1 to 8"),
+        (dict(frame_skip=9), ValueError, "frame_skip must be 1 to 8"),
+        (dict(frame_skip=2.0), TypeError, "frame_skip"),
+        (dict(frame_skip=True), TypeError, "frame_skip"),
     ],
 )
 def test_bad_env_arguments(kwargs, error, match):
@@ -29,6 +33,12 @@ def test_bad_env_arguments(kwargs, error, match):
         flapai.FlappyBirdEnv(**kwargs)
     with pytest.raises(error, match=match):
         flapai.FlappyBirdVectorEnv(2, **kwargs)
+
+
+def test_the_vector_env_refuses_a_frame_skip_and_names_what_plays_one():
+    with pytest.raises(ValueError, match=r"SyncVectorEnv over FlappyBirdEnv\(frame_skip=3\)"):
+        flapai.FlappyBirdVectorEnv(2, frame_skip=3)
+    assert flapai.FlappyBirdVectorEnv(2, frame_skip=1).num_envs == 2
 
 
 def test_bad_steps_and_resets():

@@ -58,7 +58,7 @@ def cli_eval(flapai_bin, path, episodes, max_score):
 )
 def test_shipped_models_score_as_flapai_eval(flapai_bin, pretrained, model, episodes, max_score):
     policy = flapai.load_policy(pretrained / model)
-    assert policy.agent == model
+    assert (policy.agent, policy.frame_skip) == (model, 1)
     report = cli_eval(flapai_bin, pretrained / model, episodes, max_score)
     scores = greedy_scores(policy, episodes, max_score)
     assert scores.tolist() == report["scores"]
@@ -128,3 +128,40 @@ def test_load_policy_errors(tmp_path, pretrained):
     (bad / "config.json").write_text("{not json")
     with pytest.raises(ValueError):
         flapai.load_policy(bad)
+
+
+def single_env_scores(policy, courses, max_score, first=PROTOCOL_FIRST_COURSE):
+    """`greedy_scores` played one course at a time in the single env, at the policy's frame
+    skip."""
+    env = flapai.FlappyBirdEnv(
+        observation=policy.observation,
+        frame_stack=policy.frame_stack,
+        max_score=max_score,
+        frame_skip=policy.frame_skip,
+    )
+    policy.forget_courses()
+    scores = []
+    for course in range(first, first + courses):
+        obs, _ = env.reset(seed=course)
+        while True:
+            action = policy.act(obs[None], courses=np.uint64([course]))[0]
+            obs, _, term, trunc, info = env.step(action)
+            if term or trunc:
+                break
+        scores.append(info["score"])
+    return scores
+
+
+def test_a_frame_skipping_policy_plays_its_runs_games(flapai_bin, tmp_path):
+    # A run that decided every third frame: its policy says so, and in an env that skips as
+    # many it plays flapai eval's games (eval plays the run's frame skip).
+    run = tmp_path / "skip"
+    subprocess.run(
+        [flapai_bin, "train", "--agent", "qlearning", "--episodes", "300", "--frame-skip", "3",
+         "--quiet", "--run-dir", str(run)],
+        check=True, capture_output=True,
+    )
+    policy = flapai.load_policy(run)
+    assert (policy.agent, policy.frame_skip) == ("qlearning", 3)
+    report = cli_eval(flapai_bin, run, 20, 50)
+    assert single_env_scores(policy, 20, 50) == report["scores"]
