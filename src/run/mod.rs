@@ -126,9 +126,11 @@ pub struct RunDir {
 }
 
 impl RunDir {
-    /// Creates a new run folder and saves the config in it. A folder that already exists and is
-    /// not empty is refused: nothing in it is touched.
+    /// Creates a new run folder and saves the config in it. A config that [`RunDir::open`] would
+    /// refuse is refused here, before anything is written, and so is a folder that already exists
+    /// and is not empty: nothing in it is touched.
     pub fn create(path: &Path, config: &RunConfig) -> Result<RunDir> {
+        config.validate()?;
         if path.exists() && !holds_no_run(path)? {
             return Err(Error::invalid(format!(
                 "{}: the folder exists; pick a new --run-dir, or continue it with --resume {}",
@@ -313,4 +315,25 @@ fn episode_files(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     }
     found.sort();
     Ok(found)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_that_open_would_refuse_is_refused_before_the_folder_is_made() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        let mut config = crate::config::Preset::Cnn.config();
+        config.evaluation.every = 0;
+        let err = RunDir::create(&dir, &config).unwrap_err().to_string();
+        assert!(err.contains("needs periodic evaluations"), "{err}");
+        assert!(!dir.exists(), "nothing is written for a refused config");
+
+        config.evaluation.every = crate::config::Preset::Cnn.config().evaluation.every;
+        RunDir::create(&dir, &config).unwrap();
+        let (_, read) = RunDir::open(&dir).unwrap();
+        assert_eq!(config_json(&read), config_json(&config));
+    }
 }
