@@ -100,6 +100,12 @@ fn every_seed_is_trained_evaluated_and_reported_and_a_rerun_resumes() {
     // model's protocol evaluation timed.
     assert!(md.contains("Where the time went"), "{md}");
     assert!(md.contains("| other | chosen model | in all |"), "{md}");
+    // The seeds table's minutes are training's, and say so: the time table has the whole.
+    assert!(
+        md.contains("| env steps to it | training minutes to it | training minutes |")
+            && md.contains("Training minutes count to the chosen model's episode"),
+        "{md}"
+    );
     for x in results {
         assert!(
             x["time"]["seconds"]["protocol"].as_f64().unwrap() > 0.0,
@@ -557,4 +563,103 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
         }
     }
     all
+}
+
+/// The last run of an experiment left alone on its share of the cores is stopped at a
+/// checkpoint and resumed on all of them, and finishes as a run of one process does.
+#[cfg(unix)]
+#[test]
+fn a_run_left_alone_goes_on_with_the_cores_the_others_freed() {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    if cores < 2 {
+        eprintln!(
+            "SKIPPED a_run_left_alone_goes_on_with_the_cores_the_others_freed: one core, no \
+             threads to give"
+        );
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    let steps = 150_000u64;
+    let command = |jobs: &str| {
+        let mut c = flapai();
+        c.args(["experiment", "seeds", "--preset", "ffnn", "--seeds", "2"])
+            .args(["--jobs", jobs, "--total-steps", &steps.to_string()])
+            .arg("--out")
+            .arg(&out);
+        c
+    };
+    // Seed 0 alone (one job) to a third of its length, then stopped: seed 1 has not started.
+    let child = command("1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    let metrics = out.join("seed-0/metrics.csv");
+    let played = || {
+        let text = std::fs::read_to_string(&metrics).unwrap_or_default();
+        let steps: u64 = text
+            .lines()
+            .skip(1)
+            .filter_map(|line| line.split(',').nth(1)?.parse::<u64>().ok())
+            .sum();
+        steps
+    };
+    while played() < steps / 3 && started.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    assert!(kill.unwrap().success());
+    ok(&child.wait_with_output().unwrap());
+    assert!(
+        !out.join("seed-1").join("metrics.csv").exists(),
+        "seed 1 not started"
+    );
+    // Two jobs: seed 0 resumes and seed 1 starts, a core each. Seed 0 finishes with about a third
+    // of seed 1 played: seed 1, still training, goes on with both cores.
+    let done = command("2").output().unwrap();
+    ok(&done);
+    let said = String::from_utf8_lossy(&done.stderr);
+    for line in [
+        "seed 0: resumed from its checkpoint of episode",
+        "seed 1: started (1 thread)",
+        "seed 0: finished",
+        &format!("seed 1: stopped at a checkpoint, to go on with {cores} threads"),
+        "seed 1: resumed from its checkpoint of episode",
+        "seed 1: finished",
+    ] {
+        assert!(said.contains(line), "{line:?} in {said}");
+    }
+    let r = report(&out);
+    let results = r["results"].as_array().unwrap();
+    assert!(results.iter().all(|x| x["status"] == "finished"), "{r}");
+    // Seed 1 played what one uninterrupted `flapai train` of its seed plays (a run's bits do
+    // not depend on its threads or its stops).
+    let alone = tmp.path().join("alone");
+    let trained = flapai()
+        .args(["train", "--preset", "ffnn", "--seed", "1", "--quiet"])
+        .args(["--total-steps", &steps.to_string()])
+        .arg("--run-dir")
+        .arg(&alone)
+        .output()
+        .unwrap();
+    ok(&trained);
+    let columns = |dir: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let head: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        // Everything but the times.
+        let keep: Vec<usize> = (0..head.len())
+            .filter(|&i| !head[i].starts_with("time/"))
+            .collect();
+        text.lines()
+            .map(|line| {
+                let cells: Vec<&str> = line.split(',').collect();
+                keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+            })
+            .collect()
+    };
+    assert_eq!(columns(&out.join("seed-1")), columns(&alone));
 }

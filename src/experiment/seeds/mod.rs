@@ -210,9 +210,12 @@ impl Unit {
 }
 
 /// Trains `units`, the runs of the experiment folder `root`, `jobs` at once (each task a
-/// `flapai experiment run ROOT --task K` process of `exe`, on cores / jobs threads). Returns
-/// the tasks that failed, with why; none if it was stopped (Ctrl-C, SIGTERM, or a run stopped
-/// by a signal of its own): the same command resumes.
+/// `flapai experiment run ROOT --task K` process of `exe`, on cores / jobs threads, or more
+/// where fewer runs are left than `jobs`). Once no run waits to start, a run still training on
+/// fewer threads than its share of the cores now free is stopped at a checkpoint and resumed
+/// on its share: the last runs of an experiment do not leave cores idle (a run's bits do not
+/// depend on its threads). Returns the tasks that failed, with why; none if it was stopped
+/// (Ctrl-C, SIGTERM, or a run stopped by a signal of its own): the same command resumes.
 pub(crate) fn run_units(
     root: &Path,
     units: &[Unit],
@@ -221,16 +224,17 @@ pub(crate) fn run_units(
 ) -> Result<Option<Vec<(usize, String)>>> {
     install_stop_handler();
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-    let threads = (cores / jobs).max(1);
-    let mut queue: Vec<(&Unit, Stage)> = Vec::new();
+    // Each queued run with the time this command has already worked on it (a run widened onto
+    // more threads comes back to the queue with its earlier time).
+    let mut queue: Vec<(&Unit, Stage, Option<Stopwatch>)> = Vec::new();
     for unit in units {
         match unit.stage()? {
             Stage::Done => eprintln!("{}: finished earlier", unit.label),
-            s => queue.push((unit, s)),
+            s => queue.push((unit, s, None)),
         }
     }
     // A run that has not started would train today's preset: it must be the experiment's.
-    for (unit, _) in queue.iter().filter(|(_, s)| matches!(s, Stage::Start)) {
+    for (unit, ..) in queue.iter().filter(|(_, s, _)| matches!(s, Stage::Start)) {
         check_recipe(&unit.out, &unit.manifest)?;
     }
     queue.reverse();
@@ -240,7 +244,8 @@ pub(crate) fn run_units(
     loop {
         if STOP.load(Ordering::Relaxed) {
             // Each run checkpoints and exits, as on Ctrl-C (which a terminal sends them too).
-            for run in &running {
+            // (A run being widened has had its signal.)
+            for run in running.iter().filter(|r| !r.widening) {
                 crate::platform::signal::terminate(run.child.id());
             }
             for mut run in running {
@@ -260,8 +265,10 @@ pub(crate) fn run_units(
             return Ok(None);
         }
         while running.len() < jobs
-            && let Some((unit, stage)) = queue.pop()
+            && let Some((unit, stage, started)) = queue.pop()
         {
+            // The cores shared among the runs that can run at once from now on.
+            let threads = (cores / jobs.min(running.len() + queue.len() + 1)).max(1);
             // Read before the run starts: a resumed run drops its rows past its checkpoint.
             let (how, steps_then) = match stage {
                 Stage::Resume(_) => match resume_point(&unit.out, unit.seed)? {
@@ -278,12 +285,32 @@ pub(crate) fn run_units(
             running.push(InFlight {
                 unit,
                 child,
-                started: Stopwatch::start(),
+                started: started.unwrap_or_else(Stopwatch::start),
+                resumed: Stopwatch::start(),
                 steps_then,
+                threads,
+                widening: false,
             });
         }
         if running.is_empty() {
             break;
+        }
+        if queue.is_empty() {
+            let share = (cores / running.len()).max(1);
+            for run in running
+                .iter_mut()
+                .filter(|r| !r.widening && r.threads < share)
+            {
+                if run.worth_widening() {
+                    eprintln!(
+                        "{}: stopped at a checkpoint, to go on with {} (no run waits to start)",
+                        run.unit.label,
+                        count(share, "thread")
+                    );
+                    crate::platform::signal::terminate(run.child.id());
+                    run.widening = true;
+                }
+            }
         }
         std::thread::sleep(Duration::from_millis(200));
         let mut k = 0;
@@ -293,9 +320,20 @@ pub(crate) fn run_units(
                 k += 1;
                 continue;
             };
-            let InFlight { unit, started, .. } = running.swap_remove(k);
+            let InFlight {
+                unit,
+                started,
+                widening,
+                ..
+            } = running.swap_remove(k);
             let (label, minutes) = (&unit.label, started.elapsed().as_secs_f64() / 60.0);
-            if status.success() && !matches!(unit.stage()?, Stage::Done) {
+            let stage = unit.stage()?;
+            if widening && !matches!(stage, Stage::Done) {
+                // Stopped to be widened: back to the queue, to resume at once on more threads
+                // from its newest checkpoint (a run signalled while it was still loading one
+                // exits at the signal, and has lost nothing).
+                queue.push((unit, stage, Some(started)));
+            } else if status.success() && !matches!(stage, Stage::Done) {
                 // Its own process was stopped (a signal to it alone): it checkpointed and left
                 // before its end. The experiment stops as on Ctrl-C, to be resumed; a report
                 // now would count an unfinished run.
@@ -320,16 +358,37 @@ pub(crate) fn run_units(
 }
 
 /// A run of the experiment in flight: its process, the time this experiment has worked since it
-/// started it (pauses left out), and the env steps its run had played then (a resumed run's
-/// earlier steps do not count in its rate).
+/// started it and since its process started (pauses left out), the env steps its run had played
+/// then (a resumed run's earlier steps do not count in its rate), its threads, and whether it
+/// has been told to stop so as to go on with more.
 struct InFlight<'a> {
     unit: &'a Unit,
     child: Child,
     started: Stopwatch,
+    resumed: Stopwatch,
     steps_then: u64,
+    threads: usize,
+    widening: bool,
 }
 
+/// The share of a run's length (env steps, else episodes) that must be left for it to be
+/// stopped and resumed on more threads: near its end, or past it (its finalists, its last
+/// evaluations), the stop would cost more than the threads give.
+const WIDEN_MIN_LEFT: f64 = 0.1;
+
 impl InFlight<'_> {
+    /// Whether the run is still training, with at least [`WIDEN_MIN_LEFT`] of its length to go.
+    fn worth_widening(&self) -> bool {
+        let (out, seed) = (&self.unit.out, self.unit.seed);
+        let length = self.unit.length();
+        let (done, total) = match (length.total_steps, length.episodes) {
+            (Some(n), _) => (steps_done(out, seed).unwrap_or(0), n),
+            (None, Some(e)) => (episodes_done(out, seed) as u64, e),
+            (None, None) => return false,
+        };
+        (done as f64) < (1.0 - WIDEN_MIN_LEFT) * total as f64
+    }
+
     /// How far along its length the run is: "seed 3 at episode 812 (166387 of 2000000 env
     /// steps, 8%, 2 h 13 min left at this rate)", from env steps where the length has them (the
     /// rows are a few MB at most), else episodes; past its length, what it does then ("(800583
@@ -367,7 +426,7 @@ impl InFlight<'_> {
     /// here; none before it has played a step here.
     fn time_left(&self, played: u64, total: u64) -> Option<String> {
         let here = played.checked_sub(self.steps_then)?;
-        time_left(here, total.saturating_sub(played), self.started.elapsed())
+        time_left(here, total.saturating_sub(played), self.resumed.elapsed())
     }
 }
 

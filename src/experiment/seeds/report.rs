@@ -389,7 +389,7 @@ pub fn markdown(r: &SeedsReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| seed | status | chosen model | mean | std | median | max | capped | env steps to it | minutes to it | minutes in all |"
+        "| seed | status | chosen model | mean | std | median | max | capped | env steps to it | training minutes to it | training minutes |"
     );
     let _ = writeln!(s, "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
@@ -412,6 +412,14 @@ pub fn markdown(r: &SeedsReport) -> String {
             x.env_steps_to_chosen.map_or("-".into(), |n| n.to_string()),
             opt(x.minutes_to_chosen),
             opt(x.minutes_total),
+        );
+    }
+    if r.results.iter().any(|x| x.minutes_total.is_some()) {
+        let _ = writeln!(
+            s,
+            "\nTraining minutes count to the chosen model's episode and to the run's last episode; \
+             the finalists' second validation and the evaluations after training come on top (the \
+             table of where the time went has the whole)."
         );
     }
     if let Some(a) = &r.aggregate {
