@@ -290,6 +290,7 @@ pub(crate) fn run_units(
                 steps_then,
                 threads,
                 widening: false,
+                near_its_end: false,
             });
         }
         if running.is_empty() {
@@ -299,9 +300,11 @@ pub(crate) fn run_units(
             let share = (cores / running.len()).max(1);
             for run in running
                 .iter_mut()
-                .filter(|r| !r.widening && r.threads < share)
+                .filter(|r| !r.widening && !r.near_its_end && r.threads < share)
             {
-                if run.worth_widening() {
+                // (Once near its end, a run stays so: its rows are not read again.)
+                run.near_its_end = !run.worth_widening();
+                if !run.near_its_end {
                     eprintln!(
                         "{}: stopped at a checkpoint, to go on with {} (no run waits to start)",
                         run.unit.label,
@@ -359,8 +362,9 @@ pub(crate) fn run_units(
 
 /// A run of the experiment in flight: its process, the time this experiment has worked since it
 /// started it and since its process started (pauses left out), the env steps its run had played
-/// then (a resumed run's earlier steps do not count in its rate), its threads, and whether it
-/// has been told to stop so as to go on with more.
+/// then (a resumed run's earlier steps do not count in its rate), its threads, whether it has
+/// been told to stop so as to go on with more, and whether it was found too near its end for
+/// that.
 struct InFlight<'a> {
     unit: &'a Unit,
     child: Child,
@@ -369,6 +373,7 @@ struct InFlight<'a> {
     steps_then: u64,
     threads: usize,
     widening: bool,
+    near_its_end: bool,
 }
 
 /// The share of a run's length (env steps, else episodes) that must be left for it to be
