@@ -160,8 +160,9 @@ struct PlanArgs {
     /// The first seed (the runs train seeds F, F + 1, ...).
     #[arg(long, default_value_t = 0)]
     first_seed: u64,
-    /// Runs at once (default: one per core, one for the CNN, which uses every core; with
-    /// --executor slurm: the array's limit of running tasks, default none).
+    /// Runs at once (default: one per core, one for the CNN, which uses every core), each on
+    /// cores / jobs threads: a run left alone at the end goes on with the cores the others
+    /// freed (with --executor slurm: the array's limit of running tasks, default none).
     #[arg(long)]
     jobs: Option<usize>,
     /// Training episodes of each run (default: the preset's).
