@@ -259,6 +259,42 @@ fn an_ffnn_run_packs_and_unpacks_byte_for_byte() {
     assert_round_trip(tmp.path(), &run);
 }
 
+/// A folder that holds a run and an export of it (as an experiment's `models/seed-K` beside its
+/// `seed-K`) packs: the run's checkpoint packed, the export's policy copied as it is.
+#[test]
+fn an_export_beside_a_run_is_copied_as_it_is() {
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = tmp.path().join("experiment");
+    let (run, model) = (folder.join("seed-0"), folder.join("models").join("seed-0"));
+    run_ok(
+        flapai()
+            .args(["train", "--quiet", "--agent", "ffnn", "--episodes", "40"])
+            .args(["--replay-capacity", "500", "--checkpoint-every", "20"])
+            .args(["--checkpoint-minutes", "0"])
+            .arg("--run-dir")
+            .arg(&run),
+    );
+    run_ok(flapai().arg("export").arg(&run).arg("--out").arg(&model));
+    let (packed, back) = (tmp.path().join("packed"), tmp.path().join("back"));
+    run_ok(flapai().arg("pack").arg(&folder).arg("--out").arg(&packed));
+    run_ok(flapai().arg("unpack").arg(&packed).arg("--out").arg(&back));
+    for dir in [&run, &model] {
+        let original = newest_checkpoint(dir);
+        let rel = original.strip_prefix(&folder).unwrap();
+        assert!(
+            fs::read(back.join(rel)).unwrap() == fs::read(&original).unwrap(),
+            "{rel:?}"
+        );
+    }
+    assert!(
+        packed
+            .join("models/seed-0/checkpoints")
+            .read_dir()
+            .unwrap()
+            .all(|e| { e.unwrap().path().extension().is_some_and(|x| x == "ckpt") })
+    );
+}
+
 /// Every run carried in the repository (`docs/results/in-progress/`, each a folder `flapai pack`
 /// wrote) still unpacks, byte-checked, with this flapai: the runs left to finish stay resumable.
 #[test]

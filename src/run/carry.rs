@@ -53,7 +53,10 @@ fn pack_into(src: &Path, out: &Path) -> Result<Vec<Carried>> {
             };
             fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
             let name = newest.file_name().expect("a checkpoint file");
-            if config.agent.is_network() {
+            // An export (`flapai export`, an experiment's `models/seed-K`) holds a policy and no
+            // replay memory, and no metrics of a training: it is small, and copied as it is.
+            let exported = !dir.metrics_path().exists();
+            if config.agent.is_network() && !exported {
                 let path = to.join(name).with_extension(PACKED_EXTENSION);
                 let summary = pack(&newest, &path, config.train_env().frame_skip)?;
                 carried.push(Carried { path, summary });
