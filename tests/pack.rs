@@ -244,18 +244,30 @@ fn a_memory_cut_by_its_bound_is_refused() {
 }
 
 /// The features memory (the FFNN) packs and unpacks too, byte for byte.
+/// A small FFNN run of `episodes` in `run`, checkpointed every 20 episodes.
+fn train_ffnn(run: &Path, episodes: &str) {
+    run_ok(
+        flapai()
+            .args([
+                "train",
+                "--quiet",
+                "--agent",
+                "ffnn",
+                "--episodes",
+                episodes,
+            ])
+            .args(["--replay-capacity", "500", "--checkpoint-every", "20"])
+            .args(["--checkpoint-minutes", "0"])
+            .arg("--run-dir")
+            .arg(run),
+    );
+}
+
 #[test]
 fn an_ffnn_run_packs_and_unpacks_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    run_ok(
-        flapai()
-            .args(["train", "--quiet", "--agent", "ffnn", "--episodes", "60"])
-            .args(["--replay-capacity", "500", "--checkpoint-every", "20"])
-            .args(["--checkpoint-minutes", "0"])
-            .arg("--run-dir")
-            .arg(&run),
-    );
+    train_ffnn(&run, "60");
     assert_round_trip(tmp.path(), &run);
 }
 
@@ -266,14 +278,7 @@ fn an_export_beside_a_run_is_copied_as_it_is() {
     let tmp = tempfile::tempdir().unwrap();
     let folder = tmp.path().join("experiment");
     let (run, model) = (folder.join("seed-0"), folder.join("models").join("seed-0"));
-    run_ok(
-        flapai()
-            .args(["train", "--quiet", "--agent", "ffnn", "--episodes", "40"])
-            .args(["--replay-capacity", "500", "--checkpoint-every", "20"])
-            .args(["--checkpoint-minutes", "0"])
-            .arg("--run-dir")
-            .arg(&run),
-    );
+    train_ffnn(&run, "40");
     run_ok(flapai().arg("export").arg(&run).arg("--out").arg(&model));
     let (packed, back) = (tmp.path().join("packed"), tmp.path().join("back"));
     run_ok(flapai().arg("pack").arg(&folder).arg("--out").arg(&packed));

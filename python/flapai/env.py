@@ -116,8 +116,8 @@ class FlappyBirdEnv(gymnasium.Env):
     Actions: 0 = idle, 1 = flap. A step plays ``frame_skip`` frames with its action (PLE's
     ``frame_skip``, the command line's ``--frame-skip``; default 1, every frame), fewer if the
     episode ends first; its reward is the sum of its frames' and its observation the last frame's
-    (a frame stack holds one frame a step). ``max_steps`` counts steps. Rewards: a dict ``{"alive", "pipe", "death"}`` or a 3-sequence
-    (default the paper's, ``PAPER_REWARDS``). An episode is terminated by a death and truncated
+    (a frame stack holds one frame a step). ``max_steps`` counts steps. Rewards: a dict
+    ``{"alive", "pipe", "death"}`` or a 3-sequence (default the paper's, ``PAPER_REWARDS``). An episode is terminated by a death and truncated
     when the score reaches ``max_score`` or after ``max_steps`` steps. ``info["score"]`` is the
     pipes passed. ``reset(seed=s)`` plays the course of seed ``s``, the same as the command line's
     env on that seed; ``reset(options={"gaps": [...]})`` plays the given gap tops (the first three

@@ -53,15 +53,17 @@ fn pack_into(src: &Path, out: &Path) -> Result<Vec<Carried>> {
             };
             fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
             let name = newest.file_name().expect("a checkpoint file");
-            // An export (`flapai export`, an experiment's `models/seed-K`) holds a policy and no
-            // replay memory, and no metrics of a training: it is small, and copied as it is.
-            let exported = !dir.metrics_path().exists();
-            if config.agent.is_network() && !exported {
-                let path = to.join(name).with_extension(PACKED_EXTENSION);
-                let summary = pack(&newest, &path, config.train_env().frame_skip)?;
-                carried.push(Carried { path, summary });
+            let path = to.join(name).with_extension(PACKED_EXTENSION);
+            let packed = if config.agent.is_network() {
+                pack(&newest, &path, config.train_env().frame_skip)?
             } else {
-                copy_file(&newest, &to.join(name))?;
+                None
+            };
+            match packed {
+                Some(summary) => carried.push(Carried { path, summary }),
+                // A table, or an export's policy (`flapai export`, an experiment's
+                // `models/seed-K`: no memory): small, and copied as it is.
+                None => copy_file(&newest, &to.join(name))?,
             }
             // The rest of the folder (best.ckpt, finalists): copied.
             return Ok(Walk::Files(Box::new(|f: &Path| !is_episode_checkpoint(f))));

@@ -65,8 +65,10 @@ pub struct PackSummary {
 
 /// Packs the network checkpoint `src` (this flapai's format, on random courses) into
 /// `dst`: every observation of its memory is played again from the course and compared before
-/// anything is written. `frame_skip` is the run's (its config's `env.frame_skip`).
-pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
+/// anything is written. `frame_skip` is the run's (its config's `env.frame_skip`). None, with
+/// nothing written, for a checkpoint whose memory is empty (an export's policy): there is
+/// nothing to pack, and the file is small as it is.
+pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<Option<PackSummary>> {
     let bytes = std::fs::read(src).map_err(|e| Error::io(src, e))?;
     let bad = |what: String| Error::invalid(format!("{}: {what}", src.display()));
     let (version, len, crc) = checkpoint::header(&bytes)
@@ -78,6 +80,9 @@ pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
         )));
     }
     let mut ck = super::checkpoint::from_bytes(&bytes, src)?;
+    if ck.replay.is_empty() {
+        return Ok(None);
+    }
     let full_bytes = bytes.len() as u64;
     drop(bytes);
     let config = game_config(&ck, frame_skip).map_err(bad)?;
@@ -108,7 +113,7 @@ pub fn pack(src: &Path, dst: &Path, frame_skip: u32) -> Result<PackSummary> {
     };
     refuse_existing(dst)?;
     checkpoint::save(dst, Kind::PackedNetwork, &packed)?;
-    Ok(summary)
+    Ok(Some(summary))
 }
 
 /// Writes the checkpoint packed in `src` to `dst` (which must not exist), whole: its memory's
