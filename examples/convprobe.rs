@@ -172,10 +172,10 @@ fn main() {
     let (c1, c2, f) = (conv1.valid(), conv2.valid(), fc.valid());
     let plain = Tensor::<4>::random([b, 2, 80, 80], Distribution::Default, &dev);
     time("whole CNN, fused (flapai) fwd", || {
-        let _ = flapai::kernels::conv::cnn_q(&c1, &c2, &f, plain.clone(), 2).into_data();
+        let _ = flapai::kernels::conv::cnn_q(&c1, &c2, &f, plain.clone(), 2, 1).into_data();
     });
     time("whole CNN, fused (flapai) fwd+bwd", || {
-        let g = flapai::kernels::conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2)
+        let g = flapai::kernels::conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2, 1)
             .sum()
             .backward();
         let _ = conv1.weight.val().grad(&g).map(|t| t.into_data());

@@ -1,7 +1,8 @@
 //! A DQN train step (batch 32) in a loop, for a profiler:
 //! `perf record -g target/release/examples/trainstep ndarray 5 [ffnn|cnn]`
 //! (the CNN on one 80 x 80 frame, as `cnn_step.py`); `... cnn infer` runs batch-32 inference
-//! (`Learner::q_values`) instead; `FLAPAI_BATCH=16` sets another batch size.
+//! (`Learner::q_values`) instead; `FLAPAI_BATCH=16` sets another batch size, `FLAPAI_FRAMES=2`
+//! the CNN's frames, `FLAPAI_POOL=2` its frame pool (`--frame-pool`).
 use flapai::agents::net::{Batch, Learner, LearnerConfig};
 use flapai::model::{BackendKind, Cnn, CnnConfig, Ffnn, QNetwork};
 use flapai::sim::FRAME_LEN;
@@ -16,10 +17,17 @@ fn main() {
     let seconds: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5.0);
     let config = LearnerConfig::REFERENCE;
     let cnn = args.get(3).is_some_and(|a| a == "cnn");
-    let input_len = if cnn { FRAME_LEN } else { 3 };
-    let batch: usize = std::env::var("FLAPAI_BATCH")
-        .ok()
-        .map_or(32, |b| b.parse().expect("FLAPAI_BATCH is a batch size"));
+    let number = |name: &str, default: usize| {
+        std::env::var(name)
+            .ok()
+            .map_or(default, |v| v.parse().expect("a whole number"))
+    };
+    let (batch, frames, pool) = (
+        number("FLAPAI_BATCH", 32),
+        number("FLAPAI_FRAMES", 1),
+        number("FLAPAI_POOL", 1),
+    );
+    let input_len = if cnn { frames * FRAME_LEN } else { 3 };
     let b = Batch {
         obs: (0..batch * input_len)
             .map(|i| (i % 7) as f32 / 7.0)
@@ -35,8 +43,9 @@ fn main() {
     let mut n = 0u64;
     if cnn {
         let shape = CnnConfig {
-            frames: 1,
+            frames,
             side: 80,
+            pool,
         };
         let mut l = Learner::new(
             |d: &_| QNetwork::Cnn(Cnn::new(shape, d)),

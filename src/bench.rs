@@ -226,7 +226,7 @@ pub struct NetBench {
 /// The DQN train step (batch 32: target forward on s' without autodiff, online forward,
 /// gather, Huber loss, backward, Adam; the loss read back, as the trainer does) and acting
 /// (forward, Q-values read back) at batch 1 (and 32 for the CNN, in rows/s), of the FFNN and
-/// the CNN (1 frame, as `cnn_step.py`, and 2 frames), through [`crate::agents::net::Learner`], on every compiled CPU backend. The batches are
+/// the CNN (1 frame, as `cnn_step.py`, 2 frames, and 2 frames pooled by 2), through [`crate::agents::net::Learner`], on every compiled CPU backend. The batches are
 /// built beforehand (16, cycled), as in `ffnn_step.py` and `cnn_step.py`.
 pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
     use crate::model::{BackendKind, Cnn, CnnConfig, Ffnn, QNetwork};
@@ -248,13 +248,23 @@ pub fn nets(seconds: f64) -> crate::Result<Vec<NetBench>> {
         let (train, act1, _) = net_case(ffnn, 3, backend, min, false)?;
         push("ffnn_train_b32", train);
         push("ffnn_act_b1", act1);
-        for (frames, names) in [
-            (1, ["cnn_train_b32", "cnn_act_b1", "cnn_act_b32_rows"]),
-            (2, ["cnn2_train_b32", "cnn2_act_b1", "cnn2_act_b32_rows"]),
+        for (frames, pool, names) in [
+            (1, 1, ["cnn_train_b32", "cnn_act_b1", "cnn_act_b32_rows"]),
+            (2, 1, ["cnn2_train_b32", "cnn2_act_b1", "cnn2_act_b32_rows"]),
+            (
+                2,
+                2,
+                [
+                    "cnn2_pool2_train_b32",
+                    "cnn2_pool2_act_b1",
+                    "cnn2_pool2_act_b32_rows",
+                ],
+            ),
         ] {
             let shape = CnnConfig {
                 frames,
                 side: crate::sim::FRAME_SIDE,
+                pool,
             };
             let cnn = move |d: &burn::prelude::Device| QNetwork::Cnn(Cnn::new(shape, d));
             let len = frames * crate::sim::FRAME_LEN;

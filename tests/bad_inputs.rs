@@ -318,6 +318,14 @@ fn bad_arguments_are_refused_before_any_work() {
             &["--agent", "cnn", "--augment-shift", "9"],
             "--augment-shift must be at most 8 pixels, not 9",
         ),
+        (
+            &["--agent", "cnn", "--frame-pool", "3"],
+            "--frame-pool must be one of [1, 2, 4], not 3",
+        ),
+        (
+            &["--agent", "ffnn", "--frame-pool", "2"],
+            "--frame-pool is for the CNN, not ffnn",
+        ),
     ];
     for (args, msg) in cases {
         let mut full = vec!["train", "--run-dir", r];

@@ -129,6 +129,7 @@ fn the_cnn_learns_a_task_with_a_known_answer_from_pixels() {
     let shape = CnnConfig {
         frames: 2,
         side: 80,
+        pool: 1,
     };
     let len = 2 * flapai::sim::FRAME_LEN;
     let config = LearnerConfig {

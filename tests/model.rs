@@ -26,10 +26,67 @@ fn every_network_maps_a_batch_to_two_q_values() {
     );
     assert_eq!(Ffnn::new(&dev).forward(input([5, 3], &dev)).dims(), [5, 2]);
     for frames in [1, 4] {
-        let config = CnnConfig { frames, side: 80 };
+        let config = CnnConfig {
+            frames,
+            side: 80,
+            pool: 1,
+        };
         assert_eq!(config.flat(), 17 * 17 * 32);
         let q = Cnn::new(config, &dev).forward(input([2, frames, 80, 80], &dev));
         assert_eq!(q.dims(), [2, 2]);
+    }
+    for (pool, side) in [(2, 7), (4, 2)] {
+        let config = CnnConfig {
+            frames: 2,
+            side: 80,
+            pool,
+        };
+        assert_eq!(config.flat(), side * side * 32, "pool {pool}");
+        let q = Cnn::new(config, &dev).forward(input([3, 2, 80, 80], &dev));
+        assert_eq!(q.dims(), [3, 2]);
+    }
+}
+
+/// A frame pool of 2 is the CNN of 40 x 40 frames, each pixel the mean of a 2 x 2 block: the
+/// pooled network on 80 x 80 frames gives the Q-values of the same weights on frames pooled by
+/// hand, on every compiled CPU backend.
+#[test]
+fn a_frame_pool_averages_each_block_of_pixels_before_the_first_convolution() {
+    let nd = Device::ndarray();
+    let (n, frames) = (3, 2);
+    let x = input([n, frames, 80, 80], &nd);
+    let pixels = values(x.clone());
+    let mut pooled = vec![0f32; n * frames * 40 * 40];
+    for (plane, out) in pooled.chunks_exact_mut(40 * 40).enumerate() {
+        let at = |r: usize, c: usize| pixels[plane * 6400 + r * 80 + c];
+        for (i, p) in out.iter_mut().enumerate() {
+            let (r, c) = (2 * (i / 40), 2 * (i % 40));
+            *p = (at(r, c) + at(r, c + 1) + at(r + 1, c) + at(r + 1, c + 1)) / 4.0;
+        }
+    }
+    let pooled = Tensor::<4>::from_data(TensorData::new(pooled, [n, frames, 40, 40]), &nd);
+    let shape = |side, pool| CnnConfig { frames, side, pool };
+    assert_eq!(shape(80, 2).flat(), shape(40, 1).flat());
+    assert!(shape(80, 2).forward_macs() * 5 < shape(80, 1).forward_macs());
+    let on_pooled_frames = Cnn::new(shape(40, 1), &nd);
+    let want = values(on_pooled_frames.forward(pooled));
+    let pooling = flapai::model::QNetwork::Cnn(Cnn::new(shape(80, 2), &nd))
+        .with_bytes(
+            &flapai::model::QNetwork::Cnn(on_pooled_frames)
+                .to_bytes()
+                .unwrap(),
+        )
+        .unwrap();
+    for kind in BackendKind::compiled() {
+        if kind == BackendKind::Wgpu {
+            continue;
+        }
+        let dev = device(kind).unwrap();
+        let flapai::model::QNetwork::Cnn(cnn) = pooling.clone().to_device(&dev) else {
+            unreachable!("a CNN")
+        };
+        let got = values(cnn.forward(x.clone().to_device(&dev)));
+        assert_close(&got, &want, kind.name());
     }
 }
 
@@ -144,31 +201,36 @@ fn fixed_layer(c: usize, f: usize, k: usize, dev: &Device) -> burn::nn::conv::Co
     layer
 }
 
-/// The CNN's dense layer 9248 -> 2 with fixed weights.
-fn fixed_dense(dev: &Device) -> burn::nn::Linear {
-    let mut fc = burn::nn::LinearConfig::new(9248, 2).init(dev);
-    fc.weight = Param::from_tensor(weights([9248, 2], dev) * 0.02);
+/// The CNN's dense layer `d_in` -> 2 with fixed weights (9248 on 80 x 80 frames).
+fn fixed_dense(d_in: usize, dev: &Device) -> burn::nn::Linear {
+    let mut fc = burn::nn::LinearConfig::new(d_in, 2).init(dev);
+    fc.weight = Param::from_tensor(weights([d_in, 2], dev) * 0.02);
     fc.bias = Some(Param::from_tensor(weights([2], dev)));
     fc
 }
 
 /// The whole CNN as one host operation (`conv::cnn_q`) against Burn's `Conv2d`, `relu`, flatten
-/// and `Linear`: the Q-values and the gradients of the input and of all six parameters.
+/// and `Linear` (after Burn's `avg_pool2d` with a frame pool): the Q-values and the gradients of
+/// the input and of all six parameters.
 #[test]
 fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
     use burn::tensor::activation::relu;
+    use burn::tensor::{module::avg_pool2d, ops::AvgPoolOptions};
     for kind in [BackendKind::Ndarray, BackendKind::Flex] {
         let Ok(dev) = device(kind) else { continue };
         let ad = dev.clone().autodiff();
-        for (n, c) in [(3, 1), (2, 2)] {
-            let what = format!("{kind:?} cnn [{n},{c},80,80]");
+        for (n, c, pool, flat) in [(3, 1, 1, 9248), (2, 2, 1, 9248), (2, 2, 2, 1568)] {
+            let what = format!("{kind:?} cnn [{n},{c},80,80] pool {pool}");
             let (conv1, conv2) = (fixed_layer(c, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
-            let fc = fixed_dense(&ad);
+            let fc = fixed_dense(flat, &ad);
             let x = input([n, c, 80, 80], &ad).require_grad();
-            let hidden: Tensor<2> =
-                relu(conv2.forward(relu(conv1.forward(x.clone())))).flatten(1, 3);
+            let seen = match pool {
+                1 => x.clone(),
+                p => avg_pool2d(x.clone(), AvgPoolOptions::new([p, p]).with_stride([p, p])),
+            };
+            let hidden: Tensor<2> = relu(conv2.forward(relu(conv1.forward(seen)))).flatten(1, 3);
             let want = fc.forward(hidden);
-            let got = conv::cnn_q(&conv1, &conv2, &fc, x.clone(), 2);
+            let got = conv::cnn_q(&conv1, &conv2, &fc, x.clone(), 2, pool);
             assert_eq!(got.dims(), [n, 2], "{what}");
             assert_close(
                 &values(got.clone()),
@@ -179,13 +241,13 @@ fn the_fused_cnn_equals_burns_layers_forward_and_backward() {
             let (c1, c2, f) = (conv1.valid(), conv2.valid(), fc.valid());
             let plain = input([n, c, 80, 80], &dev);
             assert_close(
-                &values(conv::cnn_q(&c1, &c2, &f, plain.clone(), 2)),
+                &values(conv::cnn_q(&c1, &c2, &f, plain.clone(), 2, pool)),
                 &values(want.clone()),
                 &format!("{what} Q-values without autodiff"),
             );
             let first = plain.slice(s![0..1, .., .., ..]);
             assert_close(
-                &values(conv::cnn_q(&c1, &c2, &f, first, 2)),
+                &values(conv::cnn_q(&c1, &c2, &f, first, 2, pool)),
                 &values(want.clone().slice(s![0..1, ..])),
                 &format!("{what} Q-values of the first sample alone"),
             );
@@ -219,6 +281,7 @@ fn compiled_backends_agree_with_ndarray() {
         CnnConfig {
             frames: 1,
             side: 80,
+            pool: 1,
         },
         &nd,
     );
@@ -289,11 +352,11 @@ fn the_host_convolutions_gradients_repeat_bit_for_bit() {
             assert!(run() == first, "{kind:?}: gradients differ between runs");
         }
         let (conv1, conv2) = (fixed_layer(1, 16, 5, &ad), fixed_layer(16, 32, 5, &ad));
-        let fc = fixed_dense(&ad);
+        let fc = fixed_dense(9248, &ad);
         let frames = input([32, 1, 80, 80], &ad);
         let q = input([32, 2], &ad) - 0.5;
         let cnn = || {
-            let g = (conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2) * q.clone())
+            let g = (conv::cnn_q(&conv1, &conv2, &fc, frames.clone(), 2, 1) * q.clone())
                 .sum()
                 .backward();
             let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();

@@ -283,6 +283,57 @@ fn the_cnn_with_shifted_frames_resumes_exactly() {
     );
 }
 
+/// The CNN on frames pooled by 2 (40 x 40): a run stopped and resumed equals one left alone,
+/// its checkpoint holds the pooled network (1568 inputs to the dense layer, not 9248) and loads
+/// as one, and the pool changes what it learns.
+#[test]
+fn the_cnn_on_pooled_frames_resumes_exactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain = net(small(AgentKind::Cnn, LearnMode::Ebu, 6), |n| {
+        n.batch_size = 4;
+        n.train_every = 8;
+        n.learning_starts = 50;
+    });
+    let mut config = net(plain.clone(), |n| n.frame_pool = 2);
+    config.checkpoints.every = 2;
+    config.evaluation.episodes = 2;
+    config.evaluation.max_score = 1;
+    let (whole, split, unpooled) = (
+        tmp.path().join("whole"),
+        tmp.path().join("split"),
+        tmp.path().join("unpooled"),
+    );
+    train_new(&config, &whole, false).unwrap();
+    let r = rows(&whole);
+    assert!(r.iter().any(|row| row.8.is_some()), "no update was made");
+    train_new(&episodes(config.clone(), 5), &split, false).unwrap();
+    std::fs::remove_file(split.join("checkpoints/episode-00000005.ckpt")).unwrap();
+    train_resume(&split, Length::episodes(6), false).unwrap();
+    assert_eq!(r, rows(&split));
+    let weights = |dir: &Path| {
+        use burn::module::Module;
+        let loaded = flapai::run::load_policy(dir, None).unwrap();
+        let pool = loaded.config.net().unwrap().frame_pool;
+        match loaded.policy {
+            flapai::agents::AnyPolicy::Net(p) => (pool, p.model.num_params()),
+            _ => panic!("not a network"),
+        }
+    };
+    // conv1 2 x 16 x 5 x 5 + 16, conv2 16 x 32 x 5 x 5 + 32, the dense layer 1568 x 2 + 2.
+    let trunk = 2 * 16 * 25 + 16 + 16 * 32 * 25 + 32;
+    assert_eq!(weights(&whole), (2, trunk + 1568 * 2 + 2));
+    let mut plain = plain;
+    (plain.checkpoints, plain.evaluation) = (config.checkpoints.clone(), config.evaluation.clone());
+    train_new(&plain, &unpooled, false).unwrap();
+    assert_eq!(weights(&unpooled), (1, trunk + 9248 * 2 + 2));
+    let losses = |rows: &[DeterministicRow]| rows.iter().map(|row| row.8).collect::<Vec<_>>();
+    assert_ne!(
+        losses(&r),
+        losses(&rows(&unpooled)),
+        "the pool changed nothing"
+    );
+}
+
 /// Several envs side by side: a run stopped mid-game (episodes that ended past the target wait
 /// in the checkpoint) and resumed, from its last checkpoint or the one before, equals one left
 /// alone.

@@ -109,6 +109,7 @@ impl From<LegacyConfig> for RunConfig {
                 policy_net: o.policy_net,
                 envs: o.envs,
                 frames: o.frames,
+                frame_pool: 1,
                 feature_scale: FeatureScale::Screen,
                 order: o.order,
                 checkpoint_replay: !o.no_checkpoint_replay,

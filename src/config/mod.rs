@@ -421,6 +421,9 @@ impl RunConfig {
         match &self.family {
             AgentConfig::Network(n) => {
                 let input = match n.input(self.agent) {
+                    Input::Frames(k) if n.frame_pool > 1 => {
+                        format!(" frames={k} frame-pool={}", n.frame_pool)
+                    }
                     Input::Frames(k) => format!(" frames={k}"),
                     Input::Features(FeatureScale::Screen) => String::new(),
                     Input::Features(scale) => format!(" feature-scale={}", scale.name()),

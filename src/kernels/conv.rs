@@ -26,7 +26,7 @@ use burn::backend::{Backend, Dispatch, TensorMetadata, backend_extension, tensor
 use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
-use super::host::{backward, cnn_backward, cnn_forward, forward};
+use super::host::{backward, cnn_backward, cnn_forward, forward, pool, pool_backward};
 use super::im2col::Geometry;
 
 #[cfg(feature = "flex")]
@@ -48,8 +48,9 @@ pub trait HostConv: burn::backend::Backend {
         relu: bool,
     ) -> FloatTensor<Self>;
 
-    /// The whole CNN as one operation: the trunk, flattened, then the dense layer `wf [d_in,
-    /// d_out]`, `bf [d_out]` -> `[n, d_out]`. Its backward pass keeps the trunk's output.
+    /// The whole CNN as one operation: the input averaged over `pool` x `pool` blocks (1: as
+    /// it is), the trunk, flattened, then the dense layer `wf [d_in, d_out]`, `bf [d_out]` ->
+    /// `[n, d_out]`. Its backward pass keeps the trunk's output.
     #[allow(clippy::too_many_arguments)]
     fn host_cnn(
         x: FloatTensor<Self>,
@@ -60,6 +61,7 @@ pub trait HostConv: burn::backend::Backend {
         wf: FloatTensor<Self>,
         bf: FloatTensor<Self>,
         stride: usize,
+        pool: usize,
     ) -> FloatTensor<Self>;
 }
 
@@ -94,17 +96,24 @@ fn host_or_burn(layer: &Conv2d, x: Tensor<4>, stride: usize, relu: bool) -> Tens
     ))
 }
 
-/// The CNN's Q-values: `fc(flatten(relu(conv2(relu(conv1(x))))))`, `[n, c, h, w]` -> `[n, d_out]`,
-/// both convolutions with `stride`: one host operation on the CPU backends, Burn's `Conv2d`, `relu`
-/// and `Linear` elsewhere.
+/// The CNN's Q-values: `fc(flatten(relu(conv2(relu(conv1(avg_pool(x)))))))`, `[n, c, h, w]` ->
+/// `[n, d_out]`, both convolutions with `stride`, the input first averaged over `pool` x `pool`
+/// blocks of pixels (1: as it is): one host operation on the CPU backends, Burn's `avg_pool2d`,
+/// `Conv2d`, `relu` and `Linear` elsewhere.
 pub fn cnn_q(
     conv1: &Conv2d,
     conv2: &Conv2d,
     fc: &burn::nn::Linear,
     x: Tensor<4>,
     stride: usize,
+    pool: usize,
 ) -> Tensor<2> {
     if !runs_on(&x.device()) {
+        use burn::tensor::{module::avg_pool2d, ops::AvgPoolOptions};
+        let x = match pool {
+            1 => x,
+            p => avg_pool2d(x, AvgPoolOptions::new([p, p]).with_stride([p, p])),
+        };
         let trunk = conv2d_relu(conv2, conv2d_relu(conv1, x, stride), stride);
         let hidden: Tensor<2> = trunk.flatten(1, 3);
         return fc.forward(hidden);
@@ -123,6 +132,7 @@ pub fn cnn_q(
         wf.into_dispatch(),
         bf.into_dispatch(),
         stride,
+        pool,
     ))
 }
 
@@ -260,15 +270,48 @@ fn trunk_geometry(x: &[usize], w1: &[usize], w2: &[usize], stride: usize) -> (Ge
     (g1, g2)
 }
 
-/// [`HostConv::host_cnn`] for any CPU backend: the Q-values, and the trunk's output if `keep`.
+/// `x`'s values and shape on the host, averaged over `p` x `p` blocks of pixels.
+fn pooled<B: HostValues>(x: FloatTensor<B>, p: usize) -> (Pooled<B::Values>, Vec<usize>) {
+    let (x, xs) = B::host_values(x);
+    if p == 1 {
+        return (Pooled::Whole(x), xs);
+    }
+    let (x, shape) = pool(&x, dims4(&xs), p);
+    (Pooled::Averaged(x), shape.to_vec())
+}
+
+/// An input as the trunk reads it: the backend's own values, or averaged into a new buffer.
+enum Pooled<V> {
+    Whole(V),
+    Averaged(Vec<f32>),
+}
+
+impl<V: std::ops::Deref<Target = [f32]>> std::ops::Deref for Pooled<V> {
+    type Target = [f32];
+
+    fn deref(&self) -> &[f32] {
+        match self {
+            Pooled::Whole(v) => v,
+            Pooled::Averaged(v) => v,
+        }
+    }
+}
+
+/// What the backward pass keeps of a forward pass: the trunk's output, and the pooled input where
+/// there is a pool.
+type Kept = (Vec<f32>, Option<Vec<f32>>);
+
+/// [`HostConv::host_cnn`] for any CPU backend: the Q-values, and if `keep` what the backward
+/// pass needs ([`Kept`]).
 fn host_cnn_on<B: HostValues>(
     x: FloatTensor<B>,
     [w1, b1, w2, b2, wf, bf]: [FloatTensor<B>; 6],
     stride: usize,
+    pool: usize,
     keep: bool,
-) -> (FloatTensor<B>, Option<Vec<f32>>) {
+) -> (FloatTensor<B>, Option<Kept>) {
     let device = x.device();
-    let (x, xs) = B::host_values(x);
+    let (x, xs) = pooled::<B>(x, pool);
     let (w1, w1s) = B::host_values(w1);
     let (b1, _) = B::host_values(b1);
     let (w2, w2s) = B::host_values(w2);
@@ -277,7 +320,11 @@ fn host_cnn_on<B: HostValues>(
     let (bf, _) = B::host_values(bf);
     let (g1, g2) = trunk_geometry(&xs, &w1s, &w2s, stride);
     let (q, hidden) = cnn_forward(&x, (&w1, &b1), (&w2, &b2), (&wf, &bf), &g1, &g2, keep);
-    (to_backend::<B>(q, vec![g2.n, bf.len()], &device), hidden)
+    let kept = hidden.map(|hidden| match x {
+        Pooled::Averaged(x) => (hidden, Some(x)),
+        Pooled::Whole(_) => (hidden, None),
+    });
+    (to_backend::<B>(q, vec![g2.n, bf.len()], &device), kept)
 }
 
 /// The CPU backends run [`host_conv_on`].
@@ -303,8 +350,9 @@ macro_rules! host_conv_on_the_host {
                 wf: FloatTensor<Self>,
                 bf: FloatTensor<Self>,
                 stride: usize,
+                pool: usize,
             ) -> FloatTensor<Self> {
-                host_cnn_on::<Self>(x, [w1, b1, w2, b2, wf, bf], stride, false).0
+                host_cnn_on::<Self>(x, [w1, b1, w2, b2, wf, bf], stride, pool, false).0
             }
         }
     )*};
@@ -352,21 +400,34 @@ impl<B: HostValues> Backward<B, 3> for HostConvBackward {
     }
 }
 
-/// The whole CNN's backward step: its input, `w1`, `b1`, `w2`, `wf`, the stride and the
-/// trunk's output.
+/// The whole CNN's backward step: its input, `w1`, `b1`, `w2`, `wf`, the stride, the pool, the
+/// trunk's output and, with a pool, the pooled input.
 #[derive(Debug)]
 struct HostCnnBackward;
 
-type CnnState<B> = ([FloatTensor<B>; 5], usize, Vec<f32>);
+type CnnState<B> = (
+    [FloatTensor<B>; 5],
+    usize,
+    usize,
+    Vec<f32>,
+    Option<Vec<f32>>,
+);
 
 impl<B: HostValues> Backward<B, 7> for HostCnnBackward {
     type State = CnnState<B>;
 
     fn backward(self, ops: Ops<Self::State, 7>, grads: &mut Gradients, _: &mut Checkpointer) {
         let dq = grads.consume::<B>(&ops.node);
-        let ([x, w1, b1, w2, wf], stride, hidden) = ops.state;
+        let ([x, w1, b1, w2, wf], stride, pool, hidden, pooled_x) = ops.state;
         let device = x.device();
-        let (x, xs) = B::host_values(x);
+        let whole = x.shape().to_vec();
+        let (x, xs) = match pooled_x {
+            Some(x) => {
+                let [n, c, h, w] = dims4(&whole);
+                (Pooled::Averaged(x), vec![n, c, h / pool, w / pool])
+            }
+            None => pooled::<B>(x, 1),
+        };
         let (w1, w1s) = B::host_values(w1);
         let (b1, b1s) = B::host_values(b1);
         let (w2, w2s) = B::host_values(w2);
@@ -376,7 +437,11 @@ impl<B: HostValues> Backward<B, 7> for HostCnnBackward {
         let input_grad = ops.parents[0].is_some();
         let (dx, [dw1, db1, dw2, db2, dwf, dbf]) =
             cnn_backward(&x, (&w1, &b1), &w2, &wf, &hidden, &dq, &g1, &g2, input_grad);
-        let shapes = [xs, w1s, b1s, w2s, vec![g2.f], wfs.clone(), vec![wfs[1]]];
+        let dx = dx.map(|dx| match pool {
+            1 => dx,
+            p => pool_backward(&dx, dims4(&whole), p),
+        });
+        let shapes = [whole, w1s, b1s, w2s, vec![g2.f], wfs.clone(), vec![wfs[1]]];
         let values = [
             dx,
             Some(dw1),
@@ -404,6 +469,7 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
         wf: FloatTensor<Self>,
         bf: FloatTensor<Self>,
         stride: usize,
+        pool: usize,
     ) -> FloatTensor<Self> {
         let nodes = [&x, &w1, &b1, &w2, &b2, &wf, &bf].map(|t| t.node());
         match HostCnnBackward
@@ -418,10 +484,11 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
                     p(&x),
                     [p(&w1), p(&b1), p(&w2), p(&b2), p(&wf), p(&bf)],
                     stride,
+                    pool,
                     true,
                 );
-                let hidden = hidden.expect("kept");
-                prep.finish((kept, stride, hidden), q)
+                let (hidden, pooled_x) = hidden.expect("kept");
+                prep.finish((kept, stride, pool, hidden, pooled_x), q)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::host_cnn(
                 x.into_primitive(),
@@ -432,6 +499,7 @@ impl<B: HostConv + HostValues, C: CheckpointStrategy> HostConv for Autodiff<B, C
                 wf.into_primitive(),
                 bf.into_primitive(),
                 stride,
+                pool,
             )),
         }
     }

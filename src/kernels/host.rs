@@ -80,6 +80,49 @@ pub fn trunk_backward(
     (dx, [dw1, db1, dw2, db2])
 }
 
+/// `x [n, c, h, w]` averaged over `p` x `p` blocks of pixels: `[n, c, h / p, w / p]` (`h` and
+/// `w` multiples of `p`). Each block row is first summed down its `p` rows (a pass the compiler
+/// vectorizes), then across.
+pub fn pool(x: &[f32], [n, c, h, w]: [usize; 4], p: usize) -> (Vec<f32>, [usize; 4]) {
+    assert!(h % p == 0 && w % p == 0, "pool: {h} x {w} by {p}");
+    let (oh, ow) = (h / p, w / p);
+    let scale = 1.0 / (p * p) as f32;
+    let mut out = vec![0f32; n * c * oh * ow];
+    let mut column = vec![0f32; w];
+    for (rows, out) in x.chunks_exact(p * w).zip(out.chunks_exact_mut(ow)) {
+        column.copy_from_slice(&rows[..w]);
+        for row in rows.chunks_exact(w).skip(1) {
+            column.iter_mut().zip(row).for_each(|(s, v)| *s += v);
+        }
+        if p == 2 {
+            for (o, pair) in out.iter_mut().zip(column.chunks_exact(2)) {
+                *o = (pair[0] + pair[1]) * scale;
+            }
+        } else {
+            for (o, block) in out.iter_mut().zip(column.chunks_exact(p)) {
+                *o = block.iter().sum::<f32>() * scale;
+            }
+        }
+    }
+    (out, [n, c, oh, ow])
+}
+
+/// [`pool`]'s input gradient: each pixel's is its block's, divided by the block's `p * p` pixels.
+pub fn pool_backward(dy: &[f32], [n, c, h, w]: [usize; 4], p: usize) -> Vec<f32> {
+    let (oh, ow) = (h / p, w / p);
+    let scale = 1.0 / (p * p) as f32;
+    let mut dx = vec![0f32; n * c * h * w];
+    for (plane, dy) in dx.chunks_exact_mut(h * w).zip(dy.chunks_exact(oh * ow)) {
+        for (r, row) in plane.chunks_exact_mut(w).enumerate() {
+            let dy = &dy[(r / p) * ow..][..ow];
+            for (block, d) in row.chunks_exact_mut(p).zip(dy) {
+                block.fill(d * scale);
+            }
+        }
+    }
+    dx
+}
+
 /// A dense layer's `weight [d_in, d_out]` (Burn's `Linear` layout) and `bias [d_out]`.
 pub type Dense<'a> = (&'a [f32], &'a [f32]);
 

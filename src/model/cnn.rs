@@ -1,5 +1,8 @@
 //! The paper's CNN (section 5.4.3): conv 16 @ 5x5 stride 2, ReLU, conv 32 @ 5x5 stride 2, ReLU,
 //! flatten, linear to 2. On 80 x 80 frames: 80 -> 38 -> 17, and 17 * 17 * 32 = 9248.
+//! With a frame pool of 2 (`--frame-pool`), the frames are first averaged over 2 x 2 pixels:
+//! 40 -> 18 -> 7, 1568 inputs to the dense layer and 0.89 M multiply-adds a forward pass
+//! instead of 4.87 M.
 
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Linear, LinearConfig};
@@ -23,13 +26,28 @@ pub struct CnnConfig {
     pub frames: usize,
     /// A frame's side, px.
     pub side: usize,
+    /// Each frame averaged over `pool` x `pool` pixels before the first convolution (1: as it
+    /// is); `side` is a multiple of it.
+    pub pool: usize,
 }
 
 impl CnnConfig {
+    /// The side the first convolution sees: `side / pool`.
+    pub fn seen_side(&self) -> usize {
+        self.side / self.pool
+    }
+
     /// The flattened size after the two convolutions (9248 for 80 x 80), computed, not assumed.
     pub fn flat(&self) -> usize {
-        let s = conv_out(conv_out(self.side, 5, STRIDE), 5, STRIDE);
+        let s = conv_out(conv_out(self.seen_side(), 5, STRIDE), 5, STRIDE);
         32 * s * s
+    }
+
+    /// The multiply-adds of one sample's forward pass.
+    pub fn forward_macs(&self) -> usize {
+        let s1 = conv_out(self.seen_side(), 5, STRIDE);
+        let s2 = conv_out(s1, 5, STRIDE);
+        s1 * s1 * 16 * self.frames * 25 + s2 * s2 * 32 * 16 * 25 + self.flat() * 2
     }
 }
 
@@ -39,6 +57,9 @@ pub struct Cnn {
     conv1: Conv2d,
     conv2: Conv2d,
     fc: Linear,
+    /// The frame pool, [`CnnConfig::pool`] (no weights).
+    #[module(skip)]
+    pool: usize,
 }
 
 impl Cnn {
@@ -52,14 +73,16 @@ impl Cnn {
                 .with_stride([STRIDE, STRIDE])
                 .init(device),
             fc: LinearConfig::new(config.flat(), 2).init(device),
+            pool: config.pool,
         }
     }
 
     /// `[batch, frames, 80, 80]` pixels in [0, 1] -> `[batch, 16, 38, 38]` ->
-    /// `[batch, 32, 17, 17]` -> flatten `[batch, 9248]` -> `[batch, 2]`.
+    /// `[batch, 32, 17, 17]` -> flatten `[batch, 9248]` -> `[batch, 2]` (with a frame pool,
+    /// the frames are averaged first: `[batch, frames, 80 / pool, 80 / pool]`).
     /// On the CPU backends the whole network runs as one host operation with a handwritten
     /// backward ([`super::conv::cnn_q`]); elsewhere as Burn's `Conv2d`, `relu` and `Linear`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        cnn_q(&self.conv1, &self.conv2, &self.fc, x, STRIDE)
+        cnn_q(&self.conv1, &self.conv2, &self.fc, x, STRIDE, self.pool)
     }
 }

@@ -121,6 +121,10 @@ pub struct NetConfig {
     pub envs: usize,
     /// CNN: frames per input.
     pub frames: usize,
+    /// CNN: each frame averaged over this many pixels square before the first convolution (1:
+    /// off; configs without it: off).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub frame_pool: usize,
     /// Linear and FFNN: the units the features are read in (configs before it: screen).
     #[serde(default)]
     pub feature_scale: FeatureScale,
@@ -136,6 +140,18 @@ pub const MAX_AUGMENT_SHIFT: u32 = 8;
 fn is_zero(pixels: &u32) -> bool {
     *pixels == 0
 }
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(pool: &usize) -> bool {
+    *pool == 1
+}
+
+/// The frame pools `--frame-pool` takes: factors of the 80-pixel side that leave the two
+/// convolutions a picture (20 x 20 at 4).
+pub const FRAME_POOLS: [usize; 3] = [1, 2, 4];
 
 impl Default for NetConfig {
     fn default() -> Self {
@@ -165,6 +181,7 @@ impl Default for NetConfig {
             policy_net: PolicyNet::Online,
             envs: 1,
             frames: 2,
+            frame_pool: 1,
             feature_scale: FeatureScale::Screen,
             order: Order::Backward,
             checkpoint_replay: true,
@@ -226,6 +243,15 @@ impl NetConfig {
                 self.augment_shift
             ));
         }
+        if !FRAME_POOLS.contains(&self.frame_pool) {
+            return bad(format!(
+                "--frame-pool must be one of {FRAME_POOLS:?}, not {}",
+                self.frame_pool
+            ));
+        }
+        if self.frame_pool > 1 && !agent.sees_frames() {
+            return bad(format!("--frame-pool is for the CNN, not {}", agent.name()));
+        }
         if agent.sees_frames() && !(1..=8).contains(&self.frames) {
             return bad(format!("--frames must be in 1..=8, not {}", self.frames));
         }
@@ -278,14 +304,15 @@ impl NetConfig {
             grad_clip: (self.grad_clip > 0.0).then_some(self.grad_clip),
             double: self.double_dqn,
         };
-        let frames = self.frames;
-        let init: fn(&Device, usize) -> QNetwork = match agent {
+        let shape = CnnConfig {
+            frames: self.frames,
+            side: FRAME_SIDE,
+            pool: self.frame_pool,
+        };
+        let init: fn(&Device, CnnConfig) -> QNetwork = match agent {
             AgentKind::Linear => |d, _| QNetwork::Linear(LinearQ::new(d)),
             AgentKind::Ffnn => |d, _| QNetwork::Ffnn(Ffnn::new(d)),
-            AgentKind::Cnn => |d, frames| {
-                let side = FRAME_SIDE;
-                QNetwork::Cnn(Cnn::new(CnnConfig { frames, side }, d))
-            },
+            AgentKind::Cnn => |d, shape| QNetwork::Cnn(Cnn::new(shape, d)),
             AgentKind::Random | AgentKind::Sarsa | AgentKind::Qlearning => {
                 return Err(Error::invalid(format!(
                     "{} is not a network agent",
@@ -293,7 +320,7 @@ impl NetConfig {
                 )));
             }
         };
-        let init = move |d: &Device| init(d, frames);
+        let init = move |d: &Device| init(d, shape);
         let len = self.input(agent).input_len();
         Learner::new(init, len, self.backend, lc, seed ^ 0x0e7_5eed)
     }

@@ -247,6 +247,11 @@ pub struct NetworkFlags {
     /// CNN: frames per input, the k most recent (1 is the paper's input; default 2).
     #[arg(long)]
     pub frames: Option<usize>,
+    /// CNN: each 80 x 80 frame averaged over FACTOR x FACTOR pixels before the first
+    /// convolution (1, 2 or 4; default 1: off). At 2 the network sees 40 x 40 frames for
+    /// about a fifth of the multiply-adds.
+    #[arg(long, value_name = "FACTOR")]
+    pub frame_pool: Option<usize>,
     /// Linear and FFNN: the units of the features, over the screen's size (default), over the
     /// pipe gap (5 times finer in y), or over the screen's size with x_diff clipped at 165 px
     /// (an episode's start then reads as the moments after any pipe).
@@ -562,6 +567,9 @@ impl NetworkFlags {
         }
         if let Some(v) = self.frames {
             n.frames = v;
+        }
+        if let Some(v) = self.frame_pool {
+            n.frame_pool = v;
         }
         if let Some(v) = self.feature_scale {
             n.feature_scale = v;
