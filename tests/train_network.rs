@@ -245,71 +245,62 @@ fn the_cnn_trains_from_frames_and_resumes_exactly() {
     }
 }
 
+/// A small CNN run changed by `variant`, trained whole and stopped and resumed, beside the run
+/// without the change, in `tmp`: asserts the resumed run equals the whole one and that the
+/// change changed what it learns (`what` names it). Returns the changed and the plain run's
+/// folders.
+fn a_cnn_variant_resumes_exactly(
+    tmp: &Path,
+    variant: impl FnOnce(&mut NetConfig),
+    what: &str,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let mut plain = net(small(AgentKind::Cnn, LearnMode::Ebu, 6), |n| {
+        n.batch_size = 4;
+        n.train_every = 8;
+        n.learning_starts = 50;
+    });
+    plain.checkpoints.every = 2;
+    plain.evaluation.episodes = 2;
+    plain.evaluation.max_score = 1;
+    let config = net(plain.clone(), variant);
+    let (whole, split, unchanged) = (tmp.join("whole"), tmp.join("split"), tmp.join("plain"));
+    train_new(&config, &whole, false).unwrap();
+    let r = rows(&whole);
+    assert!(
+        r.iter().any(|row| row.8.is_some()),
+        "{what}: no update was made"
+    );
+    train_new(&episodes(config.clone(), 5), &split, false).unwrap();
+    std::fs::remove_file(split.join("checkpoints/episode-00000005.ckpt")).unwrap();
+    train_resume(&split, Length::episodes(6), false).unwrap();
+    assert_eq!(r, rows(&split), "{what}: the resumed run differs");
+    train_new(&plain, &unchanged, false).unwrap();
+    let losses = |rows: &[DeterministicRow]| rows.iter().map(|row| row.8).collect::<Vec<_>>();
+    assert_ne!(
+        losses(&r),
+        losses(&rows(&unchanged)),
+        "{what} changed nothing"
+    );
+    (whole, unchanged)
+}
+
 /// The CNN with random-shift augmentation: a run stopped and resumed equals one left alone
 /// (the shifts are drawn from the run's counters, not from a generator), and the shifts change
 /// what it learns.
 #[test]
 fn the_cnn_with_shifted_frames_resumes_exactly() {
     let tmp = tempfile::tempdir().unwrap();
-    let plain = net(small(AgentKind::Cnn, LearnMode::Ebu, 6), |n| {
-        n.batch_size = 4;
-        n.train_every = 8;
-        n.learning_starts = 50;
-    });
-    let mut config = net(plain.clone(), |n| n.augment_shift = 4);
-    config.checkpoints.every = 2;
-    config.evaluation.episodes = 2;
-    config.evaluation.max_score = 1;
-    let (whole, split, unshifted) = (
-        tmp.path().join("whole"),
-        tmp.path().join("split"),
-        tmp.path().join("unshifted"),
-    );
-    train_new(&config, &whole, false).unwrap();
-    let r = rows(&whole);
-    assert!(r.iter().any(|row| row.8.is_some()), "no update was made");
-    train_new(&episodes(config.clone(), 5), &split, false).unwrap();
-    std::fs::remove_file(split.join("checkpoints/episode-00000005.ckpt")).unwrap();
-    train_resume(&split, Length::episodes(6), false).unwrap();
-    assert_eq!(r, rows(&split));
-    let mut plain = plain;
-    (plain.checkpoints, plain.evaluation) = (config.checkpoints.clone(), config.evaluation.clone());
-    train_new(&plain, &unshifted, false).unwrap();
-    let losses = |rows: &[DeterministicRow]| rows.iter().map(|row| row.8).collect::<Vec<_>>();
-    assert_ne!(
-        losses(&r),
-        losses(&rows(&unshifted)),
-        "the shifts changed nothing"
-    );
+    a_cnn_variant_resumes_exactly(tmp.path(), |n| n.augment_shift = 4, "the shift");
 }
 
 /// The CNN on frames pooled by 2 (40 x 40): a run stopped and resumed equals one left alone,
-/// its checkpoint holds the pooled network (1568 inputs to the dense layer, not 9248) and loads
-/// as one, and the pool changes what it learns.
+/// the pool changes what it learns, and its checkpoint holds the pooled network (1568 inputs
+/// to the dense layer, not 9248) and loads as one.
 #[test]
 fn the_cnn_on_pooled_frames_resumes_exactly() {
     let tmp = tempfile::tempdir().unwrap();
-    let plain = net(small(AgentKind::Cnn, LearnMode::Ebu, 6), |n| {
-        n.batch_size = 4;
-        n.train_every = 8;
-        n.learning_starts = 50;
-    });
-    let mut config = net(plain.clone(), |n| n.frame_pool = 2);
-    config.checkpoints.every = 2;
-    config.evaluation.episodes = 2;
-    config.evaluation.max_score = 1;
-    let (whole, split, unpooled) = (
-        tmp.path().join("whole"),
-        tmp.path().join("split"),
-        tmp.path().join("unpooled"),
-    );
-    train_new(&config, &whole, false).unwrap();
-    let r = rows(&whole);
-    assert!(r.iter().any(|row| row.8.is_some()), "no update was made");
-    train_new(&episodes(config.clone(), 5), &split, false).unwrap();
-    std::fs::remove_file(split.join("checkpoints/episode-00000005.ckpt")).unwrap();
-    train_resume(&split, Length::episodes(6), false).unwrap();
-    assert_eq!(r, rows(&split));
+    let (pooled, plain) =
+        a_cnn_variant_resumes_exactly(tmp.path(), |n| n.frame_pool = 2, "the pool");
     let weights = |dir: &Path| {
         use burn::module::Module;
         let loaded = flapai::run::load_policy(dir, None).unwrap();
@@ -321,17 +312,8 @@ fn the_cnn_on_pooled_frames_resumes_exactly() {
     };
     // conv1 2 x 16 x 5 x 5 + 16, conv2 16 x 32 x 5 x 5 + 32, the dense layer 1568 x 2 + 2.
     let trunk = 2 * 16 * 25 + 16 + 16 * 32 * 25 + 32;
-    assert_eq!(weights(&whole), (2, trunk + 1568 * 2 + 2));
-    let mut plain = plain;
-    (plain.checkpoints, plain.evaluation) = (config.checkpoints.clone(), config.evaluation.clone());
-    train_new(&plain, &unpooled, false).unwrap();
-    assert_eq!(weights(&unpooled), (1, trunk + 9248 * 2 + 2));
-    let losses = |rows: &[DeterministicRow]| rows.iter().map(|row| row.8).collect::<Vec<_>>();
-    assert_ne!(
-        losses(&r),
-        losses(&rows(&unpooled)),
-        "the pool changed nothing"
-    );
+    assert_eq!(weights(&pooled), (2, trunk + 1568 * 2 + 2));
+    assert_eq!(weights(&plain), (1, trunk + 9248 * 2 + 2));
 }
 
 /// Several envs side by side: a run stopped mid-game (episodes that ended past the target wait
