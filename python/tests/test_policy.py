@@ -65,6 +65,21 @@ def test_shipped_models_score_as_flapai_eval(flapai_bin, pretrained, model, epis
     assert scores.mean() == pytest.approx(report["mean"])
 
 
+def test_a_cnn_on_pooled_frames_plays_as_flapai_eval(flapai_bin, tmp_path):
+    # The checkpoint's config says the pool: the policy builds the same smaller network and
+    # takes the same 80 x 80 frames.
+    run = tmp_path / "pooled"
+    subprocess.run(
+        [flapai_bin, "train", "--agent", "cnn", "--frame-pool", "2", "--episodes", "30",
+         "--learning-starts", "200", "--quiet", "--run-dir", str(run)],
+        check=True, capture_output=True,
+    )
+    policy = flapai.load_policy(run)
+    assert (policy.agent, policy.observation) == ("cnn", "frames")
+    report = cli_eval(flapai_bin, run, 20, 20)
+    assert greedy_scores(policy, 20, 20).tolist() == report["scores"]
+
+
 def test_tabular_policy_and_its_observations(flapai_bin, tmp_path):
     run = tmp_path / "q"
     subprocess.run(
