@@ -287,6 +287,69 @@ fn a_plan_of_total_steps_ends_each_run_there_and_extends_like_a_fresh_one() {
     );
 }
 
+#[test]
+fn the_report_reads_each_runs_best_validation_by_shares_of_its_env_steps() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("exp");
+    ok(&seeds(
+        &out,
+        &["--total-steps", "20000", "--", "--eval-every", "40"],
+    ));
+    let r = report(&out);
+    for (k, x) in r["results"].as_array().unwrap().iter().enumerate() {
+        let dir = out.join(format!("seed-{k}"));
+        // The env steps done at each episode's end (`metrics.csv`), and each validation's mean
+        // at the env steps of its episode (`eval.csv`, the validation courses' rows).
+        let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let (mut done, mut at) = (0u64, std::collections::HashMap::new());
+        for line in metrics.lines().skip(1) {
+            let f: Vec<&str> = line.split(',').collect();
+            done += f[1].parse::<u64>().unwrap();
+            at.insert(f[0].parse::<u64>().unwrap(), done);
+        }
+        let eval = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+        let validations: Vec<(u64, f64)> = eval
+            .lines()
+            .skip(1)
+            .map(|line| line.split(',').collect::<Vec<_>>())
+            .filter(|f| f[8] == "2000000000")
+            .map(|f| (at[&f[0].parse::<u64>().unwrap()], f[2].parse().unwrap()))
+            .collect();
+        assert!(validations.len() >= 4, "{validations:?}");
+        let marks = x["best_validation_by"].as_array().unwrap();
+        let at_marks = [1000, 4000, 8000, done];
+        assert_eq!(marks.len(), at_marks.len(), "{x}");
+        for (m, steps) in marks.iter().zip(at_marks) {
+            assert_eq!(m["env_steps"], steps, "{m}");
+            let best = validations
+                .iter()
+                .filter(|v| v.0 <= steps)
+                .map(|v| v.1)
+                .reduce(f64::max);
+            assert_eq!(m["best"].as_f64(), best, "seed {k} by {steps}");
+        }
+        // Before the first validation there is none to read.
+        assert!(marks[0]["best"].is_null(), "{x}");
+        assert!(marks[3]["best"].is_number(), "{x}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("Learning per env step")
+            && md.contains("| seed | 5% (1000 env steps) | 20% (4000 env steps) |"),
+        "{md}"
+    );
+    // A run without periodic validations has no such table.
+    let plain = tmp.path().join("plain");
+    ok(&seeds(&plain, &["--episodes", "50"]));
+    let md = std::fs::read_to_string(plain.join("report.md")).unwrap();
+    assert!(!md.contains("Learning per env step"), "{md}");
+    assert!(
+        report(&plain)["results"][0]
+            .get("best_validation_by")
+            .is_none()
+    );
+}
+
 /// The experiment started in the background, once each of `seeds` has recorded 100 episodes
 /// (or a minute has passed).
 fn spawn_until_rows(out: &Path, args: &[&str], seeds: &[u64]) -> std::process::Child {

@@ -69,11 +69,10 @@ impl EpisodeLog {
     pub fn open(run: &RunDir, config: &RunConfig) -> Result<EpisodeLog> {
         // Only the periodic evaluations' courses choose (rows of older versions: the
         // protocol's).
-        let validations: Vec<(u64, f64)> = read_rows::<EvalRow>(&run.eval_path())?
-            .iter()
-            .filter(|r| r.first_course.unwrap_or(EVAL_SEED_BASE) == config.evaluation.first_course)
-            .map(|r| (r.episode, r.mean))
-            .collect();
+        let validations = crate::metrics::validations(
+            &read_rows::<EvalRow>(&run.eval_path())?,
+            config.evaluation.first_course,
+        );
         // A resumed run's finalists are those of the evaluations it kept (the later ones'
         // models are trained again).
         if let Some(f) = config.evaluation.finalists {

@@ -15,7 +15,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
-use crate::metrics::{EpisodeRow, env_steps, read_rows};
+use crate::metrics::{EVAL_FILE, EpisodeRow, EvalRow, env_steps, read_rows, validations};
 use crate::named::Named;
 use crate::plot::comparison_plot;
 use crate::run::{RunDir, load_chosen};
@@ -51,6 +51,70 @@ pub struct SeedResult {
     /// Where the run's time went (its `timings.json`; none for a run of an older flapai).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time: Option<Timings>,
+    /// Its best periodic validation by each of [`LEARNING_MARKS`] of its env steps: what it
+    /// learned per env step, whatever its clock (empty for a run without periodic
+    /// validations).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub best_validation_by: Vec<Mark>,
+}
+
+/// Shares of a run's env steps by which the report reads its best periodic validation: its
+/// budget's (`--total-steps`; else the env steps it ended at), the last one the run's end.
+pub const LEARNING_MARKS: [f64; 4] = [0.05, 0.2, 0.4, 1.0];
+
+/// A run's best periodic validation by an env-step mark.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Mark {
+    /// Env steps of the training episodes finished by then.
+    pub env_steps: u64,
+    /// The highest mean of the validations run by then (none before the first).
+    pub best: Option<f64>,
+}
+
+/// The best of `validations` (episode, mean) by each of [`LEARNING_MARKS`] of `budget` env
+/// steps, each validation at the env steps of the episodes `rows` had finished when it ran; the
+/// last mark counts every validation (a run ends at the first episode end past its budget).
+/// Empty without validations.
+pub fn best_validation_by(
+    rows: &[EpisodeRow],
+    validations: &[(u64, f64)],
+    budget: u64,
+) -> Vec<Mark> {
+    if validations.is_empty() {
+        return Vec::new();
+    }
+    // The env steps done at the end of each episode (rows are in episode order).
+    let mut done = 0;
+    let at: Vec<(u64, u64)> = rows
+        .iter()
+        .map(|r| {
+            done += r.steps;
+            (r.episode, done)
+        })
+        .collect();
+    let steps_at = |episode: u64| match at.binary_search_by_key(&episode, |a| a.0) {
+        Ok(i) => at[i].1,
+        // Before the first episode's row (an evaluation of the untrained policy): none yet.
+        Err(0) => 0,
+        Err(i) => at[i - 1].1,
+    };
+    let end = done.max(budget);
+    LEARNING_MARKS
+        .iter()
+        .map(|&share| {
+            let env_steps = if share >= 1.0 {
+                end
+            } else {
+                (share * budget as f64).round() as u64
+            };
+            let best = validations
+                .iter()
+                .filter(|v| steps_at(v.0) <= env_steps)
+                .map(|v| v.1)
+                .reduce(f64::max);
+            Mark { env_steps, best }
+        })
+        .collect()
 }
 
 /// The protocol's figures of one model.
@@ -188,6 +252,10 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
     let rows: Vec<EpisodeRow> = read_rows(&dir.join(crate::run::METRICS_FILE))?;
     // The chosen model's row (rows are in episode order): its time, and the env steps up to it.
     let chosen = rows.iter().position(|r| r.episode == loaded.episode);
+    let config = &loaded.config;
+    let evals: Vec<EvalRow> = read_rows(&dir.join(EVAL_FILE))?;
+    let budget = config.schedule.total_steps.unwrap_or(env_steps(&rows));
+    let learned = validations(&evals, config.evaluation.first_course);
     Ok(SeedResult {
         seed,
         status: "finished".into(),
@@ -200,6 +268,7 @@ pub(super) fn result_of(out: &Path, seed: u64) -> Result<SeedResult> {
         protocol: Some(score),
         protocol_seconds,
         time: Timings::read(&dir)?,
+        best_validation_by: best_validation_by(&rows, &learned, budget),
     })
 }
 
@@ -223,6 +292,7 @@ pub(crate) fn write(plan: &SeedsPlan, out: &Path, left: &[(u64, String)]) -> Res
                 protocol: None,
                 protocol_seconds: None,
                 time: None,
+                best_validation_by: Vec::new(),
             });
             continue;
         }
@@ -445,8 +515,41 @@ pub fn markdown(r: &SeedsReport) -> String {
     } else {
         let _ = writeln!(s, "\nNo run finished.");
     }
+    learning_table(&mut s, &r.results);
     time_table(&mut s, &r.results);
     s
+}
+
+/// The report's table of each run's best periodic validation by [`LEARNING_MARKS`] of its env
+/// steps, headed by the first such run's marks.
+fn learning_table(s: &mut String, results: &[SeedResult]) {
+    let marked: Vec<&SeedResult> = results
+        .iter()
+        .filter(|x| !x.best_validation_by.is_empty())
+        .collect();
+    let Some(first) = marked.first() else {
+        return;
+    };
+    let _ = writeln!(
+        s,
+        "\nLearning per env step: each run's best periodic validation (its mean on the \
+         validation courses) by these shares of its env-step budget, the last at the run's end:\n"
+    );
+    let head: Vec<String> = LEARNING_MARKS
+        .iter()
+        .zip(&first.best_validation_by)
+        .map(|(share, m)| format!("{:.0}% ({} env steps)", share * 100.0, m.env_steps))
+        .collect();
+    let _ = writeln!(s, "| seed | {} |", head.join(" | "));
+    let _ = writeln!(s, "|---:|{}", "---:|".repeat(head.len()));
+    for x in marked {
+        let cells: Vec<String> = x
+            .best_validation_by
+            .iter()
+            .map(|m| m.best.map_or("-".into(), |b| format!("{b:.2}")))
+            .collect();
+        let _ = writeln!(s, "| {} | {} |", x.seed, cells.join(" | "));
+    }
 }
 
 /// The report's table of where each run's time went, in minutes and as shares of the run.
