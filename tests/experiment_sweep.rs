@@ -140,6 +140,46 @@ fn a_sweep_trains_each_variant_as_its_own_experiment_and_compares_it_with_the_ba
 }
 
 #[test]
+fn the_report_compares_how_much_each_variant_learned_per_env_step() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    ok(&sweep(&out, &["--grid=--eval-every=20,40"]));
+    let r = json(&out.join("report.json"));
+    let variants = r["variants"].as_array().unwrap();
+    // The baseline validates only at the end: nothing to read per env step.
+    assert_eq!(variants[0]["name"], "baseline");
+    assert!(variants[0].get("best_validation_by").is_none(), "{r}");
+    for v in &variants[1..] {
+        let name = v["name"].as_str().unwrap();
+        let own = json(&out.join(name).join("report.json"));
+        let means = v["best_validation_by"].as_array().unwrap();
+        assert_eq!(means.len(), 4, "{name}");
+        for (i, mean) in means.iter().enumerate() {
+            // The mean of its runs' own figures by that mark, where both runs had one.
+            let bests: Vec<Option<f64>> = (0..2)
+                .map(|k| own["results"][k]["best_validation_by"][i]["best"].as_f64())
+                .collect();
+            match (bests[0], bests[1]) {
+                (Some(a), Some(b)) => {
+                    let got = mean.as_f64().unwrap();
+                    assert!((got - (a + b) / 2.0).abs() < 1e-9, "{name} {i}: {got}");
+                }
+                _ => assert!(mean.is_null(), "{name} {i}: {mean}"),
+            }
+        }
+        assert!(
+            means[3].is_number(),
+            "{name}: every run validated by its end"
+        );
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("Learning per env step") && md.contains("| eval-every-20 |"),
+        "{md}"
+    );
+}
+
+#[test]
 fn variants_from_a_file_are_those_of_the_command_line() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("variants.json");

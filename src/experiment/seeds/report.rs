@@ -75,11 +75,7 @@ pub struct Mark {
 /// steps, each validation at the env steps of the episodes `rows` had finished when it ran; the
 /// last mark counts every validation (a run ends at the first episode end past its budget).
 /// Empty without validations.
-pub fn best_validation_by(
-    rows: &[EpisodeRow],
-    validations: &[(u64, f64)],
-    budget: u64,
-) -> Vec<Mark> {
+fn best_validation_by(rows: &[EpisodeRow], validations: &[(u64, f64)], budget: u64) -> Vec<Mark> {
     if validations.is_empty() {
         return Vec::new();
     }

@@ -12,7 +12,7 @@ use super::{SweepPlan, Variant};
 use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, Preset};
 use crate::error::Result;
-use crate::experiment::seeds::{SeedResult, SeedsReport, threshold};
+use crate::experiment::seeds::{LEARNING_MARKS, SeedResult, SeedsReport, threshold};
 use crate::metrics::{EpisodeRow, read_rows};
 use crate::named::Named;
 use crate::plot::{comparison_plot, interval_plot};
@@ -45,6 +45,28 @@ pub struct VariantResult {
     pub minutes_to_chosen: Option<f64>,
     /// Against the baseline (none for the baseline itself, or with no seed finished by both).
     pub paired: Option<Paired>,
+    /// The mean over its finished runs of their best periodic validation by each of
+    /// [`LEARNING_MARKS`] of their env steps (none at a mark that a run reached without a
+    /// validation; empty where its runs validate only at the end).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub best_validation_by: Vec<Option<f64>>,
+}
+
+/// [`VariantResult::best_validation_by`] of these runs.
+fn mean_learning(results: &[SeedResult]) -> Vec<Option<f64>> {
+    let finished: Vec<&SeedResult> = results.iter().filter(|x| x.protocol.is_some()).collect();
+    if finished.is_empty() || finished.iter().any(|x| x.best_validation_by.is_empty()) {
+        return Vec::new();
+    }
+    (0..LEARNING_MARKS.len())
+        .map(|i| {
+            let bests: Option<Vec<f64>> = finished
+                .iter()
+                .map(|x| x.best_validation_by[i].best)
+                .collect();
+            bests.map(|b| mean(&b))
+        })
+        .collect()
 }
 
 /// What the sweep's `report.json` holds.
@@ -115,6 +137,7 @@ pub(super) fn write(
             ),
             minutes_to_chosen: mean_of(r.results.iter().filter_map(|x| x.minutes_to_chosen)),
             aggregate: r.aggregate,
+            best_validation_by: mean_learning(&r.results),
             results: r.results,
             paired,
         });
@@ -221,10 +244,43 @@ pub fn markdown(r: &SweepReport) -> String {
             },
         );
     }
+    learning_table(&mut s, &r.variants);
     let _ = writeln!(
         s,
         "\nEach variant's runs: `VARIANT/report.md`; its chosen models: `VARIANT/models/seed-K`. \
          `iqm.png`: every variant's IQM with its interval; `curves.png`: every run's curve."
     );
     s
+}
+
+/// The report's table of how much each variant learned per env step, where its runs validate
+/// periodically.
+fn learning_table(s: &mut String, variants: &[VariantResult]) {
+    let learned: Vec<&VariantResult> = variants
+        .iter()
+        .filter(|v| !v.best_validation_by.is_empty())
+        .collect();
+    if learned.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "\nLearning per env step: the mean over each variant's finished runs of their best \
+         periodic validation (the mean on the validation courses) by these shares of their \
+         env-step budget, the last at the runs' end (\"-\": a run had not validated by then):\n"
+    );
+    let head: Vec<String> = LEARNING_MARKS
+        .iter()
+        .map(|share| format!("{:.0}%", share * 100.0))
+        .collect();
+    let _ = writeln!(s, "| variant | {} |", head.join(" | "));
+    let _ = writeln!(s, "|---|{}", "---:|".repeat(head.len()));
+    for v in learned {
+        let cells: Vec<String> = v
+            .best_validation_by
+            .iter()
+            .map(|b| b.map_or("-".into(), |b| format!("{b:.2}")))
+            .collect();
+        let _ = writeln!(s, "| {} | {} |", v.name, cells.join(" | "));
+    }
 }
