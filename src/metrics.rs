@@ -11,7 +11,6 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::write_atomic;
-use crate::config::EVAL_SEED_BASE;
 use crate::error::{Error, Result};
 
 /// The file of a run folder with one row per training episode.
@@ -121,16 +120,6 @@ pub struct EvalRow {
     /// Seed of the first course (empty in files of older versions: the protocol's courses).
     #[serde(rename = "eval/first_course", default)]
     pub first_course: Option<u64>,
-}
-
-/// The periodic validations among `evals` (the rows on the validation courses from
-/// `first_course`; rows of older versions name no course: the protocol's), as (episode, mean).
-pub fn validations(evals: &[EvalRow], first_course: u64) -> Vec<(u64, f64)> {
-    evals
-        .iter()
-        .filter(|r| r.first_course.unwrap_or(EVAL_SEED_BASE) == first_course)
-        .map(|r| (r.episode, r.mean))
-        .collect()
 }
 
 /// Appends rows to a CSV file, writing the header only when the file is new or empty.

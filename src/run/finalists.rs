@@ -8,10 +8,20 @@ use std::path::PathBuf;
 
 use super::RunDir;
 use super::load::{Choice, load_from};
-use crate::config::{Finalists, RunConfig};
+use crate::config::{EVAL_SEED_BASE, Finalists, RunConfig};
 use crate::error::Result;
 use crate::eval::evaluate;
 use crate::metrics::{CsvLog, EvalRow, read_rows};
+
+/// The periodic validations among `evals` (the rows on the validation courses from
+/// `first_course`; rows of older versions name no course: the protocol's), as (episode, mean).
+pub fn validations(evals: &[EvalRow], first_course: u64) -> Vec<(u64, f64)> {
+    evals
+        .iter()
+        .filter(|r| r.first_course.unwrap_or(EVAL_SEED_BASE) == first_course)
+        .map(|r| (r.episode, r.mean))
+        .collect()
+}
 
 /// The episodes of the `count` best validations (episode, mean): the higher mean first, and of equal means
 /// the earlier (as `best.ckpt` keeps the first of equal bests).

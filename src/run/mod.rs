@@ -26,7 +26,7 @@ mod load;
 mod lock;
 pub use carry::{Carried, PACKED_EXTENSION, pack_folder, unpack_folder};
 pub(crate) use carry::{Walk, copy_file, copy_tree, new_folder, removed_on_error};
-pub use finalists::{chosen_finalist, finalist_plays, ranked, validate_finalists};
+pub use finalists::{chosen_finalist, finalist_plays, ranked, validate_finalists, validations};
 pub use load::{
     Choice, Loaded, checkpoint_in, export, load_chosen, load_policy, policy_from_bytes,
 };

@@ -69,7 +69,7 @@ impl EpisodeLog {
     pub fn open(run: &RunDir, config: &RunConfig) -> Result<EpisodeLog> {
         // Only the periodic evaluations' courses choose (rows of older versions: the
         // protocol's).
-        let validations = crate::metrics::validations(
+        let validations = crate::run::validations(
             &read_rows::<EvalRow>(&run.eval_path())?,
             config.evaluation.first_course,
         );

@@ -42,10 +42,10 @@ pub(crate) use folder::{Manifest, Stage, open, read as read_manifest};
 use folder::{
     after_training, check_recipe, episodes_done, last_line, resume_point, stage, steps_done,
 };
-pub(crate) use report::write as write_report;
 pub use report::{
     LEARNING_MARKS, Mark, ProtocolScore, SeedResult, SeedsReport, markdown, pool, threshold,
 };
+pub(crate) use report::{cell, write as write_report};
 pub(crate) use status::status_of;
 pub use status::{RunState, RunStatus, status_table};
 pub use task::{TaskOutcome, run_task};

@@ -15,10 +15,10 @@ use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, EVAL_SEED_BASE, Preset, RunConfig};
 use crate::error::{Error, Result};
 use crate::eval::{EvalReport, evaluate};
-use crate::metrics::{EVAL_FILE, EpisodeRow, EvalRow, env_steps, read_rows, validations};
+use crate::metrics::{EVAL_FILE, EpisodeRow, EvalRow, env_steps, read_rows};
 use crate::named::Named;
 use crate::plot::comparison_plot;
-use crate::run::{RunDir, load_chosen};
+use crate::run::{RunDir, load_chosen, validations};
 use crate::stats::{Aggregate, Estimate, aggregate};
 use crate::timing::{Part, Stopwatch, Timings};
 
@@ -458,7 +458,6 @@ pub fn markdown(r: &SeedsReport) -> String {
         "| seed | status | chosen model | mean | std | median | max | capped | env steps to it | training minutes to it | training minutes |"
     );
     let _ = writeln!(s, "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
-    let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
     for x in &r.results {
         let chosen = match (x.episode, &x.choice) {
             (Some(e), Some(c)) => format!("episode {e}: {c}"),
@@ -476,8 +475,8 @@ pub fn markdown(r: &SeedsReport) -> String {
             p.map_or("-".into(), |p| format!("{}", p.max)),
             p.map_or("-".into(), |p| format!("{:.0}%", p.capped * 100.0)),
             x.env_steps_to_chosen.map_or("-".into(), |n| n.to_string()),
-            opt(x.minutes_to_chosen),
-            opt(x.minutes_total),
+            cell(x.minutes_to_chosen),
+            cell(x.minutes_total),
         );
     }
     if r.results.iter().any(|x| x.minutes_total.is_some()) {
@@ -516,6 +515,11 @@ pub fn markdown(r: &SeedsReport) -> String {
     s
 }
 
+/// A figure of a report's table to two decimals, or "-" where there is none.
+pub(crate) fn cell(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.2}"))
+}
+
 /// The report's table of each run's best periodic validation by [`LEARNING_MARKS`] of its env
 /// steps, headed by the first such run's marks.
 fn learning_table(s: &mut String, results: &[SeedResult]) {
@@ -539,11 +543,7 @@ fn learning_table(s: &mut String, results: &[SeedResult]) {
     let _ = writeln!(s, "| seed | {} |", head.join(" | "));
     let _ = writeln!(s, "|---:|{}", "---:|".repeat(head.len()));
     for x in marked {
-        let cells: Vec<String> = x
-            .best_validation_by
-            .iter()
-            .map(|m| m.best.map_or("-".into(), |b| format!("{b:.2}")))
-            .collect();
+        let cells: Vec<String> = x.best_validation_by.iter().map(|m| cell(m.best)).collect();
         let _ = writeln!(s, "| {} | {} |", x.seed, cells.join(" | "));
     }
 }

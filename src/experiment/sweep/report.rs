@@ -12,7 +12,7 @@ use super::{SweepPlan, Variant};
 use crate::checkpoint::write_atomic;
 use crate::config::{EVAL_EPISODES, EVAL_MAX_SCORE, Preset};
 use crate::error::Result;
-use crate::experiment::seeds::{LEARNING_MARKS, SeedResult, SeedsReport, threshold};
+use crate::experiment::seeds::{LEARNING_MARKS, SeedResult, SeedsReport, cell, threshold};
 use crate::metrics::{EpisodeRow, read_rows};
 use crate::named::Named;
 use crate::plot::{comparison_plot, interval_plot};
@@ -276,11 +276,7 @@ fn learning_table(s: &mut String, variants: &[VariantResult]) {
     let _ = writeln!(s, "| variant | {} |", head.join(" | "));
     let _ = writeln!(s, "|---|{}", "---:|".repeat(head.len()));
     for v in learned {
-        let cells: Vec<String> = v
-            .best_validation_by
-            .iter()
-            .map(|b| b.map_or("-".into(), |b| format!("{b:.2}")))
-            .collect();
+        let cells: Vec<String> = v.best_validation_by.iter().map(|&b| cell(b)).collect();
         let _ = writeln!(s, "| {} | {} |", v.name, cells.join(" | "));
     }
 }
