@@ -1,7 +1,7 @@
 //! The choices a user names (agents, presets, physics, backends, orders, SIMD levels): each is
 //! an enum deriving clap's `ValueEnum`, whose derived name is the one the command line, the
-//! logs and `config.json` use (serde's `rename_all = "lowercase"` writes the same for these
-//! one-word names: a test holds it). No name is written out by hand.
+//! logs and `config.json` use (serde's `rename_all = "lowercase"`, or `"kebab-case"` where a
+//! name has two words, writes the same: a test holds it). No name is written out by hand.
 
 use std::collections::BTreeSet;
 use std::sync::Mutex;

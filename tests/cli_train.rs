@@ -399,11 +399,11 @@ fn the_cnn_trains_evaluates_and_plays_from_the_command_line() {
 /// The shipped CNN evaluates and plays right after cloning, from pixels.
 #[test]
 fn the_shipped_cnn_plays_right_after_cloning() {
-    // A random policy scores about 0; this network (--preset cnn seed 1, shipped since commit
-    // 1d681a8) reaches the cap of 50 on 7 of these 10 courses (mean 43.8) with the AVX2 kernels. Kernels round
-    // differently (AVX-512 and scalar were not measured), and one early near-tie can decide a
-    // course, so the bound leaves room for two more early deaths.
-    plays_right_after_cloning("cnn", 10, 50, 25.0);
+    // A random policy scores about 0; this network (--preset cnn seed 37, 6383.62 on the
+    // protocol, shipped since 2026-12-25) reaches the cap of 50 on all 10 of these courses with
+    // the AVX2 kernels. Kernels round differently (AVX-512 and scalar were not measured), and
+    // one early near-tie can decide a course, so the bound leaves room for two early deaths.
+    plays_right_after_cloning("cnn", 10, 50, 40.0);
 }
 
 /// `checkpoints/pretrained/NAME` evaluates (mean at least `min_mean` over `episodes` courses

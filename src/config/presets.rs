@@ -11,7 +11,7 @@ use crate::agents::tabular::{Discretization, TabularFeatures};
 
 /// Named recipes: a whole config; flags given on the command line still win.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// The paper's best row: Q-learning, r = 10, backward updates, epsilon 0 (the defaults).
     Paper,
@@ -22,11 +22,16 @@ pub enum Preset {
     /// over 200,000 steps, hard target copies every 1000 updates, training episodes truncated
     /// at 30 pipes, an evaluation every 250 episodes, 16,000 episodes (`docs/results.md`).
     Ffnn,
-    /// The shipped CNN's recipe: 2 frames, EBU, a 200,000-frame replay, soft target updates
+    /// The shipped CNN's recipe, under an hour a run on 2 cores: 2 frames averaged over 2 x 2
+    /// blocks (the convolutions see 40 x 40), EBU, a 200,000-frame replay, soft target updates
     /// (tau 0.005) and the target network as the policy, Adam 2e-4 -> 2e-5 over a million
     /// steps, training episodes truncated at 30 pipes, 2,000,000 env steps, the best of 5
-    /// finalists.
+    /// finalists validated again at cap 1000.
     Cnn,
+    /// `cnn` on the whole 80 x 80 frames, its finalists validated again at the protocol's cap
+    /// 10,000: the shipped CNN's recipe from commit a620265 to 69f6551, 1 h 25 min to 2 h 15 min
+    /// a run on 2 cores.
+    CnnFull,
 }
 
 impl crate::named::Named for Preset {}
@@ -95,7 +100,7 @@ impl Preset {
             // starts) and a run validates rarely per env step; at 30 every seed of three at the
             // AVX2 level passed 200 where 1000 passed it on two (`docs/history.md`, "CNN
             // variants over seeds").
-            Preset::Cnn => {
+            Preset::CnnFull => {
                 c = RunConfig::new(AgentKind::Cnn);
                 c.env = EnvSettings {
                     train_max_score: 30,
@@ -122,6 +127,19 @@ impl Preset {
                 (n.epsilon_start, n.epsilon_final, n.epsilon_steps) = (1.0, 0.001, 20_000);
                 (n.target_tau, n.train_every, n.learning_starts) = (0.005, 4, 1000);
                 n.policy_net = PolicyNet::Target;
+            }
+            // The same 2,000,000 env steps, a forward pass of 0.89 M multiply-adds instead of
+            // 4.87 M: on 5 seeds no decision used, 40-58 minutes a run
+            // in all, training and evaluations included, and an IQM of 3218 where `cnn-full`'s
+            // held-out seeds reached 446 (`docs/results.md`, "Q on its judging seeds"). At cap
+            // 1000 the finalists, strong birds by then, are told apart in about 2 minutes; at
+            // 10,000 they took up to 7.
+            Preset::Cnn => {
+                c = Preset::CnnFull.config();
+                c.net_mut().expect("a network").frame_pool = 2;
+                if let Some(f) = c.evaluation.finalists.as_mut() {
+                    f.max_score = 1000;
+                }
             }
         }
         c

@@ -111,7 +111,11 @@ mod tests {
             --eval-every 50 --eval-episodes 20 --eval-max-score 200 --checkpoint-every 1000 \
             --checkpoint-minutes 10 --train-max-score 30 --policy-net target --finalists 5 \
             --finalist-max-score 10000";
-        for (preset, flags) in [("ffnn", ffnn), ("cnn", cnn)] {
+        let pooled = cnn.replace(
+            "--finalist-max-score 10000",
+            "--finalist-max-score 1000 --frame-pool 2",
+        );
+        for (preset, flags) in [("ffnn", ffnn), ("cnn-full", cnn), ("cnn", &pooled)] {
             let flags: Vec<&str> = flags.split_whitespace().collect();
             let want = resolve(&flags).unwrap();
             assert_eq!(resolve(&["--preset", preset]).unwrap(), want, "{preset}");
@@ -137,6 +141,31 @@ mod tests {
             e.to_string()
                 .contains("--preset cnn is a recipe for a cnn agent"),
             "{e}"
+        );
+    }
+
+    /// `--preset cnn` is `--preset cnn-full` on pooled frames with its finalists at cap 1000,
+    /// the flags it was judged with (`docs/results.md`, "Q on its judging seeds").
+    #[test]
+    fn the_cnn_preset_is_the_judged_variant_of_cnn_full() {
+        let judged = [
+            "--preset",
+            "cnn-full",
+            "--frame-pool",
+            "2",
+            "--finalist-max-score",
+            "1000",
+        ];
+        let cnn = resolve(&["--preset", "cnn"]).unwrap();
+        assert_eq!(cnn, resolve(&judged).unwrap());
+        assert_eq!(cnn.net().unwrap().frame_pool, 2);
+        assert_eq!(
+            resolve(&["--preset", "cnn-full"])
+                .unwrap()
+                .net()
+                .unwrap()
+                .frame_pool,
+            1
         );
     }
 

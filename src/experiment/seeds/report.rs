@@ -428,7 +428,7 @@ pub fn threshold(preset: Preset) -> f64 {
         Preset::Paper => 200.0,
         Preset::Solved => 10_000.0,
         Preset::Ffnn => 1000.0,
-        Preset::Cnn => 200.0,
+        Preset::Cnn | Preset::CnnFull => 200.0,
     }
 }
 
