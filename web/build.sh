@@ -41,7 +41,7 @@ cp web/www/* "$out/"
 agents=(
     "solved|checkpoints/pretrained/solved|--preset solved, seed 0: a table that never dies (mean 10000 on the protocol)"
     "ffnn|checkpoints/pretrained/ffnn|--preset ffnn, seed 4: the FFNN 3-50-20-2 on the features (mean 10000)"
-    "cnn|checkpoints/pretrained/cnn|--preset cnn, seed 1: the paper's CNN on 2 frames of pixels (mean 1184.01)"
+    "cnn|checkpoints/pretrained/cnn|--preset cnn, seed 37: the paper's CNN on 2 frames of pixels, pooled by 2 (mean 6383.62)"
 )
 index="["
 for a in "${agents[@]}"; do
