@@ -145,7 +145,7 @@ mod tests {
     }
 
     /// `--preset cnn` is `--preset cnn-full` on pooled frames with its finalists at cap 1000,
-    /// the flags it was judged with (`docs/results.md`, "Q on its judging seeds").
+    /// the flags it was judged with (`docs/results.md`, "Today's `--preset cnn`").
     #[test]
     fn the_cnn_preset_is_the_judged_variant_of_cnn_full() {
         let judged = [
