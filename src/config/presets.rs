@@ -129,16 +129,18 @@ impl Preset {
                 n.policy_net = PolicyNet::Target;
             }
             // The same 2,000,000 env steps, a forward pass of 0.89 M multiply-adds instead of
-            // 4.87 M: on 5 seeds no decision used, 40-58 minutes a run in all, training and
-            // evaluations included, and an IQM of 3218 where `cnn-full`'s held-out seeds reached
+            // 4.87 M: on 8 seeds no decision used, 40-60 minutes a run in all, training and
+            // evaluations included, and an IQM of 2921 where `cnn-full`'s held-out seeds reached
             // 446 (`docs/results.md`, "Today's `--preset cnn`"). At cap 1000 the finalists, strong
             // birds by then, are told apart in about 2 minutes; at 10,000 they took up to 7.
             Preset::Cnn => {
                 c = Preset::CnnFull.config();
                 c.net_mut().expect("a network").frame_pool = 2;
-                if let Some(f) = c.evaluation.finalists.as_mut() {
-                    f.max_score = 1000;
-                }
+                c.evaluation
+                    .finalists
+                    .as_mut()
+                    .expect("finalists")
+                    .max_score = 1000;
             }
         }
         c
